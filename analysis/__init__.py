@@ -1,0 +1,1 @@
+"""Run logs, metrics, the paper's figures and golden-metric regression (from saved logs only)."""

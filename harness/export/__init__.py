@@ -1,0 +1,1 @@
+"""Submit-ready Robotarium export (V1 and V2 targets)."""

@@ -1,0 +1,1 @@
+"""Physical models: the unicycle (GRITSbot), the double integrator and deformable sheets."""
