@@ -1,0 +1,464 @@
+"""The simulated Robotarium: the V1 ``Robotarium`` API (V2 names accepted) with optional extras.
+
+``Robotarium(number_of_robots, show_figure, sim_in_real_time, initial_conditions)`` behaves like
+the Robotarium's V1 simulator (robotarium-api.md §1): ``get_poses()`` then ``set_velocities()``
+then ``step()`` each iteration, ``call_at_scripts_end()`` at the end.  With the default options a
+run equals the reference simulator step for step while the commands stay within the wheel
+limits.  Keyword-only options (all off by default) add pymunk contacts (``physics=True``),
+circular obstacles, seeded noise and a choice between the Robotarium versions' saturation and
+check rules.  Differences from the reference, where it has bugs, are listed in docs/harness.md.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from typing import Any
+
+import numpy as np
+
+from formation.errors import CallOrderError, ConfigError, RobotIdError, ShapeError
+from formation.validation import as_array, check_choice, check_int, reject_unknown
+from harness.checks import CHECK_RULES, ErrorChecker
+from harness.noise import NoiseModel
+from harness.obstacles import CircleObstacle, MovingCircleObstacle
+from robot_models import unicycle as _uni
+
+__all__ = ["SATURATION_RULES", "ARobotarium", "Robotarium", "RobotariumABC"]
+
+#: ``"per_wheel"``: clip each wheel in ``step()`` (current master, default);
+#: ``"v_omega"``: clamp |v| and |ω| in ``set_velocities()`` (the 2020 PyPI package).
+SATURATION_RULES = ("per_wheel", "v_omega")
+
+_V2_FLAGS = (
+    "skip_initialization",
+    "show_arena_boundaries",
+    "show_robot_patches",
+    "show_distance_endpoints",
+    "show_distance_rays",
+    "show_obstacles",
+    "use_distance_sensors",
+)
+
+_DEFAULTS: dict[str, Any] = {
+    "physics": False,
+    "obstacles": (),
+    "noise": None,
+    "rng": None,
+    "saturation": "per_wheel",
+    "checks": "master",
+    "substeps": 16,
+    "walls": True,
+    "robot_mass": 0.25,
+    "max_acceleration": 40.0,
+    "skip_initialization": False,
+    "show_arena_boundaries": True,
+    "show_robot_patches": True,
+    "show_distance_endpoints": True,
+    "show_distance_rays": False,
+    "show_obstacles": True,
+    "use_distance_sensors": False,
+}
+
+_NO_POSES = np.array([])
+_NO_POSES.flags.writeable = False
+
+# Options set by ``harness run`` (--physics, --noise, --seed) for every Robotarium the script
+# builds, unless the script passes them itself; ``headless`` forces show_figure off.
+_session: dict[str, Any] = {"options": {}, "headless": False}
+
+
+def _grid_initial_conditions(
+    n: int, rng: np.random.Generator, spacing=0.2, width=2.5, height=1.5
+) -> np.ndarray:
+    """V1's default start poses: N distinct cells of a grid, heading uniform in [−π, π).
+
+    Grid of floor(w/s) × floor(h/s) cells anchored at (−w/2, −h/2), cell index offset by one (the
+    reference's layout), as a (3, N) array [m, m, rad].
+    """
+    nx, ny = int(np.floor(width / spacing)), int(np.floor(height / spacing))
+    cells = rng.choice(nx * ny, n, replace=False) + 1
+    ix, iy = np.divmod(cells, ny)
+    poses = np.empty((3, n))
+    poses[0] = ix * spacing - width / 2
+    poses[1] = iy * spacing - height / 2
+    poses[2] = rng.random(n) * 2 * np.pi - np.pi
+    return poses
+
+
+class RobotariumABC:
+    """Shared state, constants and validation of the simulated Robotarium (V1 base class).
+
+    The V1 constants are instance attributes (``r.time_step`` ...); the V2 upper-case names are
+    class attributes (``Robotarium.TIME_STEP`` ...).
+    """
+
+    TIME_STEP = _uni.TIME_STEP
+    #: V2 layout ``[x_min, x_max, y_min, y_max]`` [m].
+    BOUNDARIES = (-1.6, 1.6, -1.0, 1.0)
+    ROBOT_DIAMETER = _uni.ROBOT_DIAMETER
+    WHEEL_RADIUS = _uni.WHEEL_RADIUS
+    #: 0.105 m as in V1 and MATLAB (V2 says 0.11; see docs/harness.md).
+    BASE_LENGTH = _uni.BASE_LENGTH
+    MAX_LINEAR_VELOCITY = _uni.MAX_LINEAR_VELOCITY
+    MAX_ANGULAR_VELOCITY = _uni.MAX_ANGULAR_VELOCITY
+    MAX_WHEEL_VELOCITY = _uni.MAX_WHEEL_VELOCITY
+    COLLISION_DIAMETER = _uni.COLLISION_DIAMETER
+    COLLISION_OFFSET = _uni.COLLISION_OFFSET
+
+    def __init__(
+        self,
+        number_of_robots: int = -1,
+        show_figure: bool = True,
+        sim_in_real_time: bool = True,
+        initial_conditions=_NO_POSES,
+        **options: Any,
+    ) -> None:
+        reject_unknown("Robotarium", options, _DEFAULTS)
+        opts = {**_DEFAULTS, **_session["options"], **options}
+        n = check_int("number_of_robots", number_of_robots, low=0, high=50)
+        for name, value in (("show_figure", show_figure), ("sim_in_real_time", sim_in_real_time)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise ConfigError(f"{name} must be a bool, got {value!r}")
+        for name in _V2_FLAGS:
+            if not isinstance(opts[name], (bool, np.bool_)):
+                raise ConfigError(f"{name} must be a bool, got {opts[name]!r}")
+        if opts["use_distance_sensors"]:
+            raise ConfigError("use_distance_sensors=True is not supported by the harness, got True")
+
+        self.number_of_robots = n
+        self.show_figure = bool(show_figure)
+        # A headless ``harness run`` does not pace the loop (nothing to watch).
+        self.sim_in_real_time = bool(sim_in_real_time) and not _session["headless"]
+        self.saturation = check_choice("saturation", opts["saturation"], SATURATION_RULES)
+        self.checks = check_choice("checks", opts["checks"], CHECK_RULES)
+        self.physics = bool(opts["physics"])
+
+        rng = opts["rng"]
+        if rng is not None and not isinstance(rng, np.random.Generator):
+            raise ConfigError(f"rng must be a numpy.random.Generator or None, got {rng!r}")
+        noise = opts["noise"]
+        if noise is True:
+            noise = NoiseModel.default()
+        elif isinstance(noise, dict):
+            noise = NoiseModel.from_dict(noise)
+        elif noise is not None and noise is not False and not isinstance(noise, NoiseModel):
+            raise ConfigError(f"noise must be a NoiseModel, a dict, True or None, got {noise!r}")
+        self.noise = noise or None
+        if self.noise is not None and rng is None:
+            raise ConfigError("rng: noise needs an injected numpy.random.Generator, got None")
+        self._rng = rng
+
+        obstacles = opts["obstacles"]
+        if obstacles is None:
+            obstacles = ()
+        if isinstance(obstacles, np.ndarray):
+            raise ConfigError(
+                "obstacles must be CircleObstacle / MovingCircleObstacle objects; line-segment "
+                f"obstacles (V2) are not supported, got an array of shape {obstacles.shape}"
+            )
+        obstacles = list(obstacles)
+        for k, ob in enumerate(obstacles):
+            if not isinstance(ob, (CircleObstacle, MovingCircleObstacle)):
+                raise ConfigError(
+                    f"obstacles[{k}] must be a CircleObstacle or MovingCircleObstacle, got {ob!r}"
+                )
+        self.obstacles = obstacles
+
+        # V1 attributes and constants.
+        self.boundaries = list(_uni.BOUNDARIES)
+        self.time_step = _uni.TIME_STEP
+        self.robot_diameter = _uni.ROBOT_DIAMETER
+        self.wheel_radius = _uni.WHEEL_RADIUS
+        self.base_length = _uni.BASE_LENGTH
+        self.max_linear_velocity = _uni.MAX_LINEAR_VELOCITY
+        self.max_angular_velocity = _uni.MAX_ANGULAR_VELOCITY
+        self.max_wheel_velocity = _uni.MAX_WHEEL_VELOCITY
+        self.robot_radius = _uni.ROBOT_RADIUS
+        self.collision_offset = _uni.COLLISION_OFFSET
+        self.collision_diameter = _uni.COLLISION_DIAMETER
+        self.robot_length = 0.095
+        self.robot_width = 0.09
+
+        ic = initial_conditions
+        if not isinstance(ic, np.ndarray):
+            ic = np.asarray(ic, dtype=float) if np.size(ic) else np.array([])
+        if ic.size > 0:
+            ic = as_array("initial_conditions", ic, (3, n)).copy()
+        else:
+            ic = _grid_initial_conditions(n, rng if rng is not None else np.random.default_rng())
+        self.initial_conditions = ic.copy()
+        self._poses = ic
+        self.velocities = np.zeros((2, n))
+        self._iterations = 0
+
+        self._checker = ErrorChecker(n, self.checks, self.boundaries)
+        self._arena = None
+        if self.physics:
+            from harness.arena import Arena
+
+            self._arena = Arena(
+                self._poses,
+                obstacles,
+                substeps=opts["substeps"],
+                robot_mass=opts["robot_mass"],
+                max_acceleration=opts["max_acceleration"],
+                walls=bool(opts["walls"]),
+                boundaries=self.boundaries,
+                time_step=self.time_step,
+            )
+        self._show_arena_boundaries = bool(opts["show_arena_boundaries"])
+        self._renderer = None
+        if self.show_figure and not _session["headless"]:
+            self._make_renderer(show=True)
+
+    # --- figure ---------------------------------------------------------------------------
+
+    def _make_renderer(self, show: bool):
+        from harness.render import Renderer
+
+        self._renderer = Renderer(
+            self._poses,
+            self.obstacle_states(),
+            show=show,
+            boundaries=self.boundaries,
+            show_arena_boundaries=self._show_arena_boundaries,
+        )
+        return self._renderer
+
+    @property
+    def figure(self):
+        """The matplotlib figure (created headless on first access when no window is shown)."""
+        return (self._renderer or self._make_renderer(show=False)).figure
+
+    @property
+    def axes(self):
+        """The matplotlib axes scripts draw on (arena coordinates [m])."""
+        return (self._renderer or self._make_renderer(show=False)).axes
+
+    # V2 private handles that V2 examples use.
+    _fig = figure
+    _axes_handle = axes
+
+    # --- state ----------------------------------------------------------------------------
+
+    @property
+    def poses(self) -> np.ndarray:
+        """True poses (3, N) [m, m, rad] (a copy; no noise)."""
+        return self._poses.copy()
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the start [s] (iterations × time_step)."""
+        return self._iterations * self.time_step
+
+    @property
+    def iterations(self) -> int:
+        """Number of completed ``step()`` calls."""
+        return self._iterations
+
+    @property
+    def errors(self) -> dict[str, int]:
+        """Error counts ``boundary``, ``collision``, ``actuator``, ``obstacle`` (as reported)."""
+        return self._checker.counts()
+
+    @property
+    def checker(self) -> ErrorChecker:
+        """The :class:`~harness.checks.ErrorChecker` with per-robot counts."""
+        return self._checker
+
+    def obstacle_states(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Obstacles now: a list of ``(center (2,) [m], velocity (2,) [m/s], radius [m])``."""
+        t = self.time
+        return [ob.state(t) for ob in self.obstacles]
+
+    def set_velocities(self, ids, velocities) -> None:
+        """Store unicycle commands ``velocities`` (2, K) [m/s; rad/s] for robots ``ids`` (K,).
+
+        Other robots keep their previous command.  With ``saturation="v_omega"`` |v| and |ω|
+        are clamped here (the 2020 rule); the caller's array is never modified.
+        """
+        n = self.number_of_robots
+        vel = as_array("velocities", velocities, (2, None))
+        idx = np.asarray(ids)
+        if idx.ndim == 0:
+            idx = idx.reshape(1)
+        if idx.ndim != 1 or (idx.size and not np.issubdtype(idx.dtype, np.integer)):
+            raise RobotIdError(f"ids must be a 1-D array of robot indices, got {ids!r}")
+        if idx.size != vel.shape[1]:
+            raise ShapeError(
+                f"velocities must have one column per id: ids has {idx.size} entries, "
+                f"velocities has shape {vel.shape}"
+            )
+        bad = (idx < 0) | (idx >= n)
+        if np.any(bad):
+            raise RobotIdError(
+                f"ids must lie in [0, {n - 1}], got {int(idx[np.argmax(bad)])} "
+                f"in ids={idx.tolist()}"
+            )
+        if np.unique(idx).size != idx.size:
+            raise RobotIdError(f"ids must not repeat, got ids={idx.tolist()}")
+        if self.saturation == "v_omega":
+            vel = _uni.clamp_uni(vel, self.max_linear_velocity, self.max_angular_velocity)
+        new = self.velocities.copy()
+        new[:, idx] = vel
+        self.velocities = new
+
+    def get_poses(self) -> np.ndarray:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def step(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class Robotarium(RobotariumABC):
+    """The simulated Robotarium (V1 API).
+
+    Parameters
+    ----------
+    number_of_robots : int
+        N in 0..50.
+    show_figure : bool
+        Open a window drawing the arena (``harness run`` without ``--show`` turns it off).
+    sim_in_real_time : bool
+        Throttle ``step()`` to one step per 0.033 s of wall time.
+    initial_conditions : (3, N) array, optional
+        Start poses [m, m, rad] (copied); empty: random grid poses like V1.
+
+    Other Parameters
+    ----------------
+    physics : bool
+        Run a pymunk space with robot, wall and obstacle contacts (:mod:`harness.arena`).
+    obstacles : sequence of CircleObstacle / MovingCircleObstacle
+        Checked every step (robot–obstacle contacts are counted), drawn, and physical with
+        ``physics=True``.
+    noise : NoiseModel | dict | True | None
+        Pose-measurement and wheel-speed noise (needs ``rng``).
+    rng : numpy.random.Generator
+        The source of every random draw (initial poses, noise).
+    saturation : {"per_wheel", "v_omega"}
+        Current master's per-wheel clip in ``step()`` (default) or the 2020 package's clamp of
+        v and ω in ``set_velocities()``.
+    checks : {"master", "2020"}
+        Collision geometry and counting rules (:mod:`harness.checks`).
+    substeps, walls, robot_mass, max_acceleration
+        Physics settings (:class:`harness.arena.Arena`).
+    skip_initialization, show_arena_boundaries, show_robot_patches, show_distance_endpoints, \
+show_distance_rays, show_obstacles, use_distance_sensors
+        V2 construction keys (accepted; the harness places robots at their initial conditions
+        directly, as V2 with ``skip_initialization=True``; sensors are not simulated).
+    """
+
+    def __init__(
+        self,
+        number_of_robots: int = -1,
+        show_figure: bool = True,
+        sim_in_real_time: bool = True,
+        initial_conditions=_NO_POSES,
+        **options: Any,
+    ) -> None:
+        super().__init__(
+            number_of_robots, show_figure, sim_in_real_time, initial_conditions, **options
+        )
+        self.previous_render_time = _time.time()
+        self._called_step_already = True
+        self._checked_poses_already = False
+
+    def get_poses(self) -> np.ndarray:
+        """Poses (3, N) ``[x; y; θ]`` [m, m, rad] (a copy; measured, i.e. noisy, with noise on).
+
+        Raises
+        ------
+        CallOrderError
+            If called twice without ``step()`` in between.
+        """
+        if self._checked_poses_already:
+            raise CallOrderError(
+                "get_poses() can only be called once per step(): call step() before calling "
+                f"get_poses() again (iteration {self._iterations})"
+            )
+        self._called_step_already = False
+        self._checked_poses_already = True
+        if self.noise is not None:
+            return self.noise.measure(self._poses, self._rng)
+        return self._poses.copy()
+
+    def step(self) -> None:
+        """Check, saturate and integrate one time step of 0.033 s.
+
+        Order (current master): the checks run on the current poses and the stored command,
+        the iteration counter increments, the wheels are thresholded, the unicycles move
+        (forward Euler, or the pymunk space with ``physics=True``) and θ is wrapped.
+
+        Raises
+        ------
+        CallOrderError
+            If ``get_poses()`` was not called since the previous ``step()``.
+        """
+        if self._called_step_already:
+            raise CallOrderError(
+                "step() needs get_poses() first: call get_poses() once before every step() "
+                f"(iteration {self._iterations})"
+            )
+        self._called_step_already = True
+        self._checked_poses_already = False
+
+        t = self.time
+        obstacles = [ob.state(t) for ob in self.obstacles] if self.obstacles else None
+        self._checker.check(self._poses, self.velocities, obstacles, self.max_wheel_velocity)
+        self._iterations += 1
+
+        if self.saturation == "per_wheel":
+            dxu = _uni.threshold_wheels(
+                self.velocities, self.max_wheel_velocity, self.wheel_radius, self.base_length
+            )
+        else:
+            dxu = self.velocities
+        if self.noise is not None and self.noise.wheel_std > 0:
+            wheels = _uni.uni_to_wheels(dxu, self.wheel_radius, self.base_length)
+            wheels = self.noise.actuate(wheels, self.max_wheel_velocity, self._rng)
+            dxu = _uni.wheels_to_uni(wheels, self.wheel_radius, self.base_length)
+
+        if self._arena is not None:
+            self._poses = self._arena.step(dxu, self._poses, t)
+        else:
+            self._poses = _uni.integrate_unicycle(self._poses, dxu, self.time_step)
+
+        if self.sim_in_real_time:
+            now = _time.time()
+            wait = self.time_step - (now - self.previous_render_time)
+            if wait > 0:
+                _time.sleep(wait)
+                now = _time.time()
+            self.previous_render_time = now
+        if self._renderer is not None:
+            self._renderer.update(self._poses, self.obstacle_states() if self.obstacles else ())
+
+    def draw_sheet(self, nodes, triangles) -> None:
+        """Overlay a sheet mesh: nodes (3, M) [m] (drawn as their xy projection), triangles (T, 3).
+
+        A no-op (no validation, no copy) when no figure exists.
+        """
+        if self._renderer is None:
+            return
+        nodes = as_array("nodes", nodes, (3, None))
+        tri = np.asarray(triangles)
+        if tri.ndim != 2 or tri.shape[1] != 3 or not np.issubdtype(tri.dtype, np.integer):
+            raise ShapeError(f"triangles must be an integer array of shape (T, 3), got {tri.shape}")
+        if tri.size and (tri.min() < 0 or tri.max() >= nodes.shape[1]):
+            raise RobotIdError(
+                f"triangles must index nodes 0..{nodes.shape[1] - 1}, got values in "
+                f"[{tri.min()}, {tri.max()}]"
+            )
+        self._renderer.draw_sheet(nodes, tri)
+
+    def call_at_scripts_end(self) -> None:
+        """Print the V1 end-of-run report: estimated duration and the error counts."""
+        print(self._checker.report(self.time_step))
+
+    def debug(self) -> None:
+        """Print the V2 end-of-run report (duration, hard errors vs actuator warnings)."""
+        print(self._checker.debug_report(self.time_step))
+
+
+#: V2 name of the base class.
+ARobotarium = RobotariumABC
