@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation.errors import ConfigError, FormationError, HarnessWarning, NonFiniteError
+from formation.errors import ConfigError, FormationError, HarnessWarning
 from formation.gains import Gains
 from formation.validation import as_array, check_scalar
 from formation.variables import (
@@ -333,16 +333,10 @@ class FormationController:
         st = self._state
         st[0:2] = P
         st[2:4] = V
-        c = (st @ self._B).ravel().tolist()
-        # The centroid columns sum every entry: NaN/inf anywhere in P or V shows up there.
-        if not (
-            math.isfinite(c[0]) and math.isfinite(c[7]) and math.isfinite(c[14])
-            and math.isfinite(c[21])
-        ):  # fmt: skip
+        if not np.isfinite(st).all():
             as_array("P", P)
             as_array("V", V)
-            raise NonFiniteError("P and V overflow: their sums are not finite")
-        return c
+        return (st @ self._B).ravel().tolist()
 
     def _errors(self, c: list[float]) -> tuple:
         h1, h2 = c[1] + c[9], c[3] + c[11]

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from formation.errors import ConfigError
+from formation.errors import ConfigError, UnknownOptionError
 from formation.validation import check_scalar, reject_unknown
 
 __all__ = ["Gains", "ModeReport", "OverdampingReport"]
@@ -123,7 +123,7 @@ class Gains:
     # ------------------------------------------------------------------ conversions
     def replace(self, **changes: float) -> Gains:
         """Return a copy with ``changes`` applied (unknown names are rejected with a hint)."""
-        reject_unknown("Gains.replace", changes, _NAMES)
+        _reject_unknown_gains("Gains.replace", changes)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, float]:
@@ -143,7 +143,7 @@ class Gains:
         """
         if not isinstance(data, Mapping):
             raise ConfigError(f"Gains.from_dict: data must be a mapping, got {type(data).__name__}")
-        reject_unknown("Gains", data, _NAMES)
+        _reject_unknown_gains("Gains", data)
         if base is None:
             missing = [name for name in _NAMES if name not in data]
             if missing:
@@ -205,6 +205,19 @@ class Gains:
             "theta": self.k1theta <= k2f * k2f / 4.0,
         }
         return OverdampingReport(modes=modes, paper_rule=paper_rule)
+
+
+def _reject_unknown_gains(where: str, given: Mapping[str, Any]) -> None:
+    for key in given:
+        if key in _PAPER_TYPOS:
+            raise UnknownOptionError(
+                f"{where}: unknown option {key!r} (did you mean {_PAPER_TYPOS[key]!r}? the "
+                "paper's extracted text prints k1q/k2q for the translation gains k1g/k2g)"
+            )
+    reject_unknown(where, given, _NAMES)
+
+
+_PAPER_TYPOS = {"k1q": "k1g", "k2q": "k2g"}
 
 
 @dataclass(frozen=True)
