@@ -1,0 +1,309 @@
+"""Turn a resolved experiment config and its script into a submit-ready Robotarium folder + zip.
+
+The export of ``export_experiment(config, target="v1", out_dir=DIR)`` is::
+
+    DIR/main.py                 the script, imports rewritten to rps (and V2 names for "v2"),
+                                CONFIG embedded as a Python literal, a __main__ block that runs
+                                main(CONFIG, hooks=<CVXOPT solver>)
+    DIR/cvxopt_qp.py            the QP adapter on cvxopt.solvers.qp (options passed per call)
+    DIR/formation*.py           the formation modules it needs, as flat files
+    DIR/MANIFEST.json           files + sha256, every import, target, experiment id, config hash
+    DIR/<id>-<target>.zip       the same files, flat, for upload
+
+Refusals (:class:`~formation.errors.ExportError`, nothing written): more than 20 robots, initial
+poses outside the arena or colliding, a forbidden or unknown import, Python newer than 3.10.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import pprint
+import re
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from formation.errors import ExportError
+from formation.validation import check_choice
+from harness.export.bundle import bundle_modules
+from harness.export.grammar import check_python310
+from harness.export.imports import check_imports, import_origin
+from harness.export.libraries import SERVER_LIBRARIES_DATE, SERVER_PYTHON
+from harness.export.manifest import canonical_config_json, config_sha256, sha256_text
+from harness.export.testbed import MAX_TESTBED_ROBOTS, check_testbed
+from harness.export.v2names import load_v2_renames
+
+__all__ = ["ADAPTER_FILE", "MAIN_FILE", "TARGETS", "ExportResult", "export_experiment"]
+
+TARGETS = ("v1", "v2")
+MAIN_FILE = "main.py"
+ADAPTER_FILE = "cvxopt_qp.py"
+_ADAPTER_TEMPLATE = Path(__file__).with_name("templates") / "cvxopt_qp.py"
+_MANIFEST = "MANIFEST.json"
+_ZIP_DATE = (2026, 1, 1, 0, 0, 0)  # fixed timestamp: identical inputs give an identical zip
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export_experiment` wrote.
+
+    Attributes
+    ----------
+    out_dir : Path
+        The export folder.
+    zip_path : Path
+        The zip of the files (inside ``out_dir``).
+    files : dict
+        File name -> text of every generated file (``MANIFEST.json`` included).
+    manifest : dict
+        The parsed ``MANIFEST.json``.
+    """
+
+    out_dir: Path
+    zip_path: Path
+    files: dict[str, str]
+    manifest: dict[str, Any]
+
+
+def _script_path(script: str | Path) -> Path:
+    path = Path(script)
+    if path.suffix == ".py":
+        if not path.is_file():
+            raise ExportError(f"script: file {str(path)!r} does not exist")
+        return path
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec(str(script))
+    except (ImportError, ValueError) as exc:
+        raise ExportError(f"script: cannot locate module {script!r} ({exc})") from None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        raise ExportError(f"script: module {script!r} has no Python source file")
+    return Path(spec.origin)
+
+
+def _strip_main_block(source: str, file: str) -> str:
+    """Drop a trailing ``if __name__ == "__main__":`` block (the export writes its own)."""
+    tree = ast.parse(source, filename=file)
+    lines = source.splitlines(keepends=True)
+    for node in reversed(tree.body):
+        test = getattr(node, "test", None)
+        if (
+            isinstance(node, ast.If)
+            and isinstance(test, ast.Compare)
+            and isinstance(test.left, ast.Name)
+            and test.left.id == "__name__"
+        ):
+            return "".join(lines[: node.lineno - 1] + lines[node.end_lineno :])
+    return source
+
+
+def _has_main(source: str) -> bool:
+    tree = ast.parse(source)
+    return any(isinstance(n, ast.FunctionDef) and n.name == "main" for n in tree.body)
+
+
+def _config_literal(config: Mapping[str, Any]) -> str:
+    text = pprint.pformat(dict(config), width=96, sort_dicts=True, compact=True)
+    if ast.literal_eval(text) != json.loads(canonical_config_json(config)):
+        raise ExportError("config: cannot be written as an exact Python literal")
+    return text
+
+
+def _tail(config: Mapping[str, Any], target: str, options: Mapping[str, Any]) -> str:
+    end_call = "r.debug()" if target == "v2" else "r.call_at_scripts_end()"
+    return (
+        "\n\n# ----------------------------------------------------------------------------\n"
+        f"# Added by `harness export` (target {target}). The experiment's config, resolved\n"
+        "# and embedded as a literal (the Robotarium accepts .py/.npy/.mat/image files only),\n"
+        "# and the testbed hooks: the CBF QP is solved by CVXOPT with its options passed per\n"
+        f"# call (cvxopt_qp.py). main() ends with {end_call}\n"
+        "# ----------------------------------------------------------------------------\n"
+        "import cvxopt_qp  # noqa: E402\n\n"
+        f"CONFIG = {_config_literal(config)}\n\n\n"
+        "class _TestbedHooks:\n"
+        '    """Testbed hooks: only the QP solver (no logging, the real Robotarium)."""\n\n'
+        f"    solver = cvxopt_qp.CvxoptQP({dict(options)!r})\n\n\n"
+        'if __name__ == "__main__":\n'
+        "    main(CONFIG, hooks=_TestbedHooks())\n"
+    )
+
+
+def _prepare_out_dir(out_dir: Path) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ExportError(f"out: {str(out_dir)!r} exists and is not a folder")
+    if not out_dir.exists():
+        return
+    present = {p.name for p in out_dir.iterdir()}
+    if not present:
+        return
+    manifest = out_dir / _MANIFEST
+    if not manifest.is_file():
+        raise ExportError(
+            f"out: folder {str(out_dir)!r} is not empty and holds no previous export "
+            "(MANIFEST.json); choose an empty or new folder"
+        )
+    try:
+        old = json.loads(manifest.read_text(encoding="utf-8"))
+        owned = {f["name"] for f in old["files"]} | {_MANIFEST, old.get("zip", "")}
+    except (ValueError, KeyError, TypeError):
+        raise ExportError(f"out: {str(manifest)!r} is not a MANIFEST.json of an export") from None
+    foreign = sorted(present - owned)
+    if foreign:
+        raise ExportError(
+            f"out: folder {str(out_dir)!r} holds files that are not from an export: "
+            f"{', '.join(foreign)}"
+        )
+    for name in present:
+        (out_dir / name).unlink()
+
+
+def export_experiment(
+    config: Mapping[str, Any],
+    *,
+    target: str,
+    out_dir: str | Path,
+    script: str | Path | None = None,
+    experiment_id: str | None = None,
+    qp_options: Mapping[str, Any] | None = None,
+) -> ExportResult:
+    """Write a submit-ready Robotarium export of one experiment.
+
+    Parameters
+    ----------
+    config : mapping
+        The resolved experiment config (plain JSON data) passed to the script's ``main``:
+        ``n_robots``, ``initial.poses`` (3, N) [m, m, rad], ...
+    target : {"v1", "v2"}
+        Robotarium API: V1 (``call_at_scripts_end``) or V2 (keyword construction, ``debug()``,
+        renamed utilities).
+    out_dir : path
+        Output folder (created; must be empty or hold a previous export).
+    script : path or module name, optional
+        The experiment script (default ``config["script"]``); it must define ``main(config,
+        hooks=None)``.
+    experiment_id : str, optional
+        Default ``config["id"]``.
+    qp_options : mapping, optional
+        CVXOPT options for the adapter (default :data:`cvxopt_qp.DEFAULT_OPTIONS`).
+
+    Returns
+    -------
+    ExportResult
+
+    Raises
+    ------
+    ExportError
+        For every refusal; the message names the reason (and the file and import).
+    """
+    target = check_choice("target", target, TARGETS)
+    if not isinstance(config, Mapping):
+        raise ExportError(f"config must be a mapping, got {type(config).__name__}")
+    exp_id = experiment_id or config.get("id")
+    if not isinstance(exp_id, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", exp_id):
+        raise ExportError(
+            f"experiment_id must be a simple name like 'fig3-obstacles-v1', got {exp_id!r}"
+        )
+    if "n_robots" not in config:
+        raise ExportError("config: missing 'n_robots'")
+    poses = (config.get("initial") or {}).get("poses")
+    if poses is None:
+        raise ExportError(
+            "config: missing 'initial.poses' (3, N); pass the resolved config "
+            "(experiments.resolve.resolve_config)"
+        )
+    check_testbed(config["n_robots"], poses)
+    config_hash = config_sha256(config)
+
+    script = script if script is not None else config.get("script")
+    if not script:
+        raise ExportError("script: none given and config has no 'script'")
+    script_path = _script_path(script)
+    source = script_path.read_text(encoding="utf-8")
+    if not _has_main(source):
+        raise ExportError(
+            f"{script_path}: the script must define main(config, hooks=None) to be exported"
+        )
+    source = _strip_main_block(source, str(script_path))
+
+    from harness.export.templates import cvxopt_qp
+
+    options = dict(cvxopt_qp.DEFAULT_OPTIONS)
+    options.update(qp_options or {})
+    cvxopt_qp.CvxoptQP(options)  # validates the option names
+
+    v2 = load_v2_renames() if target == "v2" else None
+    notes: list[str] = []
+    main_text, extra, modules = bundle_modules(
+        source,
+        MAIN_FILE,
+        extra={ADAPTER_FILE: _ADAPTER_TEMPLATE.read_text(encoding="utf-8")},
+        v2=v2,
+        notes=notes,
+    )
+    main_text = main_text.rstrip("\n") + "\n" + _tail(config, target, options)
+    files: dict[str, str] = {MAIN_FILE: main_text, ADAPTER_FILE: extra[ADAPTER_FILE]}
+    sources = {
+        MAIN_FILE: script_path.as_posix(),
+        ADAPTER_FILE: "harness/export/templates/cvxopt_qp.py",
+    }
+    for f in modules:
+        if f.name in files:
+            raise ExportError(f"cannot export: two files would be named {f.name}")
+        files[f.name] = f.text
+        sources[f.name] = f.source or ""
+
+    local = [name[:-3] for name in files]
+    records = check_imports(files, local)
+    check_python310(files)
+
+    zip_name = f"{exp_id}-{target}.zip"
+    manifest = {
+        "format": 1,
+        "experiment": exp_id,
+        "target": target,
+        "main": MAIN_FILE,
+        "zip": zip_name,
+        "config_sha256": config_hash,
+        "config_hash_of": "UTF-8 canonical JSON of the embedded CONFIG (sorted keys, no spaces)",
+        "n_robots": int(config["n_robots"]),
+        "max_testbed_robots": MAX_TESTBED_ROBOTS,
+        "python": f"{SERVER_PYTHON[0]}.{SERVER_PYTHON[1]}",
+        "server_libraries": {
+            "file": "harness/export/data/robotarium-server-libraries.txt",
+            "date": SERVER_LIBRARIES_DATE,
+        },
+        "qp_solver": {"name": "cvxopt", "options": options, "file": ADAPTER_FILE},
+        "files": [
+            {
+                "name": name,
+                "sha256": sha256_text(text),
+                "bytes": len(text.encode("utf-8")),
+                "from": sources[name],
+            }
+            for name, text in sorted(files.items())
+        ],
+        "imports": [
+            {**rec.to_dict(), "origin": import_origin(rec.top_level, local)} for rec in records
+        ],
+        "notes": notes,
+    }
+    manifest_text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
+
+    out = Path(out_dir)
+    _prepare_out_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
+    all_files = {**files, _MANIFEST: manifest_text}
+    for name, text in all_files.items():
+        (out / name).write_text(text, encoding="utf-8")
+    zip_path = out / zip_name
+    with zipfile.ZipFile(zip_path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(all_files):
+            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, all_files[name])
+    return ExportResult(out_dir=out, zip_path=zip_path, files=all_files, manifest=manifest)
