@@ -1,0 +1,47 @@
+"""Input checks shared by the utility modules (clear named errors, never ``assert``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from formation.errors import ShapeError
+from formation.validation import as_array, check_int, check_scalar
+
+
+def _gain(where: str, name: str, value: Any, *, positive: bool = True) -> float:
+    """A finite real number, > 0 (``positive``) or >= 0."""
+    return check_scalar(f"{where}: {name}", value, low=0.0, low_open=positive)
+
+
+def _real(where: str, name: str, value: Any, **bounds) -> float:
+    return check_scalar(f"{where}: {name}", value, **bounds)
+
+
+def _count(where: str, name: str, value: Any, low: int = 0, high: int | None = None) -> int:
+    return check_int(f"{where}: {name}", value, low=low, high=high)
+
+
+def _rows(where: str, name: str, value: Any, rows: int) -> np.ndarray:
+    """A finite ``(rows, N)`` float array (a copy is never made unless needed)."""
+    return as_array(f"{where}: {name}", value, (rows, None))
+
+
+def _same_columns(where: str, a_name: str, a: np.ndarray, b_name: str, b: np.ndarray) -> None:
+    if a.shape[1] != b.shape[1]:
+        raise ShapeError(
+            f"{where}: {a_name} and {b_name} must have the same number of columns (robots), got "
+            f"{a_name} of shape {a.shape} and {b_name} of shape {b.shape}"
+        )
+
+
+def _boundary(where: str, value: Any) -> np.ndarray:
+    """``boundary_points`` = [x_min, x_max, y_min, y_max] with x_min < x_max, y_min < y_max."""
+    b = as_array(f"{where}: boundary_points", value, (4,))
+    if not (b[0] < b[1] and b[2] < b[3]):
+        raise ShapeError(
+            f"{where}: boundary_points must be [x_min, x_max, y_min, y_max] with x_min < x_max "
+            f"and y_min < y_max, got {b.tolist()}"
+        )
+    return b.copy()
