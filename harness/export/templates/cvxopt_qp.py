@@ -25,13 +25,16 @@ from formation.errors import ShapeError, UnknownOptionError
 
 __all__ = ["DEFAULT_OPTIONS", "CvxoptQP", "solve"]
 
-#: CVXOPT's own documented defaults, made explicit so no global setting can leak in.
+#: Options of every call (no global setting can leak in).  Tighter than CVXOPT's defaults
+#: (abstol 1e-7, reltol 1e-6, feastol 1e-7): an interior-point method stops at a duality gap,
+#: so its distance to the solution is about sqrt(gap) when a constraint is active at a flat
+#: optimum; gap tolerances of 1e-10 keep the solution within ~1e-5 of the exact one.
 DEFAULT_OPTIONS = {
     "show_progress": False,
-    "maxiters": 100,
-    "abstol": 1e-7,
-    "reltol": 1e-6,
-    "feastol": 1e-7,
+    "maxiters": 200,
+    "abstol": 1e-10,
+    "reltol": 1e-10,
+    "feastol": 1e-10,
     "refinement": 1,
 }
 
