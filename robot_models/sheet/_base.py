@@ -1,0 +1,132 @@
+"""What both sheet models share: mesh and grasp validation, rest pose, rigid placement."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from formation.errors import RangeError, ShapeError
+from formation.validation import as_array, check_int, check_scalar
+
+from .mesh import GRASP_LAYOUTS, SheetMesh
+
+
+def _rigid_fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares planar rotation ``Q (2, 2)`` and shift ``t (2,)``: ``dst ≈ Q src + t``.
+
+    ``src``, ``dst`` are ``(2, N)`` point sets [m] (2D Procrustes without scaling).
+    """
+    cs = src.mean(axis=1, keepdims=True)
+    cd = dst.mean(axis=1, keepdims=True)
+    a, b = src - cs, dst - cd
+    dot = float(np.sum(a * b))
+    cross = float(np.sum(a[0] * b[1] - a[1] * b[0]))
+    if dot == 0.0 and cross == 0.0:
+        q = np.eye(2)
+    else:
+        th = np.arctan2(cross, dot)
+        c, s = np.cos(th), np.sin(th)
+        q = np.array([[c, -s], [s, c]])
+    return q, (cd - q @ cs).ravel()
+
+
+def _incidence(pairs: np.ndarray, n_nodes: int) -> sp.csr_matrix:
+    """Signed incidence ``B (S, M)``: row s has −1 at ``pairs[s, 0]`` and +1 at ``pairs[s, 1]``."""
+    s = len(pairs)
+    rows = np.repeat(np.arange(s), 2)
+    cols = pairs.ravel()
+    vals = np.tile([-1.0, 1.0], s)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(s, n_nodes))
+
+
+class _SheetBase:
+    """Validation of ``(mesh, n_robots, grasp)``, the rest pose and the ``update`` input."""
+
+    def __init__(self, mesh, n_robots, grasp, grasp_height) -> None:
+        if not isinstance(mesh, SheetMesh):
+            raise ShapeError(
+                f"mesh must be a SheetMesh (from rectangle_mesh or polygon_mesh), "
+                f"got {type(mesh).__name__}"
+            )
+        self._mesh = mesh
+        n = check_int("n_robots", n_robots, low=2, high=len(mesh.contour))
+        if isinstance(grasp, str):
+            if grasp not in GRASP_LAYOUTS:
+                # check_choice gives the did-you-mean message
+                from formation.validation import check_choice
+
+                check_choice("grasp", grasp, GRASP_LAYOUTS)
+            nodes = mesh.grasp_nodes(n, grasp)
+        else:
+            arr = np.asarray(grasp)
+            if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer):
+                raise ShapeError(
+                    f"grasp must be a layout name or {n} integer node indices (one per robot), "
+                    f"got {arr.dtype} array of shape {arr.shape}"
+                )
+            bad = ~np.isin(arr, mesh.contour)
+            if np.any(bad):
+                raise RangeError(
+                    f"grasp nodes must lie on the contour, got node {int(arr[bad][0])}"
+                )
+            if len(np.unique(arr)) != n:
+                raise RangeError(f"grasp nodes must be distinct, got {arr.tolist()}")
+            nodes = arr.astype(np.intp)
+        self._n = n
+        self._grasp = nodes
+        self._grasp.setflags(write=False)
+        self._zg = check_scalar("grasp_height", grasp_height)
+        rest = mesh.nodes.copy()
+        rest[:2] -= rest[:2, nodes].mean(axis=1, keepdims=True)
+        rest[2] += self._zg
+        rest.setflags(write=False)
+        self._rest = rest
+        free = np.ones(mesh.n_nodes, bool)
+        free[nodes] = False
+        self._free = np.flatnonzero(free)
+        self._placed = False
+        self._last_grasp = rest[:2, nodes].copy()
+
+    # public read-only views -------------------------------------------------------------
+    @property
+    def mesh(self) -> SheetMesh:
+        """The rest mesh."""
+        return self._mesh
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots N."""
+        return self._n
+
+    @property
+    def grasp_nodes(self) -> np.ndarray:
+        """Node index grasped by each robot, shape (N,), counter-clockwise around the contour."""
+        return self._grasp
+
+    @property
+    def rest_nodes(self) -> np.ndarray:
+        """Undeformed nodes ``(3, M)`` [m]: grasp centroid at the origin, z = grasp height."""
+        return self._rest
+
+    @property
+    def rest_grasp_xy(self) -> np.ndarray:
+        """Grasp points of the undeformed sheet ``(2, N)`` [m], centred at the origin."""
+        return self._rest[:2, self._grasp].copy()
+
+    # helpers ------------------------------------------------------------------------------
+    def _check_update(self, grasp_xy, dt) -> tuple[np.ndarray, float]:
+        p = as_array("grasp_xy", grasp_xy, (2, None))
+        if p.shape[1] != self._n:
+            raise ShapeError(
+                f"grasp_xy must have shape (2, {self._n}) (one column per robot of this sheet), "
+                f"got shape {p.shape}"
+            )
+        h = check_scalar("dt", dt, low=0.0, low_open=True)
+        return p, h
+
+    def _placed_rest(self, grasp_xy: np.ndarray) -> np.ndarray:
+        """Rest nodes ``(3, M)`` moved by the planar rigid motion best fitting ``grasp_xy``."""
+        q, t = _rigid_fit_2d(self._rest[:2, self._grasp], grasp_xy)
+        x = self._rest.copy()
+        x[:2] = q @ x[:2] + t[:, None]
+        return x

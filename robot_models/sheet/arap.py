@@ -1,0 +1,424 @@
+"""3D as-rigid-as-possible (ARAP) virtual sheet (the paper's Figs. 2–3; method-notes §C.2).
+
+The grasp nodes are the ARAP handles, held at ``(p_i, z_g)``. Each :meth:`ArapSheet.update` runs
+local/global iterations (Sorkine & Alexa 2007) warm-started from the previous frame:
+
+- local step: per-node rotation ``R_k = argmax_{R ∈ SO(3)} tr(R S_k)`` with
+  ``S_k = Σ_l w_kl (x̄_k − x̄_l)(x_k − x_l)ᵀ``, batched over nodes (``rotation="svd"``: numpy's
+  batched SVD with the reflection fix; ``rotation="newton"``, the default: Newton steps on SO(3)
+  warm-started from the previous rotations, the same rotation as the SVD to ~1e-12 at a
+  fraction of the cost, see :func:`best_rotations`);
+- global step: ``L_ff x_f = b_f − L_fh x_h − sag · A_f e_z`` with
+  ``b_k = Σ_l (w_kl / 2)(R_k + R_l)(x̄_k − x̄_l)``, ``L`` the weighted graph Laplacian, factorized
+  once (scipy ``splu``) and reused for all three coordinates and all frames.
+
+The sag term is method-notes §C.2 option (a), gravity-augmented ARAP: the objective
+``E(x, R) + 4 · sag · Σ_k A_k z_k`` adds a uniform load per unit area (``A_k`` the lumped node
+areas, so ``sag`` [1/m] means the same on any mesh resolution), which turns the global step into
+the one above. Pure ARAP keeps coplanar handles flat; with the sag term the sheet droops between
+robots that come closer than its rest size. How deep is set mostly by geometry (the excess length
+has to go somewhere): e.g. the 0.6 × 0.75 m sheet with N = 6 and the grasp points at 80 % of their
+rest distances droops by ~0.1 m on average for any sag in [1e-4, 1e-2]. At rest the sheet only
+sags by the little bending resistance of the discrete ARAP energy allows, linear in ``sag``
+(~4 mm at the default 1e-3 on a 13 × 16 grid).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from formation.errors import DivergenceError
+from formation.validation import check_choice, check_int, check_scalar
+
+from ._base import _incidence, _rigid_fit_2d, _SheetBase
+from .mesh import SheetMesh
+
+__all__ = ["ArapSheet", "arap_weights", "best_rotations"]
+
+_WEIGHTS = ("cotangent", "uniform")
+_ROTATIONS = ("newton", "svd")
+_WARM = ("rigid", "previous")
+
+
+def arap_weights(mesh: SheetMesh, kind: str = "cotangent") -> np.ndarray:
+    """ARAP edge weights ``w_kl`` (E,) for ``mesh.edges`` (method-notes §C.2).
+
+    ``"cotangent"``: ``½(cot α_kl + cot β_kl)`` from the angles opposite each edge (one angle on
+    the boundary); negative values (obtuse boundary triangles) are clipped to 0 so that ``L``
+    stays positive semi-definite. ``"uniform"``: all 1.
+    """
+    check_choice("weights", kind, _WEIGHTS)
+    e = len(mesh.edges)
+    if kind == "uniform":
+        return np.ones(e)
+    p = mesh.nodes
+    tri = mesh.triangles
+    w = np.zeros(e)
+    key = mesh.edges[:, 0] * mesh.n_nodes + mesh.edges[:, 1]
+    order = np.argsort(key)
+    for a, b, c in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        u = p[:, tri[:, b]] - p[:, tri[:, a]]
+        v = p[:, tri[:, c]] - p[:, tri[:, a]]
+        cot = np.sum(u * v, axis=0) / np.linalg.norm(np.cross(u.T, v.T), axis=1)
+        lo = np.minimum(tri[:, b], tri[:, c])
+        hi = np.maximum(tri[:, b], tri[:, c])
+        pos = order[np.searchsorted(key[order], lo * mesh.n_nodes + hi)]
+        np.add.at(w, pos, 0.5 * cot)
+    w[np.abs(w) < 1e-12 * np.max(np.abs(w))] = 0.0
+    return np.maximum(w, 0.0)
+
+
+def _newton_rotations(
+    a: np.ndarray, r: np.ndarray, max_iter: int, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maximize ``tr(Rᵀ A_k)`` over SO(3) by Newton steps ``R ← R exp([ω]×)``, batched.
+
+    Works on row-major components: ``a``, ``r`` are ``(9, K)`` (``a[3 i + j] = A_ij``). With
+    ``M = Rᵀ A``, ``P = sym(M)`` and ``v = vee(M − Mᵀ)`` the second-order expansion is
+    ``tr(M) + ω·v − ½ ωᵀ (tr(P) I − P) ω``, so the step is ``ω = (tr(P) I − P)⁻¹ v``; where that
+    Hessian is not positive definite (far from the optimum) the gradient step ``v / |tr M|`` is
+    taken instead, and steps are capped at 1 rad. It converges quadratically near the optimum,
+    also for the rank-2 covariances of a flat sheet. A linear function ``tr(Rᵀ A)`` has no
+    spurious local maxima on SO(3), so a fixed point with a positive definite Hessian is the
+    global maximizer.
+
+    Returns the rotations ``(9, K)``, a mask of the entries whose Hessian was not positive
+    definite at the last step, and the size of the last step [rad] (both shape (K,)).
+    """
+    r = r.copy()
+    k = a.shape[1]
+    pd = np.zeros(k, bool)
+    norm = np.full(k, np.inf)
+    a3 = a.reshape(3, 3, k)
+    for _ in range(max_iter):
+        r3 = r.reshape(3, 3, k)
+        m = np.einsum("piK,pjK->ijK", r3, a3)  # M = Rᵀ A, (3, 3, K)
+        v = np.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+        m00, m11, m22 = m[0, 0], m[1, 1], m[2, 2]
+        tr = m00 + m11 + m22
+        h00, h11, h22 = m11 + m22, m00 + m22, m00 + m11
+        h01, h02, h12 = (
+            -0.5 * (m[0, 1] + m[1, 0]),
+            -0.5 * (m[0, 2] + m[2, 0]),
+            -0.5 * (m[1, 2] + m[2, 1]),
+        )
+        c00 = h11 * h22 - h12 * h12
+        c11 = h00 * h22 - h02 * h02
+        c22 = h00 * h11 - h01 * h01
+        c01 = h02 * h12 - h01 * h22
+        c02 = h01 * h12 - h02 * h11
+        c12 = h01 * h02 - h00 * h12
+        det = h00 * c00 + h01 * c01 + h02 * c02
+        scale = np.abs(tr) + 1e-300
+        pd = (h00 > 0) & (c22 > 0) & (det > 1e-12 * scale**3)
+        inv = np.where(pd, 1.0 / np.where(pd, det, 1.0), 0.0)
+        g = np.where(pd, 0.0, 1.0 / scale)
+        cof = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22]).reshape(3, 3, k)
+        w = np.einsum("ijK,jK->iK", cof, v) * inv + g * v  # (3, K)
+        th2 = np.einsum("iK,iK->K", w, w)
+        norm = np.sqrt(th2)
+        if np.all(pd) and float(np.max(norm)) <= tol:
+            break
+        cap = np.minimum(1.0, 1.0 / np.maximum(norm, 1e-300))
+        w = w * cap
+        th2 = th2 * cap * cap
+        th = np.sqrt(th2)
+        small = th < 1e-6
+        safe = np.where(small, 1.0, th)
+        sa = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / safe)
+        sb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (safe * safe))
+        # E = exp([w]x) = (1 − sb |w|²) I + sa [w]x + sb w wᵀ
+        w0, w1, w2 = w
+        e = sb * (w[:, None, :] * w[None, :, :])
+        diag = 1.0 - sb * th2
+        e[0, 0] += diag
+        e[1, 1] += diag
+        e[2, 2] += diag
+        e[0, 1] -= sa * w2
+        e[1, 0] += sa * w2
+        e[0, 2] += sa * w1
+        e[2, 0] -= sa * w1
+        e[1, 2] -= sa * w0
+        e[2, 1] += sa * w0
+        r = np.einsum("ipK,pjK->ijK", r3, e).reshape(9, k)  # R ← R E
+    return r, ~pd, norm
+
+
+def _svd_rotations(s: np.ndarray) -> np.ndarray:
+    """``argmax_{R ∈ SO(3)} tr(R S_k)`` by SVD for ``s (K, 3, 3)``; returns ``(K, 3, 3)``."""
+    u, _, vt = np.linalg.svd(s)
+    r = np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)
+    neg = np.linalg.det(r) < 0
+    if np.any(neg):
+        u = u.copy()
+        u[neg, :, 2] *= -1.0
+        r[neg] = np.swapaxes(vt[neg], 1, 2) @ np.swapaxes(u[neg], 1, 2)
+    return r
+
+
+def best_rotations(
+    s: np.ndarray,
+    r0: np.ndarray | None = None,
+    *,
+    method: str = "svd",
+    max_iter: int = 50,
+    tol: float = 1e-12,
+) -> np.ndarray:
+    """ARAP local step: ``R_k = argmax_{R ∈ SO(3)} tr(R S_k)`` for a batch ``s (K, 3, 3)``.
+
+    ``method="svd"``: ``S_k = U Σ Vᵀ``, ``R_k = V Uᵀ``, and if ``det R_k < 0`` the column of
+    ``U`` of the smallest singular value is negated (method-notes §C.2). ``method="newton"``:
+    Newton iterations on SO(3) (see :func:`_newton_rotations`) from ``r0 (K, 3, 3)`` (identity if
+    None) until the step is below ``tol`` [rad] or after ``max_iter`` steps; warm-started from
+    the previous frame it needs 1–3 steps and reaches the same rotation as the SVD.
+
+    Returns
+    -------
+    ndarray (K, 3, 3)
+        Proper rotations.
+    """
+    check_choice("method", method, _ROTATIONS)
+    s = np.asarray(s, dtype=float)
+    if method == "svd":
+        return _svd_rotations(s)
+    k = len(s)
+    r = np.tile(np.eye(3), (k, 1, 1)) if r0 is None else np.array(r0, dtype=float)
+    a9 = np.ascontiguousarray(np.swapaxes(s, 1, 2).reshape(k, 9).T)
+    r9, not_pd, step = _newton_rotations(a9, np.ascontiguousarray(r.reshape(k, 9).T), max_iter, tol)
+    r = np.ascontiguousarray(r9.T).reshape(k, 3, 3)
+    bad = not_pd | (step > tol)
+    if np.any(bad):  # not certified by the Newton test: exact SVD for those entries
+        r[bad] = _svd_rotations(s[bad])
+    return r
+
+
+class ArapSheet(_SheetBase):
+    """A 3D ARAP virtual sheet whose grasp nodes are the handles.
+
+    Parameters
+    ----------
+    mesh : SheetMesh
+        Rest mesh with M nodes.
+    n_robots : int
+        Number of robots N grasping the contour.
+    grasp : str or array_like of int, default "auto"
+        A layout of :meth:`SheetMesh.grasp_nodes` or N contour node indices in robot order.
+    sag : float, default 1e-3
+        Sag load per unit area [1/m], >= 0 (0: pure ARAP, the sheet stays in the handles'
+        plane). See the module docstring.
+    weights : {"cotangent", "uniform"}, default "cotangent"
+        Edge weights, see :func:`arap_weights`.
+    iterations : int, default 5
+        Maximum local/global iterations per update, >= 1.
+    tol : float, default 1e-6
+        Stop when no node moved more than ``tol`` [m] in an iteration, >= 0.
+    rotation : {"newton", "svd"}, default "newton"
+        Local-step rotation solver, see :func:`best_rotations`.
+    rotation_steps : int, default 1
+        Newton steps of the local step per iteration for ``rotation="newton"`` (warm-started,
+        so the local step is solved to ~1e-12 once the iterations settle; entries whose Newton
+        Hessian is not positive definite are solved by SVD).
+    warm_start : {"rigid", "previous"}, default "rigid"
+        Start each update from the previous frame (``"previous"``) or from the previous frame
+        moved by the planar rigid motion that best fits the old to the new grasp points
+        (``"rigid"``: a rigid motion of the robots then moves the sheet rigidly in one iteration).
+    grasp_height : float, default 0.0
+        Height z of the handles [m].
+
+    Notes
+    -----
+    ARAP is quasi-static: ``dt`` is validated and accumulated in :attr:`time` but does not
+    change the result. The first update places the rest sheet by the best-fit rigid motion.
+    """
+
+    def __init__(
+        self,
+        mesh: SheetMesh,
+        n_robots: int,
+        *,
+        grasp="auto",
+        sag: float = 1.0e-3,
+        weights: str = "cotangent",
+        iterations: int = 5,
+        tol: float = 1e-6,
+        rotation: str = "newton",
+        rotation_steps: int = 1,
+        warm_start: str = "rigid",
+        grasp_height: float = 0.0,
+    ) -> None:
+        super().__init__(mesh, n_robots, grasp, grasp_height)
+        self.sag = check_scalar("sag", sag, low=0.0)
+        self.weights = check_choice("weights", weights, _WEIGHTS)
+        self.iterations = check_int("iterations", iterations, low=1)
+        self.tol = check_scalar("tol", tol, low=0.0)
+        self.rotation = check_choice("rotation", rotation, _ROTATIONS)
+        self.rotation_steps = check_int("rotation_steps", rotation_steps, low=1)
+        self.warm_start = check_choice("warm_start", warm_start, _WARM)
+        m = mesh.n_nodes
+        edges = mesh.edges
+        self._w = arap_weights(mesh, self.weights)
+        self._ei, self._ej = edges[:, 0], edges[:, 1]
+        b = _incidence(edges, m)  # (E, M): −1 at i, +1 at j
+        self._Bt = b.T.tocsr()  # (M, E)
+        babs = abs(b)
+        self._Babs_t = babs.T.tocsr()
+        rest = self._rest.T  # (M, 3)
+        self._ebar = rest[self._ei] - rest[self._ej]  # (E, 3), x̄_i − x̄_j
+        wbar = (self._w[:, None] * self._ebar).T  # (3, E)
+        self._wbar9 = np.repeat(wbar[None], 3, axis=0).reshape(9, -1)  # row 3i+j: w ēⱼ
+        self._half_wbar = 0.5 * wbar
+        self._eye9 = np.eye(3).reshape(9, 1)
+        lap = (b.T @ sp.diags(self._w) @ b).tocsc()
+        f, g = self._free, self._grasp
+        l_ff = lap[f][:, f].tocsc()
+        try:
+            self._lu = splu(l_ff)
+        except RuntimeError as exc:  # singular: a free part of the mesh not tied to a handle
+            raise DivergenceError(
+                f"ArapSheet: the global system is singular ({exc}); every part of the mesh must "
+                "be connected to a grasp node by edges of non-zero weight"
+            ) from None
+        self._l_fh = lap[f][:, g].tocsr()
+        self._load = np.zeros((len(f), 3))
+        self._load[:, 2] = self.sag * mesh.node_areas()[f]
+        self._x = rest.copy()
+        self._r = np.repeat(self._eye9, m, axis=1)  # (9, M) row-major components of R_k
+        self.time = 0.0
+        self.iterations_used = 0
+        self.last_change = 0.0
+
+    # ------------------------------------------------------------------ public state
+    @property
+    def nodes(self) -> np.ndarray:
+        """Current node positions ``(3, M)`` [m] (a copy)."""
+        return self._x.T.copy()
+
+    @property
+    def rotations(self) -> np.ndarray:
+        """Current per-node rotations ``(M, 3, 3)`` of the last local step (a copy)."""
+        return np.ascontiguousarray(self._r.T).reshape(-1, 3, 3)
+
+    def reset(self, grasp_xy=None) -> np.ndarray:
+        """Back to the undeformed rest sheet; placed rigidly at ``grasp_xy (2, N)`` if given."""
+        self._x = self._rest.T.copy()
+        self._r = np.repeat(self._eye9, self.mesh.n_nodes, axis=1)
+        self._placed = False
+        self._last_grasp = self._rest[:2, self._grasp].copy()
+        self.time = 0.0
+        if grasp_xy is not None:
+            p, _ = self._check_update(grasp_xy, 1.0)
+            self._place(p)
+        return self.nodes
+
+    def energy(self, nodes=None) -> float:
+        """Objective ``min_R E(x, R) + 4 sag Σ_k A_k z_k`` (the value the iterations decrease).
+
+        ``E = Σ_k Σ_{l∈N(k)} w_kl ‖(x_k − x_l) − R_k (x̄_k − x̄_l)‖²`` [m²] with the optimal
+        rotations (exact SVD); ``nodes (3, M)`` default the current ones. The factor 4 makes the
+        gradient of this objective ``4 (L x − b + sag A e_z)``, i.e. zero at the global step.
+        """
+        from formation.validation import as_array
+
+        x = self._x if nodes is None else as_array("nodes", nodes, (3, self.mesh.n_nodes)).T
+        r = best_rotations(self._covariances(x), method="svd")
+        e = x[self._ei] - x[self._ej]
+        ri = np.einsum("kab,kb->ka", r[self._ei], self._ebar)
+        rj = np.einsum("kab,kb->ka", r[self._ej], self._ebar)
+        elastic = float(np.sum(self._w * (np.sum((e - ri) ** 2, 1) + np.sum((e - rj) ** 2, 1))))
+        areas = self.mesh.node_areas()
+        return elastic + 4.0 * self.sag * float(np.sum(areas * x[:, 2]))
+
+    # ------------------------------------------------------------------ iterations
+    def _cov_t9(self, x: np.ndarray) -> np.ndarray:
+        """``A_k = S_kᵀ = Σ_l w_kl (x_k − x_l)(x̄_k − x̄_l)ᵀ`` as row-major components (9, M)."""
+        e = (x[self._ei] - x[self._ej]).T  # (3, E)
+        q = np.repeat(e, 3, axis=0) * self._wbar9  # (9, E), row 3i+j: eᵢ w ēⱼ
+        return np.ascontiguousarray((self._Babs_t @ q.T).T)
+
+    def _covariances(self, x: np.ndarray) -> np.ndarray:
+        """``S_k = Σ_l w_kl (x̄_k − x̄_l)(x_k − x_l)ᵀ``, shape (M, 3, 3)."""
+        return np.swapaxes(self._cov_t9(x).T.reshape(-1, 3, 3), 1, 2)
+
+    @staticmethod
+    def _svd9(a9: np.ndarray, mask: np.ndarray, r9: np.ndarray) -> np.ndarray:
+        """Replace the rotations ``r9 (9, M)`` at ``mask`` by the SVD solution for ``A = Sᵀ``."""
+        a = a9[:, mask].T.reshape(-1, 3, 3)  # A_k
+        r = _svd_rotations(np.swapaxes(a, 1, 2))
+        out = r9.copy()
+        out[:, mask] = r.reshape(-1, 9).T
+        return out
+
+    def _place(self, p: np.ndarray) -> None:
+        self._x = self._placed_rest(p).T.copy()
+        q, _ = _rigid_fit_2d(self._rest[:2, self._grasp], p)
+        q3 = np.eye(3)
+        q3[:2, :2] = q
+        self._r = np.repeat(q3.reshape(9, 1), self.mesh.n_nodes, axis=1)
+        self._last_grasp = p.copy()
+        self._placed = True
+
+    def update(self, grasp_xy, dt: float) -> np.ndarray:
+        """Solve the sheet shape for handles at ``(grasp_xy, z_g)``.
+
+        Parameters
+        ----------
+        grasp_xy : array_like (2, N)
+            Robot (grasp) positions [m], in robot order.
+        dt : float
+            Control step [s], > 0 (quasi-static model: only accumulated in :attr:`time`).
+
+        Returns
+        -------
+        ndarray (3, M)
+            Node positions [m].
+        """
+        p, dt = self._check_update(grasp_xy, dt)
+        if not self._placed:
+            self._place(p)
+        x, r = self._x, self._r
+        f, g = self._free, self._grasp
+        if self.warm_start == "rigid":
+            q, t = _rigid_fit_2d(self._last_grasp, p)
+            x[:, :2] = x[:, :2] @ q.T + t
+            q3 = np.eye(3)
+            q3[:2, :2] = q
+            r = (q3 @ r.reshape(3, 3, -1).transpose(2, 0, 1)).transpose(1, 2, 0).reshape(9, -1)
+        x[g, :2] = p.T
+        x[g, 2] = self._zg
+        rhs_h = self._l_fh @ x[g]  # (F, 3)
+        change = np.inf
+        k = 0
+        for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
+            a = self._cov_t9(x)
+            if self.rotation == "svd":
+                r = self._svd9(a, np.ones(a.shape[1], bool), r)
+            else:
+                r, not_pd, _ = _newton_rotations(a, r, self.rotation_steps, 1e-12)
+                if np.any(not_pd):
+                    r = self._svd9(a, not_pd, r)
+            rs = r[:, self._ei] + r[:, self._ej]  # (9, E)
+            hw = self._half_wbar
+            t = np.stack(
+                [
+                    rs[0] * hw[0] + rs[1] * hw[1] + rs[2] * hw[2],
+                    rs[3] * hw[0] + rs[4] * hw[1] + rs[5] * hw[2],
+                    rs[6] * hw[0] + rs[7] * hw[1] + rs[8] * hw[2],
+                ],
+                axis=1,
+            )  # (E, 3) = ½ w (R_i + R_j)(x̄_i − x̄_j)
+            b = -(self._Bt @ t)  # (M, 3)
+            xf = self._lu.solve(b[f] - rhs_h - self._load)
+            change = float(np.max(np.abs(xf - x[f]))) if len(f) else 0.0
+            x[f] = xf
+            if change <= self.tol:
+                break
+        if not np.all(np.isfinite(x)):
+            raise DivergenceError(f"ArapSheet produced non-finite nodes at t={self.time:.4g} s")
+        self._r = r
+        self._last_grasp = p.copy()
+        self.iterations_used = k
+        self.last_change = change
+        self.time += dt
+        return x.T.copy()
