@@ -1,0 +1,189 @@
+"""The paper's figure panels, drawn from a saved :class:`~analysis.runlog.RunLog` only.
+
+Panels (each saved as PNG and PDF): ``top_view`` (sheet mesh and robot paths at the snapshot
+times, obstacles where present), ``errors`` (γ, ‖e_g‖, e_s, e_θ), ``velocities`` (unicycle v and
+ω, Robotarium runs), ``obstacle_distance`` (min mesh-node-to-obstacle-centre distance with the
+obstacle radius line, runs with obstacles); ``animation.gif`` (PillowWriter) for Robotarium runs.
+The paper rotates its top views by 90°; these are drawn unrotated, in arena coordinates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+from analysis.runlog import RunLog
+
+__all__ = [
+    "ARENA",
+    "animation",
+    "errors_figure",
+    "make_figures",
+    "obstacle_distance_figure",
+    "save",
+    "top_view_figure",
+    "velocities_figure",
+]
+
+#: Robotarium arena (x_min, x_max, y_min, y_max) [m].
+ARENA = (-1.6, 1.6, -1.0, 1.0)
+_MESH = "#1f5fbf"
+
+
+def _figure(w: float, h: float) -> Figure:
+    fig = Figure(figsize=(w, h), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
+    """Save ``fig`` as ``name.png`` and ``name.pdf`` in ``directory``; return both paths."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = [directory / f"{name}.png", directory / f"{name}.pdf"]
+    fig.savefig(paths[0], dpi=130)
+    fig.savefig(paths[1])
+    return paths
+
+
+def _nearest(times: np.ndarray, t: float) -> int:
+    return int(np.argmin(np.abs(times - t)))
+
+
+def _snapshot_times(log: RunLog) -> list[float]:
+    snaps = [float(s) for s in log.config.get("snapshots_s", [])]
+    return snaps or [float(log["t"][-1])]
+
+
+def _draw_scene(ax, log: RunLog, t: float, *, paths: bool = True) -> None:
+    """Mesh, robots, paths up to ``t`` and obstacles at ``t`` on ``ax`` (top view, xy)."""
+    ts, tf = log["t"], log["t_sheet"]
+    k = _nearest(ts, t)
+    f = _nearest(tf, t)
+    nodes = log["sheet_nodes"][f]
+    ax.triplot(nodes[0], nodes[1], log["mesh_triangles"], color=_MESH, lw=0.4, alpha=0.8)
+    P = log["P"]
+    if paths:
+        for i in range(P.shape[2]):
+            ax.plot(P[: k + 1, 0, i], P[: k + 1, 1, i], lw=0.8, color="0.3")
+    ax.plot(P[k, 0], P[k, 1], "o", ms=4, color="#d62728")
+    if "x" in log:
+        x = log["x"][k]
+        ax.quiver(x[0], x[1], np.cos(x[2]), np.sin(x[2]), color="k", scale=25, width=0.004)
+    if "obstacle_centers" in log:
+        for c, r in zip(log["obstacle_centers"][k].T, log["obstacle_radii"]):
+            ax.add_patch(Circle(c, r, fc="#f2a0a0", ec="#a00000", alpha=0.7))
+    if log.config.get("kind") == "robotarium":
+        x0, x1, y0, y1 = ARENA
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1))
+        ax.set_xlim(x0 - 0.05, x1 + 0.05)
+        ax.set_ylim(y0 - 0.05, y1 + 0.05)
+    ax.set_aspect("equal")
+    ax.set_title(f"t = {ts[k]:.1f} s")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def top_view_figure(log: RunLog, times: Sequence[float] | None = None) -> Figure:
+    """Top views at ``times`` [s] (default: the config's ``snapshots_s``), one panel each."""
+    times = list(times) if times is not None else _snapshot_times(log)
+    fig = _figure(3.6 * len(times), 3.2)
+    axes = fig.subplots(1, len(times), squeeze=False)[0]
+    for ax, t in zip(axes, times):
+        _draw_scene(ax, log, t)
+    fig.suptitle(log.experiment)
+    return fig
+
+
+def errors_figure(log: RunLog) -> Figure:
+    """γ [m²], ‖e_g‖ [m], e_s and e_θ [rad] against time."""
+    t = log["t"]
+    fig = _figure(6.4, 6.0)
+    axes = fig.subplots(4, 1, sharex=True)
+    series = (
+        (log["gamma"], r"$\gamma$ [m$^2$]"),
+        (np.linalg.norm(log["e_g"], axis=1), r"$\|e_g\|$ [m]"),
+        (log["e_s"], r"$e_s$"),
+        (log["e_theta"], r"$e_\theta$ [rad]"),
+    )
+    for ax, (y, label) in zip(axes, series):
+        ax.plot(t, y, lw=1.2)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{log.experiment}: control errors")
+    return fig
+
+
+def velocities_figure(log: RunLog) -> Figure:
+    """Unicycle linear v [m/s] and angular ω [rad/s] commands of each robot against time."""
+    t, dxu = log["t"], log["dxu"]
+    fig = _figure(6.4, 4.4)
+    ax_v, ax_w = fig.subplots(2, 1, sharex=True)
+    for i in range(dxu.shape[2]):
+        ax_v.plot(t, dxu[:, 0, i], lw=0.9, label=f"robot {i}")
+        ax_w.plot(t, dxu[:, 1, i], lw=0.9)
+    ax_v.set_ylabel("v [m/s]")
+    ax_w.set_ylabel(r"$\omega$ [rad/s]")
+    ax_w.set_xlabel("t [s]")
+    ax_v.legend(fontsize=7, ncol=3)
+    for ax in (ax_v, ax_w):
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{log.experiment}: unicycle velocities")
+    return fig
+
+
+def obstacle_distance_figure(log: RunLog) -> Figure:
+    """Minimum mesh-node-to-obstacle-centre distance [m] with the obstacle radius line."""
+    t, d = log["t_sheet_metric"], log["sheet_obstacle_distance"]
+    r = float(np.min(log["obstacle_radii"]))
+    fig = _figure(6.4, 3.0)
+    ax = fig.subplots()
+    ax.plot(t, d, lw=1.2, label="min node–obstacle distance")
+    ax.axhline(r, color="#a00000", ls="--", label=f"obstacle radius {r:.2f} m")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.suptitle(f"{log.experiment}: sheet–obstacle distance")
+    return fig
+
+
+def animation(log: RunLog, path: str | Path, *, max_frames: int = 80, fps: int = 10) -> Path:
+    """Write a GIF of the top view over the logged sheet frames (at most ``max_frames``)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    tf = log["t_sheet"]
+    frames = np.unique(np.linspace(0, len(tf) - 1, min(max_frames, len(tf))).astype(int))
+    fig = _figure(5.6, 3.8)
+    ax = fig.subplots()
+
+    def draw(f: int):
+        ax.clear()
+        _draw_scene(ax, log, float(tf[f]))
+        return ()
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(path, writer=PillowWriter(fps=fps), dpi=70)
+    return path
+
+
+def make_figures(log: RunLog, directory: str | Path, *, gif: bool = False) -> list[Path]:
+    """Every panel that applies to ``log`` (PNG + PDF), and the GIF for Robotarium runs."""
+    out: list[Path] = []
+    out += save(top_view_figure(log), directory, "top_view")
+    out += save(errors_figure(log), directory, "errors")
+    if "dxu" in log:
+        out += save(velocities_figure(log), directory, "velocities")
+    if "sheet_obstacle_distance" in log:
+        out += save(obstacle_distance_figure(log), directory, "obstacle_distance")
+    if gif and log.config.get("kind") == "robotarium":
+        out.append(animation(log, Path(directory) / "animation.gif"))
+    return out

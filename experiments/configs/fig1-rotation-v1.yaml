@@ -1,0 +1,62 @@
+id: fig1-rotation-v1
+description: "Fig. 1(c): rotation only (theta) on 6 double integrators, mass-spring sheet"
+kind: double_integrator
+paper_figure: "Fig. 1(c)"
+seed: 0
+# Fig. 1 simulations: 10 s at the paper's control step (Sect. V-A); the paper quotes e_s at t = 10 s.
+duration_s: 10.0
+dt_s: 0.01
+n_robots: 6
+coupled: false
+# Final top view (the paper's left column) plus the start.
+snapshots_s: [0.0, 10.0]
+# Semi-implicit Euler (v += U dt, then p += v dt): the only one of the three integrators whose
+# rotation-case e_s drift has the paper's sign and size (negative, ~1e-3; method-notes E.1).
+# Explicit Euler gives a positive drift, exact ZOH ~1e-5.
+integrator: semi_implicit
+gains:  # the paper's simulation gains (Sect. V-A)
+  k1H: 0.2
+  k2H: 0.5
+  k1G: 0.2
+  k2G: 0.5
+  alphaH: 1.0
+  alphaG: 10.0
+  k1s: 2.0
+  k2s: 4.0
+  k1g: 0.2
+  k2g: 1.0
+  k1theta: 2.0
+  k2theta: 4.0
+target:
+  # P_d = the sheet's rest grasp layout (the undeformed square): the target is the flat sheet.
+  shape: null
+  g_d: [0.0, 0.0]
+  s_d: 1.0
+  theta_d: 0.0
+sheet:
+  # Square sheet (side not given by the paper: 1 m), 11 x 11 nodes (10 cm spacing).
+  model: mass_spring
+  width_m: 1.0
+  height_m: 1.0
+  nx: 11
+  ny: 11
+  update_every: 1   # the sheet is stepped with the robots, every 0.01 s
+  log_every: 10     # nodes logged every 0.1 s (figures only)
+  # 2 s of settling under gravity with the grasp points held at P(0), so t = 0 is at rest.
+  settle_s: 2.0
+  options:
+    # The 6 grasp points: 4 corners + midpoints of two opposite sides (method-notes C.1).
+    grasp: corners_and_midpoints
+    mass: 0.025      # paper: nodal mass 0.025 kg
+    damping: 0.5     # paper: 0.5 N s/m
+    # "varying stiffness": read as a different stiffness in each scenario (the sheet is never
+    # fed back to the controller, so it only changes how the mesh looks). This run: 1000 N/m.
+    stiffness: 1000
+    gravity: 9.81
+    integrator: implicit
+initial:
+  # theta only: P(0) = R(0.9 pi) P_db + g_d. The e_s drift of semi-implicit Euler grows with the
+  # initial rotation; 0.9 pi gives a minimum e_s of about -2.3e-3 (the paper's number) and about
+  # -0.9e-3 at t = 10 s (no theta0 < pi gives -2.3e-3 at t = 10 s with these gains; report.md).
+  scenario: rotation
+  theta0_rad: 2.827433388230814

@@ -1,0 +1,152 @@
+"""Resolve a validated config into the explicit data a script needs (shapes, starts, sheet).
+
+``resolve_config`` adds ``target.points`` (the desired shape P_d, (2, N) as nested lists),
+``initial.positions`` (Fig. 1: P(0), (2, N)) or ``initial.poses`` (Robotarium: (3, N) unicycle
+poses whose projected points are P(0)), and ``script``. The result stays plain JSON-able data.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+
+from formation.errors import ConfigError, HarnessError
+
+__all__ = [
+    "DEFAULT_SCRIPTS",
+    "build_sheet",
+    "desired_shape",
+    "resolve_config",
+    "rotation",
+    "single_variable_start",
+]
+
+DEFAULT_SCRIPTS = {
+    "double_integrator": "experiments.scripts.double_integrator_uncoupling",
+    "robotarium": "experiments.scripts.robotarium_transport",
+}
+
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+def rotation(theta: float) -> np.ndarray:
+    """R(θ) (2, 2), counter-clockwise by ``theta`` [rad]."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def _centred(P: np.ndarray) -> np.ndarray:
+    return P - P.mean(axis=1, keepdims=True)
+
+
+def build_sheet(config: dict[str, Any]):
+    """The sheet model of ``config["sheet"]`` (MassSpringSheet or ArapSheet) for N robots.
+
+    Raises
+    ------
+    ConfigError
+        If the sheet model rejects ``sheet.options`` (the message names the config key).
+    """
+    from robot_models.sheet.mesh import rectangle_mesh
+
+    sheet = config["sheet"]
+    where = config.get("_source", config["id"])
+    if sheet["model"] == "mass_spring":
+        from robot_models.sheet.mass_spring import MassSpringSheet as cls
+    else:
+        from robot_models.sheet.arap import ArapSheet as cls
+    try:
+        mesh = rectangle_mesh(sheet["width_m"], sheet["height_m"], sheet["nx"], sheet["ny"])
+        return cls(mesh, config["n_robots"], **sheet["options"])
+    except HarnessError as exc:
+        raise ConfigError(f"{where}: sheet: {exc}") from None
+
+
+def desired_shape(target: dict[str, Any], rest_grasp_xy: np.ndarray) -> np.ndarray:
+    """The desired shape P_d (2, N) [m], centred: the given points or the rest grasp layout,
+    mapped by ``linear_map`` and then tapered into a trapezoid by ``taper``."""
+    base = rest_grasp_xy if target["shape"] is None else np.asarray(target["shape"], float).T
+    P = np.asarray(target["linear_map"], float) @ _centred(base)
+    taper = target["taper"]
+    if taper:
+        y = P[1]
+        span = y.max() - y.min()
+        if span <= 0:
+            raise ConfigError("target.taper: the shape has no extent along y to taper")
+        P = P.copy()
+        P[0] *= 1.0 - taper * (y - y.min()) / span
+    return _centred(P)
+
+
+def _similarity(Q: np.ndarray, Pdb: np.ndarray) -> np.ndarray:
+    """The Procrustes similarity H = h1 I + h2 S fitting Q_b ≈ H P_db (eq. 4), (2, 2)."""
+    Qb = _centred(Q)
+    cs = float(np.sum(Pdb * Pdb))
+    h1 = float(np.sum(Qb * Pdb)) / cs
+    h2 = float(np.sum(Qb * (_S @ Pdb))) / cs
+    return h1 * np.eye(2) + h2 * _S
+
+
+def single_variable_start(
+    Pd: np.ndarray, target: dict[str, Any], initial: dict[str, Any]
+) -> np.ndarray:
+    """P(0) (2, N) [m] that differs from P_T = s_d R(θ_d) P_db + g_d 1ᵀ in one variable only.
+
+    Method-notes §E.1: rotation ``R(θ_d + θ0) s_d P_db``, scale ``s0 s_d R(θ_d) P_db``,
+    translation ``P_T + Δg 1ᵀ``, shape ``s_d R(θ_d) H'⁻¹ D P_db`` with ``H'`` the similarity
+    (eq. 4) of the deformed shape ``D P_db``, so that H(0) = s_d R(θ_d) and γ(0) > 0.
+    """
+    Pdb = _centred(np.asarray(Pd, float))
+    g_d = np.asarray(target["g_d"], float)[:, None]
+    s_d, th_d = target["s_d"], target["theta_d"]
+    scenario = initial["scenario"]
+    if scenario == "rotation":
+        return s_d * rotation(th_d + initial["theta0_rad"]) @ Pdb + g_d
+    if scenario == "scale":
+        return initial["s0"] * s_d * rotation(th_d) @ Pdb + g_d
+    if scenario == "translation":
+        return s_d * rotation(th_d) @ Pdb + g_d + np.asarray(initial["delta_g"], float)[:, None]
+    D = np.asarray(initial["deformation"], float)
+    deformed = D @ Pdb
+    H = _similarity(deformed, Pdb)
+    if abs(np.linalg.det(H)) < 1e-12:
+        raise ConfigError("initial.deformation: the deformed shape has no similarity part (s = 0)")
+    return s_d * rotation(th_d) @ np.linalg.solve(H, deformed) + g_d
+
+
+def resolve_config(config: dict[str, Any], sheet=None) -> dict[str, Any]:
+    """Return a copy of the validated ``config`` with the explicit shapes and initial state.
+
+    Parameters
+    ----------
+    config
+        Output of :func:`experiments.config.validate_config`.
+    sheet
+        The sheet model (built from the config when ``None``); only ``rest_grasp_xy`` is read.
+    """
+    out = copy.deepcopy(config)
+    if sheet is None:
+        sheet = build_sheet(config)
+    rest = np.asarray(sheet.rest_grasp_xy, float)
+    n = config["n_robots"]
+    if rest.shape != (2, n):
+        raise ConfigError(
+            f"{config['id']}: sheet grasp layout has shape {rest.shape}, expected (2, {n})"
+        )
+    Pd = desired_shape(config["target"], rest)
+    out["target"]["points"] = Pd.tolist()
+    out["script"] = config["script"] or DEFAULT_SCRIPTS[config["kind"]]
+    if config["kind"] == "double_integrator":
+        P0 = single_variable_start(Pd, config["target"], config["initial"])
+        out["initial"]["positions"] = P0.tolist()
+    else:
+        ini = config["initial"]
+        P0 = rotation(ini["rotation_rad"]) @ _centred(rest) + np.asarray(ini["centroid"])[:, None]
+        heading = np.full(n, float(ini["heading_rad"]))
+        ell = config["robotarium"]["projection_distance_m"]
+        poses = np.vstack([P0[0] - ell * np.cos(heading), P0[1] - ell * np.sin(heading), heading])
+        out["initial"]["positions"] = P0.tolist()
+        out["initial"]["poses"] = poses.tolist()
+    return out

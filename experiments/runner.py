@@ -1,0 +1,266 @@
+"""Run one experiment in the harness: config -> script ``main(config, hooks)`` -> :class:`RunLog`.
+
+The runner is the harness side of the script contract: :class:`HarnessHooks` builds the harness
+Robotarium (no live figure, no real-time wait, obstacles from the config's waypoint data, optional
+physics and noise from a seeded Generator), records each step's data, and updates the sheet from
+the controlled points (the sheet is a visual/metric layer, never fed back to the controller).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.runlog import Recorder, RunLog
+from experiments.config import ExperimentConfig, load_config
+from experiments.registry import resolve_target
+from experiments.resolve import build_sheet, resolve_config
+from formation.errors import ConfigError
+
+__all__ = ["QP_STATUS", "HarnessHooks", "RunResult", "run_config", "run_experiment"]
+
+#: Codes of the logged ``qp_status``: the nominal input was safe, only the box bound, the QP was
+#: solved, or the QP failed and the config's fallback acted.
+QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3}
+
+
+def _obstacle_functions(ob: dict[str, Any]):
+    """``(position(t), velocity(t))`` of an obstacle's waypoint data (same rule as the script)."""
+    times = np.asarray(ob["times_s"], dtype=float)
+    pts = np.asarray(ob["points"], dtype=float).reshape(-1, 2)
+
+    def position(t: float) -> np.ndarray:
+        return np.array([np.interp(t, times, pts[:, 0]), np.interp(t, times, pts[:, 1])])
+
+    def velocity(t: float) -> np.ndarray:
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        if 0 <= k < len(times) - 1:
+            return (pts[k + 1] - pts[k]) / (times[k + 1] - times[k])
+        return np.zeros(2)
+
+    return position, velocity
+
+
+class HarnessHooks:
+    """The ``hooks`` object handed to an experiment script in the harness.
+
+    Parameters
+    ----------
+    config
+        The resolved config.
+    sheet
+        The sheet model driven by the controlled points (updated every ``sheet.update_every``
+        steps; its nodes logged every ``sheet.log_every`` steps).
+    rng
+        The run's Generator (Robotarium noise).
+    show
+        Show the live Robotarium figure.
+    solver
+        Optional QP solver override (name or callable) for the safety filter.
+    """
+
+    def __init__(
+        self,
+        config: dict[str, Any],
+        sheet,
+        rng: np.random.Generator,
+        *,
+        show: bool = False,
+        solver: Any = None,
+    ) -> None:
+        self.config = config
+        self.sheet = sheet
+        self.rng = rng
+        self.show = show
+        self.solver = solver
+        self.robotarium = None
+        self.steps = Recorder()
+        self.sheet_frames = Recorder()
+        self.sheet_metrics = Recorder()
+        self.events: list[tuple[float, str, str]] = []
+        self._log_every = config["log"]["every"]
+        self._sheet_every = config["sheet"]["update_every"]
+        self._frame_every = config["sheet"]["log_every"]
+        self._dt = float(config["dt_s"])
+        self._obstacles = list(config.get("obstacles", []))
+        self._obs_fn = [_obstacle_functions(ob) for ob in self._obstacles]
+        self._radii = np.array([ob["radius_m"] for ob in self._obstacles], dtype=float)
+        mesh = sheet.mesh
+        self._edge_i = mesh.edges[:, 0]
+        self._edge_j = mesh.edges[:, 1]
+        self._rest_len = mesh.edge_lengths()
+        self._nodes = sheet.nodes
+        self._last_sheet_k = None
+
+    # ------------------------------------------------------------------ Robotarium
+    def make_robotarium(self, **kwargs):
+        """Build the harness Robotarium: headless, not real-time, with the config's extras."""
+        from harness.obstacles import CircleObstacle, MovingCircleObstacle
+        from harness.robotarium import Robotarium
+
+        rcfg = self.config["robotarium"]
+        obstacles = []
+        for ob, (pos, vel) in zip(self._obstacles, self._obs_fn):
+            if len(ob["points"]) == 1:
+                obstacles.append(CircleObstacle(ob["points"][0], ob["radius_m"]))
+            else:
+                obstacles.append(MovingCircleObstacle(ob["radius_m"], trajectory=pos, velocity=vel))
+        extras: dict[str, Any] = {"physics": rcfg["physics"], "obstacles": tuple(obstacles)}
+        if rcfg["noise"]:
+            from harness.noise import NoiseModel
+
+            extras["noise"] = NoiseModel.default()
+            extras["rng"] = self.rng
+        kwargs = dict(kwargs)
+        kwargs["show_figure"] = self.show
+        kwargs["sim_in_real_time"] = False
+        self.robotarium = Robotarium(**kwargs, **extras)
+        return self.robotarium
+
+    # ------------------------------------------------------------------ logging
+    def _obstacle_centres(self, t: float) -> np.ndarray:
+        if not self._obs_fn:
+            return np.zeros((2, 0))
+        return np.stack([pos(t) for pos, _ in self._obs_fn], axis=1)
+
+    def _update_sheet(self, k: int, t: float, P: np.ndarray) -> None:
+        steps = k if self._last_sheet_k is None else k - self._last_sheet_k
+        if self._last_sheet_k is None:
+            nodes = self.sheet.update(P, self._dt)  # first call places the sheet at rest
+        else:
+            nodes = self.sheet.update(P, steps * self._dt)
+        self._last_sheet_k = k
+        self._nodes = nodes
+        ell = np.linalg.norm(nodes[:, self._edge_j] - nodes[:, self._edge_i], axis=0)
+        metrics = {"sheet_max_stretch": np.max(ell / self._rest_len)}
+        if self._radii.size:
+            c = self._obstacle_centres(t)
+            d = np.hypot(nodes[0][:, None] - c[0][None, :], nodes[1][:, None] - c[1][None, :])
+            metrics["sheet_obstacle_distance"] = np.min(d)
+            metrics["sheet_obstacle_clearance"] = np.min(d - self._radii[None, :])
+        self.sheet_metrics.append(t, metrics)
+
+    def on_step(self, k: int, t: float, data: dict[str, Any]) -> None:
+        """Record step ``k`` (time ``t`` [s]) and update the sheet from the controlled points."""
+        P = data["P"]
+        if k % self._sheet_every == 0:
+            self._update_sheet(k, t, P)
+        if k % self._frame_every == 0:
+            self.sheet_frames.append(t, {"sheet_nodes": self._nodes})
+        if k % self._log_every != 0:
+            return
+        row = {name: data[name] for name in ("P", "V", "u_nom", "u", "gamma", "e_s", "e_theta")}
+        row["e_g"] = data["e_g"]
+        row["timing_cycle_s"] = data["timing_cycle_s"]
+        if "x" in data:
+            row["x"] = data["x"]
+            row["dxu"] = data["dxu"]
+        if self._radii.size:
+            row["obstacle_centers"] = self._obstacle_centres(t)
+        qp = data.get("qp")
+        if qp is not None:
+            status = "fallback" if qp.fallback is not None else qp.status
+            row["qp_status"] = QP_STATUS.get(status, QP_STATUS["fallback"])
+            row["qp_active"] = int(np.count_nonzero(qp.active))
+            h = np.asarray(qp.h, dtype=float)
+            row["qp_h_min"] = float(np.min(h)) if h.size else np.inf
+            row["timing_qp_build_s"] = float(qp.build_time_s)
+            row["timing_qp_solve_s"] = float(qp.solve_time_s)
+            if status == "fallback":
+                self.events.append(
+                    (t, "qp_infeasible", f"safety QP {qp.status!r}, fallback {qp.fallback!r}")
+                )
+        self.steps.append(t, row)
+
+    # ------------------------------------------------------------------ result
+    def into(self, log: RunLog) -> None:
+        """Write the recorded signals, the mesh and the Robotarium counters into ``log``."""
+        self.steps.into(log, "t")
+        self.sheet_frames.into(log, "t_sheet")
+        self.sheet_metrics.into(log, "t_sheet_metric")
+        mesh = self.sheet.mesh
+        log.add("mesh_triangles", np.asarray(mesh.triangles), time=None)
+        log.add("mesh_edges", np.asarray(mesh.edges), time=None)
+        log.add("mesh_rest_nodes", np.asarray(mesh.nodes), time=None, unit="m")
+        log.add("grasp_nodes", np.asarray(self.sheet.grasp_nodes), time=None)
+        if self._radii.size:
+            log.add("obstacle_radii", self._radii, time=None, unit="m")
+        for t, kind, message in self.events:
+            log.add_event(t, kind, message)
+        if self.robotarium is not None:
+            errors = getattr(self.robotarium, "errors", None)
+            if errors is not None:
+                log.summary["robotarium_errors"] = {k: int(v) for k, v in dict(errors).items()}
+
+
+@dataclass
+class RunResult:
+    """A finished run: its log, the script's summary and the wall time [s]."""
+
+    log: RunLog
+    summary: dict[str, Any]
+    wall_s: float
+
+
+def run_config(config: ExperimentConfig, *, show: bool = False, solver: Any = None) -> RunResult:
+    """Run a validated config in the harness and return its :class:`RunResult`."""
+    data = dict(config.data)
+    data["_source"] = config.source
+    sheet = build_sheet(data)
+    resolved = resolve_config(data, sheet)
+    resolved.pop("_source", None)
+    module = importlib.import_module(resolved["script"])
+    if not hasattr(module, "main"):
+        raise ConfigError(f"{config.source}: script {resolved['script']!r} has no main()")
+    rng = np.random.default_rng(resolved["seed"])
+    hooks = HarnessHooks(resolved, sheet, rng, show=show, solver=solver)
+    _settle_sheet(sheet, resolved)
+    t0 = time.perf_counter()
+    summary = module.main(resolved, hooks)
+    wall = time.perf_counter() - t0
+    safety = resolved.get("safety", {})
+    solver_name = None
+    if safety.get("enabled"):
+        solver_name = str(safety["options"].get("solver", "default"))
+        if solver is not None:
+            solver_name = getattr(solver, "__name__", str(solver))
+    log = RunLog(resolved["id"], resolved, resolved["seed"], solver=solver_name)
+    hooks.into(log)
+    log.summary["script"] = summary or {}
+    log.summary["timing_wall_s"] = wall
+    return RunResult(log=log, summary=summary or {}, wall_s=wall)
+
+
+def _settle_sheet(sheet, config: dict[str, Any]) -> None:
+    """Let the sheet settle (sag) under gravity with the grasp points held at P(0).
+
+    Every experiment starts at rest, so the sheet starts near its static equilibrium rather than
+    flat (``sheet.settle_s`` [s] of simulated settling before t = 0, not logged).
+    """
+    settle = float(config["sheet"].get("settle_s", 0.0))
+    if settle <= 0:
+        return
+    P0 = np.asarray(config["initial"]["positions"], dtype=float)
+    dt = float(config["dt_s"])
+    for _ in range(round(settle / dt)):
+        sheet.update(P0, dt)
+
+
+def run_experiment(
+    target: str | Path,
+    *,
+    seed: int | None = None,
+    overrides: Iterable[str] = (),
+    show: bool = False,
+    solver: Any = None,
+) -> RunResult:
+    """Run a registered experiment id or a YAML config path."""
+    path = resolve_target(target)
+    config = load_config(path, overrides, seed=seed)
+    return run_config(config, show=show, solver=solver)

@@ -1,0 +1,1 @@
+"""Experiment scripts: each defines ``main(config: dict, hooks=None) -> dict``."""

@@ -1,0 +1,170 @@
+"""Figs. 2 and 3: transport of a virtual sheet by unicycles on the Robotarium (harness or testbed).
+
+The script follows the Robotarium control loop of design.md §2 with the paper's method:
+
+1. ``x = r.get_poses()``; controlled points P = near-identity projections at distance l;
+2. ``u_nom = controller(P, v_si)`` (eq. 21);
+3. ``u = SafetyFilter(P, v_si, u_nom, obstacles).u`` when CBFs are on (method-notes §A);
+4. ``v_si += u dt`` (the double-integrator command), then ``|v_si| <= max_speed_mps`` per robot;
+5. ``dxu = si_to_uni(v_si, x)`` (the diffeomorphism), ``r.set_velocities``; ``r.step()``.
+
+It imports only numpy, the ``formation`` package and Robotarium names through the ``rps``
+module layout (``harness`` in place of ``rps``), so the exporter can rewrite the imports and run
+it on the testbed. Obstacles are virtual: their centre and velocity are a pure function of
+``t = k dt`` computed here from waypoint data (piecewise-linear, held before the first and after
+the last waypoint). The sheet is not used for control; the harness updates it in
+``hooks.on_step``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import harness.robotarium as robotarium
+from formation import FormationController, Gains
+from formation.safety import Obstacle, SafetyFilter
+from harness.utilities.transformations import create_si_to_uni_mapping
+
+__all__ = ["main", "obstacle_states"]
+
+
+def obstacle_states(obstacles: list, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (2, M) [m], velocities (2, M) [m/s] and radii (M,) [m] of the obstacles at ``t``.
+
+    Each obstacle is ``{"times_s": [t_0, ...], "points": [[x, y], ...], "radius_m": r}``: its
+    centre moves linearly between consecutive waypoints, the velocity is the current segment's
+    slope (right-continuous at waypoint times), and both are held outside ``[t_0, t_last]``.
+    """
+    m = len(obstacles)
+    centers = np.zeros((2, m))
+    velocities = np.zeros((2, m))
+    radii = np.zeros(m)
+    for j, ob in enumerate(obstacles):
+        times = np.asarray(ob["times_s"], dtype=float)
+        pts = np.asarray(ob["points"], dtype=float).reshape(-1, 2)
+        radii[j] = float(ob["radius_m"])
+        centers[0, j] = np.interp(t, times, pts[:, 0])
+        centers[1, j] = np.interp(t, times, pts[:, 1])
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        if 0 <= k < len(times) - 1:
+            velocities[:, j] = (pts[k + 1] - pts[k]) / (times[k + 1] - times[k])
+    return centers, velocities, radii
+
+
+def _saturate(v: np.ndarray, v_max: float) -> np.ndarray:
+    """Scale each column of ``v`` (2, N) [m/s] down to norm ``v_max`` where it is larger."""
+    norm = np.sqrt(np.sum(v * v, axis=0))
+    return v * np.minimum(1.0, v_max / np.maximum(norm, 1e-12))
+
+
+def main(config: dict, hooks=None) -> dict:
+    """Run the transport experiment; return the final errors and counters.
+
+    Parameters
+    ----------
+    config
+        Resolved experiment config (plain data): ``n_robots``, ``initial.poses`` (3, N),
+        ``target`` (``points`` (2, N), ``g_d``, ``s_d``, ``theta_d``), ``gains``, ``dt_s``,
+        ``duration_s``, ``robotarium``, ``safety``, ``obstacles``, ``coupled``.
+    hooks
+        ``None`` on the testbed; in the harness an object with optional ``make_robotarium``,
+        ``on_step(k, t, data)`` and ``solver``.
+    """
+    n = int(config["n_robots"])
+    dt = float(config["dt_s"])
+    n_steps = round(float(config["duration_s"]) / dt)
+    target = config["target"]
+    rcfg = config["robotarium"]
+    v_max = float(rcfg["max_speed_mps"])
+    poses0 = np.array(config["initial"]["poses"], dtype=float)
+
+    controller = FormationController(
+        np.asarray(target["points"], dtype=float),
+        Gains.from_dict(config["gains"]),
+        coupled=bool(config.get("coupled", False)),
+        g_d=target["g_d"],
+        s_d=target["s_d"],
+        theta_d=target["theta_d"],
+    )
+    safety = None
+    if config["safety"]["enabled"]:
+        options = dict(config["safety"]["options"])
+        solver = getattr(hooks, "solver", None)
+        if solver is not None:
+            options["solver"] = solver
+        safety = SafetyFilter(**options)
+    obstacles = list(config.get("obstacles", []))
+
+    make = getattr(hooks, "make_robotarium", None)
+    kwargs = {
+        "number_of_robots": n,
+        "show_figure": True,
+        "sim_in_real_time": True,
+        "initial_conditions": poses0,
+    }
+    r = make(**kwargs) if make is not None else robotarium.Robotarium(**kwargs)
+    on_step = getattr(hooks, "on_step", None)
+
+    si_to_uni, uni_to_si = create_si_to_uni_mapping(
+        projection_distance=float(rcfg["projection_distance_m"]),
+        angular_velocity_limit=float(rcfg["angular_velocity_limit"]),
+    )
+    ids = np.arange(n)
+    v_si = np.zeros((2, n))
+    infeasible = 0
+    errors = None
+    for k in range(n_steps + 1):
+        t = k * dt
+        x = r.get_poses()
+        t0 = time.perf_counter()
+        P = uni_to_si(x)
+        u_nom = controller(P, v_si)
+        result = None
+        if safety is not None:
+            centers, velocities, radii = obstacle_states(obstacles, t)
+            obs = [Obstacle(centers[:, j], velocities[:, j], radii[j]) for j in range(len(radii))]
+            result = safety(P, v_si, u_nom, obstacles=obs)
+            u = result.u
+            if result.fallback is not None:  # the QP failed and the named fallback acted
+                infeasible += 1
+        else:
+            u = u_nom
+        errors = controller.errors(P, v_si)
+        cycle_s = time.perf_counter() - t0
+        data = {
+            "x": x,
+            "P": P,
+            "V": v_si,
+            "u_nom": u_nom,
+            "u": u,
+            "gamma": errors.gamma,
+            "e_g": errors.e_g,
+            "e_s": errors.e_s,
+            "e_theta": errors.e_theta,
+            "timing_cycle_s": cycle_s,
+        }
+        if result is not None:
+            data["qp"] = result
+        if k == n_steps:
+            if on_step is not None:
+                data["dxu"] = np.zeros((2, n))
+                on_step(k, t, data)
+            break
+        v_si = _saturate(v_si + u * dt, v_max)
+        dxu = si_to_uni(v_si, x)
+        data["dxu"] = dxu
+        if on_step is not None:
+            on_step(k, t, data)
+        r.set_velocities(ids, dxu)
+        r.step()
+    r.call_at_scripts_end()
+    return {
+        "gamma": float(errors.gamma),
+        "e_g": [float(v) for v in errors.e_g],
+        "e_s": float(errors.e_s),
+        "e_theta": float(errors.e_theta),
+        "qp_infeasible": infeasible,
+        "steps": n_steps,
+    }
