@@ -20,7 +20,7 @@ which is one (2, 7) @ (7, N) product after a (4, N) @ (N, 7) product for the var
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -112,9 +112,8 @@ def U_u(fv: FormationVariables) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------- errors
-@dataclass(frozen=True)
-class FormationErrors:
-    """Control errors of a state and their rates (Sects. II–IV).
+class FormationErrors(NamedTuple):
+    """Control errors of a state and their rates (Sects. II–IV); an immutable named tuple.
 
     Attributes
     ----------
@@ -383,19 +382,18 @@ class FormationController:
         Ke[1, 0], Ke[1, 1], Ke[1, 2] = -h2, -h1, -gy
         Ke[2, 0], Ke[2, 1], Ke[2, 2] = -hd1, hd2, -gdx
         Ke[3, 0], Ke[3, 1], Ke[3, 2] = -hd2, -hd1, -gdy
-        E = Ke @ self._buf
-        Eg = E[0:2].ravel()
-        Ed = E[2:4].ravel()
-        gd = self._g_d
+        E = (Ke @ self._buf).reshape(2, -1)  # rows: vec(E_γ), vec(Ė_γ)
+        gg, gd_ = (E @ E[0]).tolist()
+        g_d = self._g_d
         return FormationErrors(
-            gamma=0.5 * float(Eg @ Eg),
-            e_g=np.array((gx - gd[0], gy - gd[1])),
-            e_s=e_s,
-            e_theta=e_theta,
-            gamma_dot=float(Eg @ Ed),
-            e_g_dot=np.array((gdx, gdy)),
-            e_s_dot=s_dot,
-            e_theta_dot=theta_dot,
+            0.5 * gg,
+            np.array((gx - g_d[0], gy - g_d[1])),
+            e_s,
+            e_theta,
+            gd_,
+            np.array((gdx, gdy)),
+            s_dot,
+            theta_dot,
         )
 
     def __call__(self, P: object, V: object) -> np.ndarray:
