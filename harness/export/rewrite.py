@@ -395,22 +395,29 @@ class _Rewriter:
             "thresholds the wheel speeds in step() instead)"
         )
 
+    @staticmethod
+    def _makes_robotarium(value: ast.expr) -> bool:
+        """``r = Robotarium(...)``, ``r = hooks.make_robotarium(...)`` or a conditional of them."""
+        for sub in ast.walk(value):
+            if isinstance(sub, ast.Call):
+                callee = _dotted(sub.func)
+                if callee is not None and _chain_text(callee)[-1] in (
+                    "Robotarium",
+                    "make_robotarium",
+                ):
+                    return True
+        return False
+
     def run(self, tree: ast.Module) -> str:
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 self.visit_import(node)
             elif isinstance(node, ast.ImportFrom):
                 self.visit_importfrom(node)
-            elif isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
-                callee = _dotted(node.value.func)
-                if callee is not None and _chain_text(callee)[-1] in (
-                    "Robotarium",
-                    "make_robotarium",
-                    "_make_robotarium",
-                ):
-                    for t in node.targets:
-                        if isinstance(t, ast.Name):
-                            self.robotarium_vars.add(t.id)
+            elif isinstance(node, ast.Assign) and self._makes_robotarium(node.value):
+                for t in node.targets:
+                    if isinstance(t, ast.Name):
+                        self.robotarium_vars.add(t.id)
         skip: set[int] = set()
         for node in ast.walk(tree):
             if id(node) in skip:

@@ -60,6 +60,8 @@ def load_v2_renames() -> V2Renames:
         if v1 == "RobotariumABC":
             names.setdefault("rps.robotarium_abc", {})[v1] = v2
             continue
+        if v1 == "call_at_scripts_end":  # rewritten at every call site, whatever the receiver
+            continue
         if v1 in NOT_DROP_IN:
             attributes[v1] = None
             notes[v1] = NOT_DROP_IN[v1]

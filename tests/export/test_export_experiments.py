@@ -1,0 +1,227 @@
+"""Exports of the registered Robotarium experiments: files, manifest, V2 names, refusals, speed."""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from experiments.registry import CONFIG_DIR
+from formation.errors import ExportError
+from harness.cli import main as cli_main
+from harness.export import check_imports, export_experiment, server_libraries, stdlib_modules
+from harness.export.commands import resolved_config
+from harness.utilities import v2_names
+
+# fig3's config is written by the experiments part; skip it only while it is not in the tree
+IDS = [
+    "fig2-transport-v1",
+    pytest.param(
+        "fig3-obstacles-v1",
+        marks=pytest.mark.skipif(
+            not (CONFIG_DIR / "fig3-obstacles-v1.yaml").is_file(),
+            reason="experiments/configs/fig3-obstacles-v1.yaml is not in the tree yet",
+        ),
+    ),
+]
+
+
+@pytest.fixture(scope="module", params=IDS)
+def exported(request, tmp_path_factory):
+    config = resolved_config(request.param)
+    out = {}
+    for target in ("v1", "v2"):
+        d = tmp_path_factory.mktemp(f"{request.param}-{target}")
+        out[target] = export_experiment(config, target=target, out_dir=d)
+    return request.param, config, out
+
+
+def test_every_file_parses_with_the_310_grammar(exported):
+    _, _, out = exported
+    for target in ("v1", "v2"):
+        for name, text in out[target].files.items():
+            if name.endswith(".py"):
+                ast.parse(text, filename=name, feature_version=(3, 10))
+
+
+def test_imports_are_only_server_stdlib_rps_or_local(exported):
+    _, _, out = exported
+    for target in ("v1", "v2"):
+        files = {n: t for n, t in out[target].files.items() if n.endswith(".py")}
+        local = {n[:-3] for n in files}
+        allowed = stdlib_modules() | server_libraries().modules | {"rps"} | local
+        for rec in check_imports(files):
+            if not rec.optional:
+                assert rec.top_level in allowed, rec
+            if not rec.optional:
+                assert rec.top_level not in ("harness", "experiments", "analysis", "piqp", "pymunk")
+        # the lazy qpsolvers/piqp back ends are the only imports the server lacks
+        missing = {r.top_level for r in check_imports(files) if r.top_level not in allowed}
+        assert missing <= {"piqp", "qpsolvers"}
+
+
+def test_manifest_and_zip(exported):
+    exp_id, config, out = exported
+    res = out["v1"]
+    m = json.loads((res.out_dir / "MANIFEST.json").read_text())
+    assert m["experiment"] == exp_id and m["target"] == "v1" and m["main"] == "main.py"
+    canon = json.dumps(config, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    assert m["config_sha256"] == hashlib.sha256(canon.encode()).hexdigest()
+    names = sorted(p.name for p in res.out_dir.iterdir() if p.suffix == ".py")
+    assert [f["name"] for f in m["files"]] == names
+    for f in m["files"]:
+        data = (res.out_dir / f["name"]).read_bytes()
+        assert f["sha256"] == hashlib.sha256(data).hexdigest() and f["bytes"] == len(data)
+    main_imports = {i["module"] for i in m["imports"] if i["file"] == "main.py"}
+    assert {"numpy", "rps.robotarium", "rps.utilities.transformations", "cvxopt_qp"} <= main_imports
+    assert {i["file"] for i in m["imports"]} == set(names)
+    with zipfile.ZipFile(res.zip_path) as zf:
+        assert sorted(zf.namelist()) == sorted([*names, "MANIFEST.json"])
+        assert zf.read("main.py") == (res.out_dir / "main.py").read_bytes()
+
+
+def test_embedded_config_is_the_config(exported):
+    _, config, out = exported
+    tree = ast.parse(out["v1"].files["main.py"])
+    (value,) = [
+        n.value
+        for n in tree.body
+        if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "CONFIG"
+    ]
+    assert ast.literal_eval(value) == config
+
+
+def test_v1_main_uses_rps_and_ends_with_call_at_scripts_end(exported):
+    _, _, out = exported
+    text = out["v1"].files["main.py"]
+    assert "import rps.robotarium as robotarium" in text
+    assert "r.call_at_scripts_end()" in text and "harness" not in _code_names(text)
+
+
+def _code_names(text):
+    names = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Name):
+            names.add(node.id)
+        elif isinstance(node, ast.Attribute):
+            names.add(node.attr)
+        elif isinstance(node, ast.alias):
+            names.update(node.name.split("."))
+    return names
+
+
+def test_v2_export_uses_only_v2_names(exported):
+    _, _, out = exported
+    table = v2_names()
+    v2_sets = {}
+    v1_only = set()
+    for mod, entry in table["utilities"].items():
+        v2_sets[f"rps.utilities.{mod}"] = (
+            {v for v in entry["renamed"].values() if v}
+            | set(entry["unchanged"])
+            | set(entry["v2_only"])
+        )
+        v1_only |= {k for k, v in entry["renamed"].items() if k != v}
+    rob = table["robotarium"]
+    v1_attrs = {k for k, v in rob["renamed"].items() if k != v}
+    for name, text in out["v2"].files.items():
+        if not name.endswith(".py"):
+            continue
+        tree = ast.parse(text)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "") in v2_sets:
+                for a in node.names:
+                    assert a.name in v2_sets[node.module], (name, a.name)
+        if name == "main.py":
+            used = _code_names(text)
+            assert not (used & v1_only), used & v1_only
+            # the script's Robotarium is `r`: no V1-only attribute or method on it
+            on_r = {
+                n.attr
+                for n in ast.walk(tree)
+                if isinstance(n, ast.Attribute) and getattr(n.value, "id", "") == "r"
+            }
+            assert not (on_r & v1_attrs), on_r & v1_attrs
+            assert "debug" in on_r
+    main = out["v2"].files["main.py"]
+    assert "angular_velocity_limit=" not in main.split("CONFIG = ")[0]
+    assert out["v2"].manifest["notes"]  # the dropped keyword is reported
+
+
+@pytest.mark.skipif(
+    not (CONFIG_DIR / "fig3-obstacles-v1.yaml").is_file(),
+    reason="experiments/configs/fig3-obstacles-v1.yaml is not in the tree yet",
+)
+def test_export_of_fig3_takes_at_most_two_seconds(tmp_path):
+    t0 = time.perf_counter()
+    rc = cli_main(["export", "fig3-obstacles-v1", "--target", "v1", "--out", str(tmp_path / "x")])
+    wall = time.perf_counter() - t0
+    assert rc == 0 and (tmp_path / "x" / "main.py").is_file()
+    assert wall <= 2.0, wall
+
+
+def test_cli_reports_a_refusal_with_exit_code_2(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    rc = cli_main(["export", "fig2-transport-v1", "--target", "v1", "--out", str(tmp_path)])
+    assert rc == 2
+    assert "harness export: error: out: folder" in capsys.readouterr().err
+
+
+def test_twenty_one_robots_are_refused(tmp_path):
+    config = resolved_config("fig2-transport-v1")
+    config["n_robots"] = 21
+    x = np.linspace(-1.4, 1.4, 7)
+    xs, ys = np.meshgrid(x, [-0.6, 0.0, 0.6])
+    config["initial"]["poses"] = np.vstack([xs.ravel(), ys.ravel(), np.zeros(21)]).tolist()
+    with pytest.raises(
+        ExportError,
+        match=r"^refusing to export: N = 21 robots, the Robotarium testbed runs 1 to 20$",
+    ):
+        export_experiment(config, target="v1", out_dir=tmp_path / "o")
+    assert not (tmp_path / "o").exists()
+
+
+def test_forbidden_import_is_refused(tmp_path):
+    script = tmp_path / "needs_piqp.py"
+    script.write_text(
+        "import numpy as np\nimport piqp\nimport harness.robotarium as robotarium\n\n"
+        "def main(config, hooks=None):\n"
+        "    r = robotarium.Robotarium(number_of_robots=config['n_robots'])\n"
+        "    r.call_at_scripts_end()\n"
+    )
+    config = resolved_config("fig2-transport-v1")
+    with pytest.raises(
+        ExportError,
+        match=r"main\.py:2: import of 'piqp' is not available on the Robotarium server",
+    ):
+        export_experiment(config, target="v1", out_dir=tmp_path / "o", script=script)
+    assert not (tmp_path / "o").exists()
+
+
+def test_start_collision_is_refused(tmp_path):
+    config = resolved_config("fig2-transport-v1")
+    poses = np.array(config["initial"]["poses"])
+    poses[:, 1] = poses[:, 0] + [0.05, 0.0, 0.0]
+    config["initial"]["poses"] = poses.tolist()
+    with pytest.raises(ExportError, match=r"robots 0 and 1 \(0\.050 m\) start closer than"):
+        export_experiment(config, target="v1", out_dir=tmp_path / "o")
+
+
+def test_out_dir_with_foreign_files_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ExportError, match=r"is not empty and holds no previous export"):
+        export_experiment(resolved_config("fig2-transport-v1"), target="v1", out_dir=tmp_path)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_re_export_into_the_same_folder_replaces_it(tmp_path):
+    config = resolved_config("fig2-transport-v1")
+    a = export_experiment(config, target="v1", out_dir=tmp_path)
+    b = export_experiment(config, target="v2", out_dir=tmp_path)
+    assert not a.zip_path.exists() and b.zip_path.exists()
+    assert json.loads((tmp_path / "MANIFEST.json").read_text())["target"] == "v2"

@@ -1,0 +1,115 @@
+"""Each exported V1 script runs on the reference rps (PyPI robotarium-python-simulator) to the end.
+
+The export is run by :mod:`harness.export.rps_runner` in its own process (rps keeps its error
+counters across instances of one process), headless: the runner only replaces the Robotarium's
+constructor arguments ``show_figure`` and ``sim_in_real_time`` by ``False``.  Both experiments run
+in parallel with the harness runs of the same experiments.
+
+Final formation errors are compared with the harness run.  Tolerance, per error:
+``|e_export - e_harness| <= ATOL`` with ``ATOL = 2e-3`` (γ, e_s, e_θ [rad], each component of e_g
+[m]).  Why not equal: the export solves the CBF QP with CVXOPT (interior point, gap tolerances
+1e-10, so u is within ~1e-5 of the exact QP solution) where the harness uses piqp (1e-10
+residuals); and rps PyPI-2020 clamps |v| ≤ 0.2, |ω| ≤ 3.64 in ``set_velocities`` while the
+harness thresholds each wheel at 12.5 rad/s (the current rule).  Both only perturb the transient;
+the final errors of the converged formation are ≈ 1e-6 or smaller in both runs, so 2e-3 (well
+below the errors' initial values of order 0.1–1) still detects a run that did not converge or
+converged elsewhere.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from experiments.registry import CONFIG_DIR
+from harness.export import export_experiment
+from harness.export.commands import resolved_config
+
+# fig3's config is written by the experiments part; skip it only while it is not in the tree
+IDS = [
+    "fig2-transport-v1",
+    pytest.param(
+        "fig3-obstacles-v1",
+        marks=pytest.mark.skipif(
+            not (CONFIG_DIR / "fig3-obstacles-v1.yaml").is_file(),
+            reason="experiments/configs/fig3-obstacles-v1.yaml is not in the tree yet",
+        ),
+    ),
+]
+ATOL = 2e-3
+_ALL = ("fig2-transport-v1", "fig3-obstacles-v1")
+
+
+def _rps_run(exp_id, tmp):
+    out = tmp / exp_id
+    export_experiment(resolved_config(exp_id), target="v1", out_dir=out)
+    js = tmp / f"{exp_id}.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "harness.export.rps_runner", str(out), "--json", str(js)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(js.read_text()), proc.stdout
+
+
+_HARNESS = """
+import json, sys
+from experiments.runner import run_experiment
+res = run_experiment(sys.argv[1])
+json.dump(res.summary, open(sys.argv[2], "w"))
+"""
+
+
+def _harness_run(exp_id, tmp):
+    js = tmp / f"{exp_id}-harness.json"
+    proc = subprocess.run(
+        [sys.executable, "-c", _HARNESS, exp_id, str(js)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(js.read_text())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rps-runs")
+    ids = [i for i in _ALL if (CONFIG_DIR / f"{i}.yaml").is_file()]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        rps = {i: pool.submit(_rps_run, i, tmp) for i in ids}
+        harness = {i: pool.submit(_harness_run, i, tmp) for i in ids}
+        return {i: (rps[i].result(), harness[i].result()) for i in ids}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("exp_id", IDS)
+def test_export_runs_on_rps_to_the_end_without_collisions_or_boundary_violations(runs, exp_id):
+    (result, stdout), _ = runs[exp_id]
+    config = resolved_config(exp_id)
+    n_steps = round(config["duration_s"] / config["dt_s"])
+    assert result["summary"]["steps"] == n_steps
+    assert result["iterations"] == n_steps  # one step() per control step, to the end
+    assert "##### DEBUG OUTPUT #####" in stdout  # call_at_scripts_end() ran
+    assert "collision" not in result["rps_errors"]
+    assert "boundary" not in result["rps_errors"]
+    # and by the current rules (0.135 m at 0.025 m offset), from every step's poses
+    assert result["master_counts"]["collision"] == 0
+    assert result["master_counts"]["boundary"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("exp_id", IDS)
+def test_final_formation_errors_match_the_harness_run(runs, exp_id):
+    (result, _), harness = runs[exp_id]
+    got, ref = result["summary"], harness
+    for key in ("gamma", "e_s", "e_theta"):
+        assert abs(got[key] - ref[key]) <= ATOL, (key, got[key], ref[key])
+    np.testing.assert_allclose(got["e_g"], ref["e_g"], atol=ATOL, rtol=0)
