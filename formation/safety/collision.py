@@ -1,0 +1,113 @@
+"""Robot–robot collision CBF (method-notes §A.2; [22] eq. (29) with the exact Lie derivative)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation.safety._braking import pair_hdot, pair_terms, sampled_pair_rows
+from formation.safety.obstacle import ObstacleSet
+from formation.safety.problem import BarrierRows
+
+__all__ = ["RobotCollisionBarrier"]
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cached ``np.triu_indices(n, 1)``: every robot pair once, ``i < j``."""
+    pairs = _PAIRS.get(n)
+    if pairs is None:
+        pairs = np.triu_indices(n, 1)
+        _PAIRS[n] = pairs
+    return pairs
+
+
+class RobotCollisionBarrier:
+    """``h_ij = 2(α_i + α_j)(‖p_i - p_j‖ - D_min) - v⊥²`` for robot pairs ``i < j`` (§A.2).
+
+    Parameters
+    ----------
+    d_min : D_min [m].
+    gain : ε(h) = gain·h [1/s] ([22]: 3).
+    exact : exact Lie derivative (True) or the printed [22] eq. (29) (False).
+    sensing_radius : [m]; with at least ``sensing_from`` robots only pairs closer than this get
+        rows (None: all pairs).
+    sensing_from : robot count from which the sensing radius applies (issue: 20).
+    sample_time : [s] if given, the sampled-data rows of
+        :func:`~formation.safety._braking.sampled_pair_rows` replace the continuous one.
+    """
+
+    kind = "collision"
+
+    def __init__(
+        self,
+        d_min: float,
+        gain: float = 3.0,
+        exact: bool = True,
+        sensing_radius: float | None = None,
+        sensing_from: int = 20,
+        sample_time: float | None = None,
+    ) -> None:
+        self.d_min = float(d_min)
+        self.gain = float(gain)
+        self.exact = bool(exact)
+        self.sensing_radius = None if sensing_radius is None else float(sensing_radius)
+        self.sensing_from = int(sensing_from)
+        self.sample_time = None if sample_time is None else float(sample_time)
+
+    def pairs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Robot pairs ``(i, j)``, ``i < j``, that get rows at positions ``P`` (2, N)."""
+        N = P.shape[1]
+        i, j = _all_pairs(N)
+        if self.sensing_radius is not None and N >= self.sensing_from:
+            dx = P[0, i] - P[0, j]
+            dy = P[1, i] - P[1, j]
+            near = dx * dx + dy * dy <= self.sensing_radius**2
+            i, j = i[near], j[near]
+        return i, j
+
+    def rows(
+        self,
+        P: np.ndarray,
+        V: np.ndarray,
+        alpha: np.ndarray,
+        obs: ObstacleSet,
+        box: np.ndarray | None = None,
+    ) -> BarrierRows:
+        """One row per sensed robot pair, with ``U_ij = u_i - u_j`` (weights 1, -1)."""
+        i, j = self.pairs(P)
+        A = alpha[i] + alpha[j]
+        if self.sample_time is not None:
+            box = alpha if box is None else box
+            h, coef, rhs = sampled_pair_rows(
+                P[:, i] - P[:, j],
+                V[:, i] - V[:, j],
+                A,
+                self.d_min,
+                self.gain,
+                self.sample_time,
+                False,
+                "robot collision",
+                np.sqrt(2.0) * (box[i] + box[j]),
+            )
+            return BarrierRows.make_sampled(self.kind, i, j, 1.0, -1.0, coef, rhs, h)
+        h, coef, rhs, scale = pair_terms(
+            P[:, i] - P[:, j],
+            V[:, i] - V[:, j],
+            A,
+            self.d_min,
+            self.gain,
+            self.exact,
+            False,
+            "robot collision",
+        )
+        return BarrierRows.make(self.kind, i, j, 1.0, -1.0, coef, rhs, h, scale)
+
+    def evaluate(self, P, V, U, alpha, obs=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, ḣ)`` for the sensed pairs under inputs ``U`` (2, N) (exact ḣ)."""
+        i, j = self.pairs(P)
+        Pij, Vij = P[:, i] - P[:, j], V[:, i] - V[:, j]
+        A = alpha[i] + alpha[j]
+        d = np.sqrt((Pij * Pij).sum(0))
+        h = 2.0 * A * (d - self.d_min) - ((Pij * Vij).sum(0) / d) ** 2
+        return h, pair_hdot(Pij, Vij, U[:, i] - U[:, j], A, False)

@@ -1,0 +1,185 @@
+"""Circular obstacles and the robot–obstacle collision CBF (method-notes §A.2, §A.5)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from formation.errors import RangeError, ShapeError
+from formation.safety._braking import pair_hdot, pair_terms, sampled_pair_rows
+from formation.safety.problem import BarrierRows
+from formation.validation import as_array, check_scalar
+
+__all__ = ["Obstacle", "ObstacleBarrier", "ObstacleSet", "obstacle_set"]
+
+
+@dataclass(frozen=True, init=False)
+class Obstacle:
+    """A circular obstacle: the circumscribed circle of the real one (method-notes §A.5).
+
+    Parameters
+    ----------
+    center : (2,) measured centre [m].
+    velocity : (2,) measured velocity [m/s] (zeros for a static obstacle); its acceleration is
+        taken as zero ([22]).
+    radius : circumscribed radius [m], > 0.
+    """
+
+    center: np.ndarray
+    velocity: np.ndarray
+    radius: float
+
+    def __init__(self, center: Any, velocity: Any = (0.0, 0.0), radius: Any = None) -> None:
+        if radius is None:
+            raise RangeError("Obstacle radius must be given (a positive number in m), got None")
+        c = as_array("Obstacle center", center, (2,))
+        v = as_array("Obstacle velocity", velocity, (2,))
+        r = check_scalar("Obstacle radius", radius, low=0.0, low_open=True)
+        c.setflags(write=False)
+        v.setflags(write=False)
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "velocity", v)
+        object.__setattr__(self, "radius", r)
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """M obstacles as arrays: ``centers`` (2, M) [m], ``velocities`` (2, M) [m/s], ``radii`` (M,)
+    [m]."""
+
+    centers: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.radii.shape[0])
+
+
+_EMPTY = ObstacleSet(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0))
+
+
+def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
+    """Validate obstacles given as :class:`Obstacle` or ``(center, velocity, radius)`` triples."""
+    if isinstance(obstacles, ObstacleSet):
+        return obstacles
+    if isinstance(obstacles, Obstacle):
+        obstacles = (obstacles,)
+    try:
+        items = list(obstacles)
+    except TypeError:
+        raise ShapeError(
+            "obstacles must be a sequence of Obstacle or (center, velocity, radius) triples, "
+            f"got {type(obstacles).__name__}"
+        ) from None
+    if not items:
+        return _EMPTY
+    out = []
+    for k, ob in enumerate(items):
+        if isinstance(ob, Obstacle):
+            out.append(ob)
+            continue
+        try:
+            center, velocity, radius = ob
+        except (TypeError, ValueError):
+            raise ShapeError(
+                f"obstacles[{k}] must be an Obstacle or a (center, velocity, radius) triple, "
+                f"got {ob!r:.60}"
+            ) from None
+        try:
+            out.append(Obstacle(center, velocity, radius))
+        except (RangeError, ShapeError) as exc:
+            raise type(exc)(f"obstacles[{k}]: {exc}") from None
+    centers = np.stack([o.center for o in out], axis=1)
+    velocities = np.stack([o.velocity for o in out], axis=1)
+    radii = np.array([o.radius for o in out])
+    return ObstacleSet(centers, velocities, radii)
+
+
+class ObstacleBarrier:
+    """Robot–obstacle collision CBF, one row per (robot, obstacle) pair (method-notes §A.2).
+
+    ``P_ij = p_i - q_j``, ``w_j = 0``, ``α_j = 0`` so ``A = α_i``; ``h = 2α_i(d - D_min) - v⊥²``
+    with ``D_min = r_j + robot_radius + margin`` (§A.5) or a fixed ``d_min``.
+
+    Parameters
+    ----------
+    robot_radius, margin : [m] of the §A.5 rule ``D_min = r + r_robot + δ``.
+    d_min : fixed ``D_min`` [m] for every obstacle instead of the rule (None = rule).
+    gain : ε(h) = gain·h [1/s].
+    exact : exact Lie derivative (True) or the printed [22] eq. (29) (False).
+    sample_time : [s] if given, sampled-data rows (two per pair) replace the continuous one.
+    """
+
+    kind = "obstacle"
+
+    def __init__(
+        self,
+        robot_radius: float = 0.055,
+        margin: float = 0.03,
+        d_min: float | None = None,
+        gain: float = 3.0,
+        exact: bool = True,
+        sample_time: float | None = None,
+    ) -> None:
+        self.sample_time = None if sample_time is None else float(sample_time)
+        self._key: tuple[int, int] | None = None
+        self.robot_radius = float(robot_radius)
+        self.margin = float(margin)
+        self.d_min = None if d_min is None else float(d_min)
+        self.gain = float(gain)
+        self.exact = bool(exact)
+
+    def distances(self, obs: ObstacleSet) -> np.ndarray:
+        """(M,) ``D_min`` per obstacle [m]."""
+        if self.d_min is not None:
+            return np.full(obs.size, self.d_min)
+        return obs.radii + self.robot_radius + self.margin
+
+    def _pairs(self, P, V, alpha, obs):
+        N, M = P.shape[1], obs.size
+        if self._key != (N, M):
+            self._ij = (np.repeat(np.arange(N), M), np.tile(np.arange(M), N))
+            self._key = (N, M)
+        i, j = self._ij
+        Pij = P[:, i] - obs.centers[:, j]
+        Vij = V[:, i] - obs.velocities[:, j]
+        return i, j, Pij, Vij, alpha[i], self.distances(obs)[j]
+
+    def rows(
+        self,
+        P: np.ndarray,
+        V: np.ndarray,
+        alpha: np.ndarray,
+        obs: ObstacleSet,
+        box: np.ndarray | None = None,
+    ) -> BarrierRows:
+        """CBF rows for every (robot, obstacle) pair, robot-major order."""
+        i, j, Pij, Vij, A, D = self._pairs(P, V, alpha, obs)
+        if self.sample_time is not None:
+            box = alpha if box is None else box
+            h, coef, rhs = sampled_pair_rows(
+                Pij,
+                Vij,
+                A,
+                D,
+                self.gain,
+                self.sample_time,
+                False,
+                "obstacle",
+                np.sqrt(2.0) * box[i],
+            )
+            return BarrierRows.make_sampled(self.kind, i, i, 1.0, 0.0, coef, rhs, h, other=j)
+        h, coef, rhs, scale = pair_terms(Pij, Vij, A, D, self.gain, self.exact, False, "obstacle")
+        return BarrierRows.make(self.kind, i, i, 1.0, 0.0, coef, rhs, h, scale, other=j)
+
+    def evaluate(self, P, V, U, alpha, obs: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, ḣ)`` per (robot, obstacle) pair for inputs ``U`` (2, N) (exact ḣ)."""
+        i, _j, Pij, Vij, A, D = self._pairs(P, V, alpha, obs)
+        h = 2.0 * A * (np.sqrt((Pij * Pij).sum(0)) - D) - ((Pij * Vij).sum(0)) ** 2 / (
+            Pij * Pij
+        ).sum(0)
+        return h, pair_hdot(Pij, Vij, U[:, i], A, False)
