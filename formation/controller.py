@@ -20,6 +20,7 @@ which is one (2, 7) @ (7, N) product after a (4, N) @ (N, 7) product for the var
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -32,6 +33,7 @@ from formation.variables import (
     DesiredShape,
     FormationVariables,
     _check_scale,
+    _compute,
     wrap_angle,
 )
 
@@ -198,8 +200,6 @@ class FormationController:
         N = shape.N
         self._uses_UG = not shape.collinear
         if shape.collinear:
-            import warnings
-
             warnings.warn(
                 f"desired_shape is a straight line (cond(P_db P_dbᵀ) = {shape.cond:.3g} > "
                 f"{COLLINEAR_COND:g}): U_G (eq. 10) is switched off (alphaG treated as 0)",
@@ -316,8 +316,6 @@ class FormationController:
 
     def variables(self, P: object, V: object) -> FormationVariables:
         """The formation variables of (P, V) for this desired shape (see formation.variables)."""
-        from formation.variables import _compute
-
         shape = self._shape
         return _compute(shape.check_state("P", P), shape.check_state("V", V), shape)
 
