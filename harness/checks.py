@@ -90,10 +90,13 @@ class ErrorChecker:
         dxu: np.ndarray,
         obstacles: list | None = None,
         max_wheel_velocity: float = MAX_WHEEL_VELOCITY,
+        *,
+        wheels_over: np.ndarray | None = None,
     ) -> None:
         """Run the checks on poses ``(3, N)`` [m, m, rad] and the command ``(2, N)`` [m/s, rad/s].
 
-        ``obstacles`` is a list of ``(center (2,), velocity (2,), radius)`` at the same time.
+        ``obstacles`` is a list of ``(center (2,), velocity (2,), radius)`` at the same time;
+        ``wheels_over`` optionally gives the ``(2, N)`` mask |φ̇| > φ̇_max already computed.
         """
         self.iterations += 1
         x, y = poses[0], poses[1]
@@ -129,7 +132,9 @@ class ErrorChecker:
                 self.obstacle_total += n_touch
                 self.obstacle_counts += np.count_nonzero(touch, axis=1)
 
-        if np.any(np.abs(uni_to_wheels(dxu)) > max_wheel_velocity):
+        if wheels_over is None:
+            wheels_over = np.abs(uni_to_wheels(dxu)) > max_wheel_velocity
+        if wheels_over.any():
             self._seen["actuator"] = True
             self.actuator_steps += 1
 

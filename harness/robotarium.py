@@ -404,15 +404,16 @@ show_distance_rays, show_obstacles, use_distance_sensors
 
         t = self.time
         obstacles = [ob.state(t) for ob in self.obstacles] if self.obstacles else None
-        self._checker.check(self._poses, self.velocities, obstacles, self.max_wheel_velocity)
+        dxu = self.velocities  # private: set_velocities stores a fresh array
+        wheels = _uni.uni_to_wheels(dxu, self.wheel_radius, self.base_length)
+        over = np.abs(wheels) > self.max_wheel_velocity
+        self._checker.check(self._poses, dxu, obstacles, self.max_wheel_velocity, wheels_over=over)
         self._iterations += 1
 
-        if self.saturation == "per_wheel":
+        if self.saturation == "per_wheel" and over.any():
             dxu = _uni.threshold_wheels(
-                self.velocities, self.max_wheel_velocity, self.wheel_radius, self.base_length
+                dxu, self.max_wheel_velocity, self.wheel_radius, self.base_length, wheels=wheels
             )
-        else:
-            dxu = self.velocities
         if self.noise is not None and self.noise.wheel_std > 0:
             wheels = _uni.uni_to_wheels(dxu, self.wheel_radius, self.base_length)
             wheels = self.noise.actuate(wheels, self.max_wheel_velocity, self._rng)

@@ -105,6 +105,8 @@ def threshold_wheels(
     max_wheel_velocity: float = MAX_WHEEL_VELOCITY,
     wheel_radius: float = WHEEL_RADIUS,
     base_length: float = BASE_LENGTH,
+    *,
+    wheels: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per-wheel saturation (the Robotarium's current rule): clip each wheel to ±φ̇_max.
 
@@ -118,17 +120,19 @@ def threshold_wheels(
         ``[v; ω]`` [m/s; rad/s].
     max_wheel_velocity : float
         φ̇_max [rad/s].
+    wheels : (2, N) array, optional
+        ``uni_to_wheels(dxu)`` when the caller has it already.
 
     Returns
     -------
     (2, N) array
         The saturated ``[v; ω]`` (a new array).
     """
-    dxdd = uni_to_wheels(dxu, wheel_radius, base_length)
+    dxdd = uni_to_wheels(dxu, wheel_radius, base_length) if wheels is None else wheels
     over = np.abs(dxdd) > max_wheel_velocity
     out = np.array(dxu, dtype=float, copy=True)
-    cols = np.any(over, axis=0)
-    if np.any(cols):
+    if over.any():
+        cols = np.any(over, axis=0)
         clipped = np.where(over, max_wheel_velocity * np.sign(dxdd), dxdd)[:, cols]
         out[:, cols] = wheels_to_uni(clipped, wheel_radius, base_length)
     return out
