@@ -98,8 +98,9 @@ def test_proposition_1_gamma_invariant_under_Ug_Us_Utheta(N, seed):
         scale = np.sum(traj[0].P_b ** 2)
         gam = np.array([fv.gamma for fv in traj])
         np.testing.assert_allclose(gam, gam[0], atol=1e-11 * scale)
-    # non-vacuous: the terms did move the formation (scale and rotation changed)
-    assert abs(traj[-1].theta - traj[0].theta) > 1e-3 or abs(traj[0].theta - th_d) < 1e-2
+        # non-vacuous: every term moved the robots
+        moved = np.abs(traj[-1].P_b - traj[0].P_b).max() + np.abs(traj[-1].g - traj[0].g).max()
+        assert moved > 1e-4
 
 
 @settings(max_examples=15)
@@ -115,6 +116,7 @@ def test_proposition_2_g_invariant_under_Ugamma_Us_Utheta(N, seed):
         traj = run_term(term, shape, P0)
         g = np.array([fv.g for fv in traj])
         np.testing.assert_allclose(g, g[[0] * len(g)], atol=1e-12 * (1 + np.abs(g[0]).max()))
+        assert np.abs(traj[-1].P_b - traj[0].P_b).max() > 1e-4  # the robots did move
 
 
 @settings(max_examples=15)
