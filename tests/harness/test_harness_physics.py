@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from formation.errors import RangeError
 from harness import CircleObstacle, MovingCircleObstacle, Robotarium
@@ -106,3 +108,27 @@ def test_physics_option_validation():
         Robotarium(1, False, False, physics=True, substeps=0)
     with pytest.raises(RangeError, match="robot_mass must be > 0.0, got -1.0"):
         Robotarium(1, False, False, physics=True, robot_mass=-1.0)
+
+
+@settings(max_examples=5)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 10))
+def test_crowd_driven_into_the_centre_never_overlaps_more_than_1mm(seed, n):
+    rng = np.random.default_rng(seed)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+    ang = (
+        np.linspace(0, 2 * np.pi, n, endpoint=False)
+        if np.min(np.diff(np.r_[ang, ang[0] + 2 * np.pi])) < 0.2
+        else ang
+    )
+    ic = np.vstack((0.8 * np.cos(ang), 0.8 * np.sin(ang), ang + np.pi))
+    r = Robotarium(n, False, False, ic, physics=True)
+    iu = np.triu_indices(n, 1)
+    closest = np.inf
+    for _ in range(200):
+        x = r.get_poses()
+        closest = min(closest, np.hypot(*(x[:2, :, None] - x[:2, None, :]))[iu].min())
+        err = np.arctan2(-x[1], -x[0]) - x[2]
+        err = np.arctan2(np.sin(err), np.cos(err))
+        r.set_velocities(np.arange(n), np.vstack((np.full(n, 0.2), 3.0 * err)))
+        r.step()
+    assert 0.11 - 1e-3 <= closest < 0.115
