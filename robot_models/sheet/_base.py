@@ -30,6 +30,13 @@ def _rigid_fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndar
     return q, (cd - q @ cs).ravel()
 
 
+def _option_names(setup) -> list[str]:
+    """Keyword-only parameter names of a ``_setup`` method (the accepted options)."""
+    import inspect
+
+    return [n for n, q in inspect.signature(setup).parameters.items() if q.kind is q.KEYWORD_ONLY]
+
+
 def _incidence(pairs: np.ndarray, n_nodes: int) -> sp.csr_matrix:
     """Signed incidence ``B (S, M)``: row s has −1 at ``pairs[s, 0]`` and +1 at ``pairs[s, 1]``."""
     s = len(pairs)

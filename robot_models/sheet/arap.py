@@ -30,9 +30,9 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError
-from formation.validation import check_choice, check_int, check_scalar
+from formation.validation import check_choice, check_int, check_scalar, reject_unknown
 
-from ._base import _incidence, _rigid_fit_2d, _SheetBase
+from ._base import _incidence, _option_names, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
@@ -77,12 +77,12 @@ def _newton_rotations(
 
     Works on row-major components: ``a``, ``r`` are ``(9, K)`` (``a[3 i + j] = A_ij``). With
     ``M = Rᵀ A``, ``P = sym(M)`` and ``v = vee(M − Mᵀ)`` the second-order expansion is
-    ``tr(M) + ω·v − ½ ωᵀ (tr(P) I − P) ω``, so the step is ``ω = (tr(P) I − P)⁻¹ v``; where that
-    Hessian is not positive definite (far from the optimum) the gradient step ``v / |tr M|`` is
-    taken instead, and steps are capped at 1 rad. It converges quadratically near the optimum,
-    also for the rank-2 covariances of a flat sheet. A linear function ``tr(Rᵀ A)`` has no
-    spurious local maxima on SO(3), so a fixed point with a positive definite Hessian is the
-    global maximizer.
+    ``tr(M) + ω·v − ½ ωᵀ (tr(P) I − P) ω``, so the step is ``ω = (tr(P) I − P)⁻¹ v``. Where that
+    Hessian is not positive definite (far from the optimum) the gradient step
+    ``v / (|tr M| + |v|)`` is taken instead; steps are capped at 1 rad. It converges
+    quadratically near the optimum, also for the rank-2 covariances of a flat sheet. A linear
+    function ``tr(Rᵀ A)`` has no spurious local maxima on SO(3), so a fixed point with a
+    positive definite Hessian is the global maximizer.
 
     Returns the rotations ``(9, K)``, a mask of the entries whose Hessian was not positive
     definite at the last step, and the size of the last step [rad] (both shape (K,)).
@@ -114,7 +114,8 @@ def _newton_rotations(
         scale = np.abs(tr) + 1e-300
         pd = (h00 > 0) & (c22 > 0) & (det > 1e-12 * scale**3)
         inv = np.where(pd, 1.0 / np.where(pd, det, 1.0), 0.0)
-        g = np.where(pd, 0.0, 1.0 / scale)
+        vnorm = np.sqrt(np.einsum("iK,iK->K", v, v))
+        g = np.where(pd, 0.0, 1.0 / (scale + vnorm))  # gradient step, at most 1 rad
         cof = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22]).reshape(3, 3, k)
         w = np.einsum("ijK,jK->iK", cof, v) * inv + g * v  # (3, K)
         th2 = np.einsum("iK,iK->K", w, w)
@@ -233,7 +234,11 @@ class ArapSheet(_SheetBase):
     change the result. The first update places the rest sheet by the best-fit rigid motion.
     """
 
-    def __init__(
+    def __init__(self, mesh: SheetMesh, n_robots: int, **options) -> None:
+        reject_unknown("ArapSheet", options, _option_names(self._setup))
+        self._setup(mesh, n_robots, **options)
+
+    def _setup(
         self,
         mesh: SheetMesh,
         n_robots: int,

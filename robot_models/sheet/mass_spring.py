@@ -22,9 +22,9 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError
-from formation.validation import check_choice, check_int, check_scalar
+from formation.validation import check_choice, check_int, check_scalar, reject_unknown
 
-from ._base import _incidence, _SheetBase
+from ._base import _incidence, _option_names, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["MAX_STIFFNESS", "SPRING_TYPES", "MassSpringSheet", "sheet_springs"]
@@ -119,7 +119,11 @@ class MassSpringSheet(_SheetBase):
     previous to the new grasp points within the step.
     """
 
-    def __init__(
+    def __init__(self, mesh: SheetMesh, n_robots: int, **options) -> None:
+        reject_unknown("MassSpringSheet", options, _option_names(self._setup))
+        self._setup(mesh, n_robots, **options)
+
+    def _setup(
         self,
         mesh: SheetMesh,
         n_robots: int,

@@ -294,11 +294,11 @@ def polygon_mesh(vertices, spacing: float) -> SheetMesh:
     side = np.linalg.norm(np.roll(xy, -1, axis=1) - xy, axis=0)
     if np.any(side <= 0):
         raise ShapeError("vertices must not repeat consecutive points (a side has length 0)")
+    if _segments_intersect(xy):
+        raise ShapeError("vertices must form a simple polygon (two sides cross)")
     area = _signed_area(xy)
     if abs(area) <= 1e-12 * max(1.0, float(np.max(side)) ** 2):
         raise ShapeError(f"vertices must enclose a non-zero area, got area {area}")
-    if _segments_intersect(xy):
-        raise ShapeError("vertices must form a simple polygon (two sides cross)")
     if h >= side.min():
         raise RangeError(f"spacing must be < the shortest side ({side.min():.6g} m), got {h}")
     if area < 0:  # store counter-clockwise, keeping the first vertex first

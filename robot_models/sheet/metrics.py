@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation.errors import ShapeError
+from formation.errors import RangeError, ShapeError
 from formation.validation import as_array
 
 from .mesh import SheetMesh
@@ -86,7 +86,7 @@ def _centers(centers, radii=None):
             f"got shape {r.shape}"
         )
     if np.any(r < 0):
-        raise ShapeError(f"radii must be >= 0, got {r}")
+        raise RangeError(f"radii must be >= 0, got {r}")
     return c, r
 
 

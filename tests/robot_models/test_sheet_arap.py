@@ -1,0 +1,249 @@
+"""ArapSheet: weights, local step rotations, global step, rigid motions, sag, stretch, bad input."""
+
+import inspect
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from formation.errors import NonFiniteError, RangeError, ShapeError, UnknownOptionError
+from robot_models.sheet import (
+    ArapSheet,
+    arap_weights,
+    best_rotations,
+    max_stretch_ratio,
+    polygon_mesh,
+    rectangle_mesh,
+    sag,
+)
+
+
+def _rot(th):
+    return np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+
+
+def _moved(nodes, th, t):
+    out = nodes.copy()
+    out[:2] = _rot(th) @ out[:2] + t
+    return out
+
+
+def test_cotangent_weights_on_a_grid_known_answer():
+    dx, dy = 0.1, 0.05
+    m = rectangle_mesh(0.3, 0.1, 4, 3)
+    w = arap_weights(m, "cotangent")
+    d = m.nodes[:, m.edges[:, 1]] - m.nodes[:, m.edges[:, 0]]
+    horizontal = np.isclose(d[1], 0)
+    vertical = np.isclose(d[0], 0)
+    diagonal = ~horizontal & ~vertical
+    on_boundary_y = np.isclose(np.abs(m.nodes[1, m.edges[:, 0]]), 0.05) & horizontal
+    on_boundary_x = np.isclose(np.abs(m.nodes[0, m.edges[:, 0]]), 0.15) & vertical
+    # right triangles: the angle opposite a leg a, with other leg b, has cot = b / a
+    np.testing.assert_allclose(w[diagonal], 0.0, atol=1e-12)
+    np.testing.assert_allclose(w[horizontal & ~on_boundary_y], dy / dx, rtol=1e-12)
+    np.testing.assert_allclose(w[horizontal & on_boundary_y], dy / dx / 2, rtol=1e-12)
+    np.testing.assert_allclose(w[vertical & ~on_boundary_x], dx / dy, rtol=1e-12)
+    np.testing.assert_allclose(w[vertical & on_boundary_x], dx / dy / 2, rtol=1e-12)
+    np.testing.assert_array_equal(arap_weights(m, "uniform"), 1.0)
+
+
+_mats = arrays(np.float64, (3, 3), elements=st.floats(-2, 2, allow_subnormal=False))
+
+
+@given(s=_mats, flat=st.booleans())
+def test_newton_rotations_match_svd(s, flat):
+    if flat:
+        s = s.copy()
+        s[2] = 0.0  # the rank-2 covariances of a flat rest sheet
+    sv = np.linalg.svd(s, compute_uv=False)
+    if sv[1] < 1e-3 * max(sv[0], 1e-12):
+        return  # rank < 2: the optimal rotation is not unique
+    r_svd = best_rotations(s[None], method="svd")[0]
+    r_new = best_rotations(s[None], method="newton")[0]
+    np.testing.assert_allclose(r_new, r_svd, atol=1e-9)
+    for r in (r_svd, r_new):
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
+    # it is the maximizer: no random rotation does better
+    rng = np.random.default_rng(0)
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    assert np.trace(q @ s) <= np.trace(r_svd @ s) + 1e-12
+
+
+def test_svd_rotation_reflection_fix_known_answer():
+    s = np.diag([1.0, 2.0, -3.0])  # det < 0: best proper rotation flips the two smallest |σ|
+    r = best_rotations(s[None], method="svd")[0]
+    np.testing.assert_allclose(r, np.diag([-1.0, 1.0, -1.0]), atol=1e-12)
+    assert np.trace(r @ s) == pytest.approx(4.0)
+
+
+def test_rest_is_an_equilibrium_without_sag():
+    m = rectangle_mesh(0.6, 0.75, 13, 16)
+    a = ArapSheet(m, 6, sag=0.0)
+    p = a.rest_grasp_xy
+    for _ in range(1000):
+        x = a.update(p, 0.033)
+    np.testing.assert_allclose(x, a.rest_nodes, atol=1e-12)
+
+
+@pytest.mark.parametrize("sag_value", [0.0, 1e-2])
+@pytest.mark.parametrize("n_robots", [4, 6])
+def test_rigid_motion_moves_the_sheet_rigidly(sag_value, n_robots):
+    m = rectangle_mesh(0.45, 0.56, 8, 9)
+    a = ArapSheet(m, n_robots, sag=sag_value, iterations=3000, tol=1e-13)
+    p = a.rest_grasp_xy * 0.9  # a deformed (and, with sag, drooping) start
+    x0 = a.update(p, 0.033)
+    a.iterations = 5
+    for k, (th, t) in enumerate([(0.4, [[0.1], [0.0]]), (-1.3, [[0.5], [-0.3]])]):
+        x = a.update(_rot(th) @ p + np.array(t), 0.033)
+        np.testing.assert_allclose(x, _moved(x0, th, np.array(t)), atol=1e-8, err_msg=str(k))
+    # without the rigid initial guess the iterations still converge to the rigid motion
+    plain = ArapSheet(m, n_robots, sag=0.0, warm_start="previous", iterations=5000, tol=1e-12)
+    q = plain.rest_grasp_xy
+    plain.update(q, 0.033)
+    x = plain.update(_rot(0.05) @ q + 0.01, 0.033)
+    np.testing.assert_allclose(x, _moved(plain.rest_nodes, 0.05, 0.01), atol=1e-8)
+
+
+def test_iterations_decrease_the_objective():
+    m = rectangle_mesh(0.45, 0.56, 8, 9)
+    for rotation in ("svd", "newton"):
+        a = ArapSheet(m, 4, sag=1e-2, iterations=1, rotation=rotation)
+        p = a.rest_grasp_xy * 0.85
+        energy = []
+        for _ in range(150):
+            a.update(p, 0.033)
+            energy.append(a.energy())
+        assert np.all(np.diff(energy) <= 1e-12), rotation
+        assert energy[-1] < 0.5 * energy[0]
+
+
+def test_objective_gradient_is_the_global_step_residual():
+    # d/dx [min_R E + 4 sag sum A z] = 4 (L x - b(R*) + sag A e_z); zero at the converged shape
+    m = rectangle_mesh(0.3, 0.4, 5, 6)
+    sag_value = 0.05
+    a = ArapSheet(m, 4, sag=sag_value, iterations=4000, tol=1e-14)
+    p = a.rest_grasp_xy * 0.9
+    x_conv = a.update(p, 0.033)
+    rng = np.random.default_rng(2)
+    x_pert = x_conv + 0.01 * rng.standard_normal(x_conv.shape)
+    w = arap_weights(m)
+    i, j = m.edges.T
+    ebar = a.rest_nodes[:, i] - a.rest_nodes[:, j]
+    areas = m.node_areas()
+    for x, want_zero in ((x_conv, True), (x_pert, False)):
+        e = x[:, i] - x[:, j]
+        s = np.zeros((m.n_nodes, 3, 3))
+        np.add.at(s, i, w[:, None, None] * np.einsum("ae,be->eab", ebar, e))
+        np.add.at(s, j, w[:, None, None] * np.einsum("ae,be->eab", ebar, e))
+        r = best_rotations(s, method="svd")
+        t = 0.5 * w[None] * np.einsum("eab,be->ae", r[i] + r[j], ebar)
+        lx = np.zeros_like(x)
+        b = np.zeros_like(x)
+        np.add.at(lx.T, i, (w * e).T)
+        np.add.at(lx.T, j, -(w * e).T)
+        np.add.at(b.T, i, t.T)
+        np.add.at(b.T, j, -t.T)
+        analytic = 4 * (lx - b)
+        analytic[2] += 4 * sag_value * areas
+        h = 1e-6
+        free = np.setdiff1d(np.arange(m.n_nodes), a.grasp_nodes)[::3]
+        for k in free:
+            for d in range(3):
+                xp, xm = x.copy(), x.copy()
+                xp[d, k] += h
+                xm[d, k] -= h
+                fd = (a.energy(xp) - a.energy(xm)) / (2 * h)
+                assert fd == pytest.approx(analytic[d, k], abs=1e-6)
+        if want_zero:
+            assert np.max(np.abs(analytic[:, free])) < 1e-8
+        else:
+            assert np.max(np.abs(analytic[:, free])) > 1e-3
+
+
+def _converged(a, p):
+    a.reset()
+    a.update(p, 0.033)
+    return a.update(p, 0.033)
+
+
+def test_stretch_grows_when_pulled_apart():
+    m = rectangle_mesh(0.6, 0.75, 9, 11)
+    a = ArapSheet(m, 6, sag=1e-3, iterations=2000, tol=1e-10)
+    p = a.rest_grasp_xy
+    stretch = [max_stretch_ratio(m, _converged(a, p * s)) for s in (1.0, 1.05, 1.1, 1.2)]
+    assert stretch[0] == pytest.approx(1.0, abs=1e-3)
+    assert np.all(np.diff(stretch) > 0), stretch
+
+
+def test_sag_grows_when_brought_together():
+    m = rectangle_mesh(0.45, 0.56, 9, 11)
+    a = ArapSheet(m, 4, sag=1e-3, iterations=2000, tol=1e-10)
+    p = a.rest_grasp_xy
+    sags = [sag(m, _converged(a, p * s), reference_z=0.0) for s in (1.0, 0.95, 0.9, 0.8)]
+    means = [s[0] for s in sags]
+    assert means[0] < 0.01
+    assert np.all(np.diff(means) > 0), means
+    assert sags[-1][1] > 0.05  # at 80 % the middle droops by centimetres
+    # with no sag term the compressed sheet stays in the plane of the handles
+    flat = ArapSheet(m, 4, sag=0.0, iterations=200)
+    x = _converged(flat, p * 0.8)
+    np.testing.assert_allclose(x[2], 0.0, atol=1e-12)
+
+
+def test_grasp_nodes_follow_the_robots_and_dt_is_only_time():
+    m = polygon_mesh([[0, 1, 1, 0], [0, 0, 0.5, 0.5]], 0.1)
+    a = ArapSheet(m, 4, grasp_height=0.2)
+    p = a.rest_grasp_xy + np.array([[0.3], [0.1]])
+    x = a.update(p, 0.05)
+    np.testing.assert_allclose(x[:2, a.grasp_nodes], p, atol=1e-15)
+    np.testing.assert_array_equal(x[2, a.grasp_nodes], 0.2)
+    assert a.time == pytest.approx(0.05)
+    assert 1 <= a.iterations_used <= 5
+    b = ArapSheet(m, 4, grasp_height=0.2)
+    np.testing.assert_array_equal(b.update(p, 10.0), x)
+
+
+def test_every_option_is_documented():
+    doc = ArapSheet.__doc__
+    for name in inspect.signature(ArapSheet._setup).parameters:
+        if name in ("self", "mesh", "n_robots"):
+            continue
+        assert name in doc, name
+
+
+@pytest.mark.parametrize(
+    "options, err, match",
+    [
+        ({"sag": -1.0}, RangeError, "sag must be >= 0.0, got -1.0"),
+        ({"iterations": 0}, RangeError, r"iterations must be an integer in \[1, inf\], got 0"),
+        ({"tol": float("nan")}, NonFiniteError, "tol must be finite"),
+        ({"weights": "cot"}, RangeError, "weights must be one of 'cotangent', 'uniform'"),
+        ({"rotation": "svdd"}, RangeError, "did you mean 'svd'"),
+        ({"warm_start": "none"}, RangeError, "warm_start must be one of 'rigid', 'previous'"),
+        ({"iteration": 3}, UnknownOptionError, "did you mean 'iterations'"),
+        ({"grasp": "corners"}, RangeError, "needs n_robots equal to the number of corners"),
+    ],
+)
+def test_bad_options(options, err, match):
+    m = rectangle_mesh(0.5, 0.5, 5, 5)
+    with pytest.raises(err, match=match):
+        ArapSheet(m, 6, **options)
+
+
+def test_bad_update_input():
+    m = rectangle_mesh(0.5, 0.5, 5, 5)
+    a = ArapSheet(m, 6)
+    with pytest.raises(ShapeError, match=r"grasp_xy must have shape \(2, 6\).*got shape \(2, 4\)"):
+        a.update(np.zeros((2, 4)), 0.033)
+    with pytest.raises(NonFiniteError, match="grasp_xy must be finite, got inf"):
+        a.update(np.full((2, 6), np.inf), 0.033)
+    with pytest.raises(RangeError, match="dt must be > 0.0, got -0.1"):
+        a.update(a.rest_grasp_xy, -0.1)
+    with pytest.raises(ShapeError, match="mesh must be a SheetMesh"):
+        ArapSheet("mesh", 6)
+    with pytest.raises(ShapeError, match=r"nodes must have shape \(3, 25\)"):
+        a.energy(np.zeros((3, 24)))

@@ -1,0 +1,274 @@
+"""MassSpringSheet: springs, forces, equilibrium, rigid motions, damping, stability, bad input."""
+
+import inspect
+
+import numpy as np
+import pytest
+
+from formation.errors import NonFiniteError, RangeError, ShapeError, UnknownOptionError
+from robot_models.sheet import (
+    MAX_STIFFNESS,
+    MassSpringSheet,
+    max_stretch_ratio,
+    rectangle_mesh,
+    sag,
+    sheet_springs,
+)
+
+
+def _rot(th):
+    return np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+
+
+def test_spring_families_on_a_grid():
+    m = rectangle_mesh(0.4, 0.4, 3, 3)  # spacing 0.2
+    pairs, kind = sheet_springs(m)
+    counts = np.bincount(kind, minlength=3)
+    assert counts.tolist() == [12, 8, 6]  # structural, shear (2 per cell), bend
+    length = np.linalg.norm(m.nodes[:, pairs[:, 1]] - m.nodes[:, pairs[:, 0]], axis=0)
+    for code, want in enumerate([0.2, 0.2 * np.sqrt(2), 0.4]):
+        np.testing.assert_allclose(length[kind == code], want, rtol=1e-12)
+
+
+def test_damper_force_known_answer():
+    # unit square, 4 nodes; node 1 moves along +x at 1 m/s, gravity off
+    m = rectangle_mesh(1.0, 1.0, 2, 2)
+    s = MassSpringSheet(m, 2, gravity=0.0, damping=0.5)
+    x = s.rest_nodes.T.copy()
+    v = np.zeros_like(x)
+    v[1, 0] = 1.0
+    f = s._forces(x, v)
+    c = 0.5
+    # spring 0-1 along x: relative speed 1 -> node 0 pulled +x by c; node 1 gets -c.
+    # shear 1-2 along (-1, 1)/sqrt2: (v2 - v1).e = 1/sqrt2 -> node 1 gets c/2 (-1, 1).
+    expected = np.array([[c, 0, 0], [-1.5 * c, 0.5 * c, 0], [0.5 * c, -0.5 * c, 0], [0, 0, 0]])
+    np.testing.assert_allclose(f, expected, atol=1e-14)
+
+
+def test_elastic_forces_are_minus_the_energy_gradient():
+    m = rectangle_mesh(0.3, 0.3, 4, 4)
+    s = MassSpringSheet(m, 4, gravity=0.0, damping=0.0, stiffness=30.0, bend_stiffness=7.0)
+    rng = np.random.default_rng(1)
+    x = s.rest_nodes.T + 0.02 * rng.standard_normal((m.n_nodes, 3))
+    f = s._forces(x, np.zeros_like(x))
+
+    def elastic(xx):
+        s._x = xx
+        return s.energy()["elastic"]
+
+    h = 1e-6
+    grad = np.zeros_like(x)
+    for k in range(m.n_nodes):
+        for d in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[k, d] += h
+            xm[k, d] -= h
+            grad[k, d] = (elastic(xp) - elastic(xm)) / (2 * h)
+    np.testing.assert_allclose(f, -grad, atol=1e-6)
+
+
+@pytest.mark.parametrize("integrator", ["implicit", "symplectic"])
+def test_rest_is_an_equilibrium_without_gravity(integrator):
+    m = rectangle_mesh(0.5, 0.5, 8, 8)
+    s = MassSpringSheet(m, 6, gravity=0.0, integrator=integrator)
+    p = s.rest_grasp_xy
+    for _ in range(1000):
+        x = s.update(p, 0.01)
+    np.testing.assert_allclose(x, s.rest_nodes, atol=1e-12)
+    assert np.max(np.abs(s.velocities)) < 1e-12
+
+
+def test_rest_grasp_points_are_centred_and_on_the_grasp_nodes():
+    m = rectangle_mesh(0.6, 0.75, 13, 16)
+    s = MassSpringSheet(m, 6, grasp_height=0.1)
+    np.testing.assert_allclose(s.rest_grasp_xy.mean(axis=1), 0.0, atol=1e-15)
+    np.testing.assert_array_equal(s.rest_grasp_xy, s.rest_nodes[:2, s.grasp_nodes])
+    np.testing.assert_array_equal(s.rest_nodes[2], 0.1)
+    assert s.rest_nodes.shape == (3, m.n_nodes)
+    assert s.mesh is m
+
+
+def test_rigid_motion_settles_to_the_moved_rest_state():
+    m = rectangle_mesh(0.5, 0.5, 8, 8)
+    s = MassSpringSheet(m, 6, gravity=0.0)
+    p = s.rest_grasp_xy
+    s.update(p, 0.01)
+    th, t = 0.7, np.array([[0.3], [-0.2]])
+    for k in range(1, 101):  # 1 s of motion
+        s.update(_rot(th * k / 100) @ p + t * k / 100, 0.01)
+    moved = s.rest_nodes.copy()
+    moved[:2] = _rot(th) @ moved[:2] + t
+    for _ in range(500):
+        x = s.update(_rot(th) @ p + t, 0.01)
+    np.testing.assert_allclose(x, moved, atol=1e-9)
+
+
+def test_first_update_places_the_sheet_rigidly_at_the_robots():
+    m = rectangle_mesh(0.5, 0.5, 6, 6)
+    s = MassSpringSheet(m, 4, gravity=0.0)
+    th, t = -1.1, np.array([[1.0], [0.5]])
+    x = s.update(_rot(th) @ s.rest_grasp_xy + t, 0.01)
+    moved = s.rest_nodes.copy()
+    moved[:2] = _rot(th) @ moved[:2] + t
+    np.testing.assert_allclose(x, moved, atol=1e-12)
+
+
+def test_gravity_equilibrium_robots_carry_the_weight():
+    m = rectangle_mesh(0.5, 0.5, 8, 8)
+    s = MassSpringSheet(m, 6, mass=0.025)
+    p = s.rest_grasp_xy
+    for _ in range(1500):
+        x = s.update(p, 0.01)
+    assert np.max(np.abs(s.velocities)) < 1e-8
+    total = s.grasp_forces.sum(axis=1)
+    np.testing.assert_allclose(total, [0.0, 0.0, -m.n_nodes * 0.025 * 9.81], atol=1e-6)
+    assert x[2].min() < -1e-3  # the interior hangs below the grasp points
+    np.testing.assert_array_equal(x[2, s.grasp_nodes], 0.0)
+
+
+def test_implicit_and_symplectic_reach_the_same_equilibrium():
+    m = rectangle_mesh(0.5, 0.5, 6, 6)
+    a = MassSpringSheet(m, 4, stiffness=80.0)
+    b = MassSpringSheet(m, 4, stiffness=80.0, integrator="symplectic")
+    p = a.rest_grasp_xy * 0.9
+    for _ in range(2000):
+        xa = a.update(p, 0.01)
+        xb = b.update(p, 0.01)
+    assert np.max(np.abs(xa[2])) > 1e-2
+    np.testing.assert_allclose(xa, xb, atol=1e-6)
+
+
+@pytest.mark.parametrize("stiffness", [50.0, MAX_STIFFNESS])
+@pytest.mark.parametrize("integrator", ["implicit", "symplectic"])
+def test_energy_does_not_increase_without_input(stiffness, integrator):
+    m = rectangle_mesh(0.5, 0.5, 7, 7)
+    s = MassSpringSheet(m, 6, stiffness=stiffness, integrator=integrator)
+    p = s.rest_grasp_xy
+    s.update(p, 0.033)
+    for k in range(20):  # deform the sheet, then hold the grasp points still
+        s.update(p * (1 - 0.01 * k) + 0.005 * k, 0.033)
+    held = p * 0.81 + 0.095
+    s.update(held, 0.033)  # the last step still moves the grasp points; from here on none do
+    energy = []
+    for _ in range(300):
+        s.update(held, 0.033)
+        energy.append(s.energy()["total"])
+    energy = np.array(energy)
+    # the implicit step dissipates at every step; semi-implicit Euler conserves a shadow energy
+    # that differs from the true one by O(h), so the true energy may tick up by a hair
+    tol = 1e-9 if integrator == "implicit" else 1e-6
+    assert np.all(np.diff(energy) <= tol * max(1.0, abs(energy[0])))
+    assert energy[-1] < energy[0] - 1e-3 * abs(energy[0])
+
+
+def test_stable_at_the_stiffest_setting_with_robotarium_step():
+    m = rectangle_mesh(0.6, 0.75, 10, 12)
+    s = MassSpringSheet(m, 6, stiffness=MAX_STIFFNESS)
+    rng = np.random.default_rng(3)
+    p = s.rest_grasp_xy
+    for _ in range(300):  # random robot motion, up to 0.2 m/s
+        p = p + 0.033 * 0.2 * rng.uniform(-1, 1, p.shape)
+        x = s.update(p, 0.033)
+        assert np.all(np.isfinite(x))
+        assert np.max(np.abs(x[2])) < 0.75  # never farther below the robots than the sheet size
+    s.update(p, 0.033)
+    start = s.energy()
+    for _ in range(300):
+        x = s.update(p, 0.033)
+    end = s.energy()
+    assert np.all(np.isfinite(x))
+    # decaying, not oscillating or growing (the constant-matrix implicit step overdamps the
+    # modes softer than k, so at k = 1e4 N/m the last millimetres creep out slowly)
+    assert end["total"] < start["total"]
+    assert end["kinetic"] < 1e-2 * max(start["kinetic"], 1e-12)
+    assert np.max(np.abs(s.velocities)) < 1e-2
+
+
+def test_stretch_grows_when_pulled_apart_and_sag_when_brought_together():
+    m = rectangle_mesh(0.5, 0.5, 7, 7)
+    stretch, sags = [], []
+    for scale in [1.0, 1.05, 1.1, 1.15]:
+        s = MassSpringSheet(m, 6, stiffness=100.0)
+        p = s.rest_grasp_xy
+        s.update(p, 0.01)
+        for k in range(1, 51):
+            s.update(p * (1 + (scale - 1) * k / 50), 0.01)
+        for _ in range(400):
+            x = s.update(p * scale, 0.01)
+        stretch.append(max_stretch_ratio(m, x))
+    for scale in [1.0, 0.95, 0.9, 0.8]:
+        s = MassSpringSheet(m, 6, stiffness=100.0)
+        p = s.rest_grasp_xy
+        s.update(p, 0.01)
+        for k in range(1, 51):
+            s.update(p * (1 + (scale - 1) * k / 50), 0.01)
+        for _ in range(400):
+            x = s.update(p * scale, 0.01)
+        sags.append(sag(m, x, reference_z=0.0)[0])
+    assert np.all(np.diff(stretch) > 0), stretch
+    assert np.all(np.diff(sags) > 0), sags
+
+
+def test_stable_substep_bound_is_what_symplectic_uses():
+    m = rectangle_mesh(0.5, 0.5, 6, 6)
+    s = MassSpringSheet(m, 4, stiffness=1000.0, integrator="symplectic")
+    h = s.stable_substep()
+    # Gershgorin: node with most springs; interior node of a 6x6 grid has 4+4+4 springs
+    k_max = 12 * 1000.0
+    w2 = 2 * k_max / 0.025
+    g = 0.5 * 2 * 12 / 0.025
+    assert h**2 * w2 + 2 * h * g == pytest.approx(4 * 0.8, rel=1e-12)
+
+
+def test_every_option_is_documented():
+    doc = MassSpringSheet.__doc__
+    for name in inspect.signature(MassSpringSheet._setup).parameters:
+        if name in ("self", "mesh", "n_robots"):
+            continue
+        assert name in doc, name
+
+
+@pytest.mark.parametrize(
+    "options, err, match",
+    [
+        ({"stiffness": 0.0}, RangeError, "stiffness must be > 0.0, got 0.0"),
+        ({"stiffness": -5.0}, RangeError, "stiffness must be > 0.0"),
+        ({"stiffness": 2 * MAX_STIFFNESS}, RangeError, "stiffness must be <= 10000.0"),
+        ({"shear_stiffness": 0}, RangeError, "shear_stiffness must be > 0.0"),
+        ({"mass": 0.0}, RangeError, "mass must be > 0.0, got 0.0"),
+        ({"mass": -1.0}, RangeError, "mass must be > 0.0"),
+        ({"damping": -0.1}, RangeError, "damping must be >= 0.0"),
+        ({"stiffness": float("nan")}, NonFiniteError, "stiffness must be finite"),
+        ({"integrator": "euler"}, RangeError, "integrator must be one of 'implicit'"),
+        ({"stifness": 10.0}, UnknownOptionError, "did you mean 'stiffness'"),
+        ({"substeps": 0}, RangeError, "substeps must be an integer in"),
+        ({"grasp": [0, 1, 2]}, ShapeError, "grasp must be a layout name or 4 integer"),
+        ({"grasp": [0, 1, 2, 12]}, RangeError, "grasp nodes must lie on the contour, got node 12"),
+        ({"grasp": [0, 1, 1, 3]}, RangeError, "grasp nodes must be distinct"),
+        ({"grasp": "cornres"}, RangeError, "did you mean 'corners'"),
+    ],
+)
+def test_bad_options(options, err, match):
+    m = rectangle_mesh(0.5, 0.5, 5, 5)
+    with pytest.raises(err, match=match):
+        MassSpringSheet(m, 4, **options)
+
+
+def test_bad_update_input():
+    m = rectangle_mesh(0.5, 0.5, 5, 5)
+    s = MassSpringSheet(m, 4)
+    p = s.rest_grasp_xy
+    with pytest.raises(ShapeError, match=r"grasp_xy must have shape \(2, 4\).*got shape \(2, 6\)"):
+        s.update(np.zeros((2, 6)), 0.01)
+    with pytest.raises(ShapeError, match=r"grasp_xy must have shape \(2, any\), got shape \(4,"):
+        s.update(np.zeros((4, 2)), 0.01)
+    bad = p.copy()
+    bad[1, 2] = np.nan
+    with pytest.raises(NonFiniteError, match=r"grasp_xy must be finite, got nan at index \(1, 2\)"):
+        s.update(bad, 0.01)
+    with pytest.raises(RangeError, match="dt must be > 0.0, got 0.0"):
+        s.update(p, 0.0)
+    with pytest.raises(ShapeError, match="mesh must be a SheetMesh"):
+        MassSpringSheet(np.zeros((3, 4)), 4)
+    with pytest.raises(RangeError, match=r"n_robots must be an integer in \[2, 16\], got 17"):
+        MassSpringSheet(m, 17)
