@@ -119,7 +119,7 @@ class RobotariumABC:
         for name, value in (("show_figure", show_figure), ("sim_in_real_time", sim_in_real_time)):
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"{name} must be a bool, got {value!r}")
-        for name in _V2_FLAGS:
+        for name in (*_V2_FLAGS, "physics", "walls"):
             if not isinstance(opts[name], (bool, np.bool_)):
                 raise ConfigError(f"{name} must be a bool, got {opts[name]!r}")
         if opts["use_distance_sensors"]:
@@ -179,9 +179,7 @@ class RobotariumABC:
         self.robot_length = 0.095
         self.robot_width = 0.09
 
-        ic = initial_conditions
-        if not isinstance(ic, np.ndarray):
-            ic = np.asarray(ic, dtype=float) if np.size(ic) else np.array([])
+        ic = as_array("initial_conditions", initial_conditions)
         if ic.size > 0:
             ic = as_array("initial_conditions", ic, (3, n)).copy()
         else:

@@ -280,3 +280,11 @@ def test_importing_harness_creates_no_figure_and_needs_no_pyplot():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_non_numeric_initial_conditions_and_non_bool_physics():
+    with pytest.raises(ShapeError, match="initial_conditions must be a numeric array, got 'abc'"):
+        Robotarium(1, False, False, "abc")
+    with pytest.raises(ConfigError, match="physics must be a bool, got 'yes'"):
+        Robotarium(1, False, False, physics="yes")
+    assert Robotarium(1, False, False, []).get_poses().shape == (3, 1)
