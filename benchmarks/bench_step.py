@@ -61,6 +61,21 @@ def run(quick: bool = False) -> list[dict]:
         rows.append(row(GROUP, case, "harness physics=True", on_stats, 500.0 if n == 20 else None))
         if ref_stats is not None:
             rows.append(row(GROUP, case, "rps 0.0.0 (reference)", ref_stats))
+    # 20 robots pressed together (every robot driving at full speed to the centre): the
+    # physics step with many persistent contacts
+    ang = np.linspace(0, 2 * np.pi, 20, endpoint=False)
+    ring = np.vstack((0.5 * np.cos(ang), 0.5 * np.sin(ang), ang + np.pi))
+    crowd = Robotarium(20, False, False, ring, physics=True)
+    crowd.set_velocities(np.arange(20), np.vstack((np.full(20, 0.2), np.zeros(20))))
+
+    def pressed():
+        crowd.get_poses()
+        crowd.step()
+
+    for _ in range(150):  # let them meet first
+        pressed()
+    stats = measure(pressed, repeat=repeat, warmup=warmup)
+    rows.append(row(GROUP, "N=20 in contact", "harness physics=True", stats, 500.0))
     return rows
 
 
