@@ -155,8 +155,8 @@ class _QP:
     def _solve_piqp(self, key, P, q, G, h, lb, ub) -> np.ndarray:
         import piqp
 
-        solver = self._piqp.get(key)
-        if solver is None:
+        cached = self._piqp.get(key)
+        if cached is None:
             if len(self._piqp) >= _MAX_CACHED:
                 self._piqp.pop(next(iter(self._piqp)))
             solver = piqp.SparseSolver()
@@ -164,9 +164,17 @@ class _QP:
             for name, value in self.options.items():
                 setattr(solver.settings, name, value)
             solver.setup(P, q, None, None, G, None, h, lb, ub)
-            self._piqp[key] = solver
+            self._piqp[key] = (solver, P, lb, ub)
         else:
-            solver.update(P=P, c=q, G=G, h_u=h, x_l=lb, x_u=ub)
+            solver, P0, lb0, ub0 = cached
+            # P and the bounds are constant per pattern in every certificate: only q, G, h move
+            # (updating P costs as much as a factorisation in piqp).
+            if P is not P0:
+                solver.update(P=P)
+            if (lb is not lb0) or (ub is not ub0):
+                solver.update(x_l=lb, x_u=ub)
+                self._piqp[key] = (solver, P, lb, ub)
+            solver.update(c=q, G=G, h_u=h)
         status = solver.solve()
         if status != piqp.PIQP_SOLVED:
             del self._piqp[key]  # never reuse a solver left in a failed state
