@@ -29,7 +29,7 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500},
     "daqp": {},
     "quadprog": {},
-    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iter": 10000},
+    "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000},
     "osqp": {
         "eps_abs": 1e-10,
         "eps_rel": 1e-10,

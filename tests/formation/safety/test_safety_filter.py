@@ -1,0 +1,298 @@
+"""SafetyFilter: QP assembly, solver agreement, infeasibility policies, options and errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from formation.errors import (
+    ConfigError,
+    InfeasibleSafetyQP,
+    NonFiniteError,
+    RangeError,
+    RobotIdError,
+    ShapeError,
+    SolverError,
+    UnknownOptionError,
+)
+from formation.safety import SOLVERS, Obstacle, SafetyFilter, SafetyProblem, cvxopt_qp
+
+
+def _ring(n, radius=0.5):
+    ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return radius * np.stack([np.cos(ang), np.sin(ang)])
+
+
+def test_safety_nominal_returned_unchanged_when_nothing_binds():
+    P = _ring(6, 0.5)
+    V = 0.01 * np.ones((2, 6))
+    rng = np.random.default_rng(3)
+    Un = rng.uniform(-0.2, 0.2, (2, 6))
+    f = SafetyFilter(d_min=0.15, d_max=1.0, accel_max=0.5, arena=(-1.6, 1.6, -1, 1))
+    res = f.filter(P, V, Un, [Obstacle((1.2, 0.6), (0, 0), 0.16)])
+    assert np.array_equal(res.u, Un)
+    assert res.status == "nominal"
+    assert res.active.size == 0
+    assert res.fallback is None
+    assert np.all(res.h > 0)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_safety_solver_returns_nominal_when_it_is_feasible(solver):
+    """The solver itself (no short cut) returns the nominal input when it satisfies the rows."""
+    f = SafetyFilter(d_min=0.15, accel_max=0.5)
+    P = np.array([[0.0, 0.3], [0.0, 0.0]])
+    V = np.array([[0.2, -0.2], [0.0, 0.0]])  # approaching: row 0.12 (u_0x - u_1x) ≤ -0.057
+    Un = np.array([[-0.3, 0.3], [0.05, 0.0]])  # braking hard enough: satisfies the row
+    prob = f.build(P, V, Un)
+    assert prob.candidate.any()
+    Pm, q, G, h, lb, ub = prob.arrays()
+    assert np.all(G @ -q <= h)
+    x, status = SafetyFilter(solver=solver)._solver(Pm, q, G, h, lb, ub)
+    assert status == "optimal"
+    np.testing.assert_allclose(x, -q, atol=1e-6)
+
+
+def _random_problem(seed):
+    """A random state with approaching robots and obstacles, and a nominal input that violates."""
+    rng = np.random.default_rng(seed)
+    N = 6
+    P = _ring(N, 0.35) + rng.uniform(-0.05, 0.05, (2, N))
+    V = -P * rng.uniform(0.3, 0.8) + rng.uniform(-0.1, 0.1, (2, N))  # converging
+    Un = -0.9 * P / np.linalg.norm(P, axis=0)  # keep pushing inwards (inside the box)
+    obs = [Obstacle(rng.uniform(-0.6, 0.6, 2), rng.uniform(-0.2, 0.2, 2), 0.1)]
+    return P, V, Un, obs
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_safety_all_solvers_agree(solver):
+    """On random feasible CBF problems whose nominal input violates a row, every back end finds
+    the same minimizer (to 1e-6) as the exact active-set daqp, feasible for every row."""
+    opts = dict(d_min=0.15, d_max=1.5, accel_max=1.0, obstacle_margin=0.0, robot_radius=0.02)
+    used = 0
+    for seed in range(30):
+        P, V, Un, obs = _random_problem(seed)
+        prob = SafetyFilter(**opts).build(P, V, Un, obs)
+        Pm, q, G, h, lb, ub = prob.arrays()
+        if not np.any(G @ -q > h):
+            continue  # the nominal input is already safe: not a test of the solver
+        ref, status = SafetyFilter(solver="daqp")._solver(Pm, q, G, h, lb, ub)
+        if ref is None:
+            continue  # infeasible draw
+        used += 1
+        x, status = SafetyFilter(solver=solver)._solver(Pm, q, G, h, lb, ub)
+        assert status == "optimal"
+        np.testing.assert_allclose(x, ref, atol=1e-6, err_msg=f"seed {seed}")
+        assert np.all(G @ x <= h + 1e-7)
+        assert np.all((x >= lb - 1e-9) & (x <= ub + 1e-9))
+        assert np.any(np.abs(G @ x - h) < 1e-6)  # a CBF row is active
+    assert used >= 10
+
+
+def test_safety_callable_solver_and_cvxopt_adapter():
+    opts = dict(d_min=0.15, accel_max=1.0, obstacle_margin=0.0, robot_radius=0.02)
+    for seed in range(30):
+        P, V, Un, obs = _random_problem(seed)
+        try:
+            ref = SafetyFilter(solver="quadprog", **opts).filter(P, V, Un, obs)
+        except InfeasibleSafetyQP:
+            continue
+        if ref.status == "optimal":
+            break
+    calls = []
+
+    def adapter(Pm, q, G, h, lb, ub):
+        calls.append(G.shape)
+        return cvxopt_qp(Pm, q, G, h, lb, ub)
+
+    res = SafetyFilter(solver=adapter, **opts).filter(P, V, Un, obs)
+    assert res.status == "optimal"
+    assert calls and calls[0][1] == 12
+    np.testing.assert_allclose(res.u, ref.u, atol=1e-6)
+
+
+def test_safety_bad_callable_output_is_a_solver_error():
+    P, V, Un, obs = _random_problem(1)
+    f = SafetyFilter(solver=lambda *a: np.zeros(3), d_min=0.15, accel_max=1.0)
+    with pytest.raises(SolverError, match="must return"):
+        f.filter(P, V, Un, obs)
+    f = SafetyFilter(solver=lambda *a: (np.zeros(3), "optimal"), d_min=0.15, accel_max=1.0)
+    with pytest.raises(SolverError, match="length 3, expected 12"):
+        f.filter(P, V, Un, obs)
+
+
+def test_safety_cvxopt_global_options_untouched():
+    from cvxopt import solvers
+
+    solvers.options["sentinel"] = 7
+    before = dict(solvers.options)
+    P, V, Un, obs = _random_problem(2)
+    for name in ("cvxopt", "daqp", "osqp"):
+        try:
+            SafetyFilter(solver=name, d_min=0.15, accel_max=1.0).filter(P, V, Un, obs)
+        except InfeasibleSafetyQP:
+            pass
+    assert dict(solvers.options) == before
+    del solvers.options["sentinel"]
+
+
+# ---------------------------------------------------------------- infeasibility policies
+
+
+def _infeasible_state():
+    """Two robots closer than d_min with zero radial speed: 0·u ≤ (d/2)·3h < 0 has no solution."""
+    P = np.array([[0.0, 0.1], [0.0, 0.0]])
+    V = np.array([[0.0, 0.0], [0.2, 0.2]])  # moving in parallel: v⊥ = 0
+    return P, V, np.zeros((2, 2))
+
+
+def test_safety_infeasible_raises_with_problem():
+    f = SafetyFilter(d_min=0.15, accel_max=0.5)
+    with pytest.raises(InfeasibleSafetyQP, match="no solution") as info:
+        f.filter(*_infeasible_state())
+    assert isinstance(info.value.problem, SafetyProblem)
+    assert info.value.problem.barrier.min() < 0
+    assert f.counts["infeasible"] == 1
+
+
+def test_safety_brake_fallback_logged_and_counted():
+    f = SafetyFilter(d_min=0.15, accel_max=0.5, on_infeasible="brake")
+    res = f.filter(*_infeasible_state())
+    np.testing.assert_array_equal(res.u, [[0.0, 0.0], [-0.5, -0.5]])  # -α sign(ṗ)
+    assert res.fallback == "brake"
+    assert f.counts["brake"] == 1 and f.counts["infeasible"] == 1
+    assert f.events == [
+        {
+            "cycle": 0,
+            "status": "infeasible",
+            "policy": "brake",
+            "applied": "brake",
+            "min_h": pytest.approx(2 * 1.0 * (0.1 - 0.15)),
+        }
+    ]
+
+
+def test_safety_keep_last_fallback():
+    f = SafetyFilter(d_min=0.15, accel_max=0.5, on_infeasible="keep_last")
+    P = np.array([[0.0, 1.0], [0.0, 0.0]])
+    first = f.filter(P, np.zeros((2, 2)), np.array([[0.1, 0.2], [0.3, -0.4]]))
+    res = f.filter(*_infeasible_state())
+    np.testing.assert_array_equal(res.u, first.u)
+    assert res.fallback == "keep_last"
+    assert f.counts["keep_last"] == 1
+    f.reset()
+    res = f.filter(*_infeasible_state())  # nothing to keep: brakes, and says so
+    assert f.events[-1]["applied"] == "brake"
+    np.testing.assert_array_equal(res.u, [[0.0, 0.0], [-0.5, -0.5]])
+
+
+# ---------------------------------------------------------------- structure and metadata
+
+
+def test_safety_rows_metadata_and_result_fields():
+    N = 4
+    f = SafetyFilter(
+        d_min=0.1, d_max=2.0, accel_max=0.5, virtual_agents_per_edge=3, arena=(-3, 3, -3, 3)
+    )
+    P = _ring(N, 0.5)
+    res = f.filter(P, np.zeros((2, N)), np.zeros((2, N)), [((2.0, 0.0), (0.0, 0.0), 0.2)])
+    rows = res.rows
+    assert len(rows) == res.h.shape[0] == res.problem.G.shape[0]
+    assert rows.of("collision").size == 6  # all pairs i < j
+    assert rows.of("obstacle").size == N
+    assert rows.of("sheet_obstacle").size == 4 * 3
+    assert rows.of("arena").size == 4 * N
+    np.testing.assert_array_equal(
+        rows.robots[rows.of("overstretch")], [[0, 1], [0, 3], [1, 2], [2, 3]]
+    )
+    sheet = rows.of("sheet_obstacle")
+    np.testing.assert_allclose(rows.nu[sheet][:3], [0.25, 0.5, 0.75])
+    np.testing.assert_array_equal(rows.robots[sheet][:3], [[0, 1]] * 3)
+    assert set(rows.kind) == {"collision", "obstacle", "sheet_obstacle", "overstretch", "arena"}
+    assert res.build_time_s > 0 and res.solve_time_s > 0
+    # the obstacle row's h, from scratch: robot 0 at (0.5, 0), at rest, D = 0.2 + 0.055 + 0.03
+    np.testing.assert_allclose(res.h[rows.of("obstacle")[0]], 2 * 0.5 * (1.5 - 0.285))
+
+
+def test_safety_sensing_radius_for_twenty_robots_or_more():
+    for N in (19, 20, 30):
+        P = np.stack([0.3 * np.arange(N), np.zeros(N)])
+        f = SafetyFilter(d_min=0.1, sensing_radius=1.0, virtual_agents_per_edge=0)
+        prob = f.build(P, np.zeros((2, N)), np.zeros((2, N)))
+        got = prob.rows.of("collision").size
+        gaps = np.abs(np.arange(N)[:, None] - np.arange(N)[None, :])[np.triu_indices(N, 1)]
+        want = N * (N - 1) // 2 if N < 20 else int(np.sum(0.3 * gaps <= 1.0))
+        assert got == want, N
+
+
+def test_safety_options_round_trip_and_velocity_rows():
+    f = SafetyFilter(d_min=0.12, velocity_limit=0.2, velocity_gain=20.0, accel_max=0.5)
+    g = SafetyFilter(**f.options)
+    assert g.options == f.options
+    # push both robots to speed up for 2 s at dt = 0.02: speeds stay inside the 0.2 m/s disc
+    P = np.array([[0.0, 1.0], [0.0, 0.0]])
+    V = np.zeros((2, 2))
+    dt = 0.02
+    for _ in range(100):
+        u = g.filter(P, V, np.array([[0.5, 0.5], [0.5, -0.5]])).u
+        P, V = P + V * dt + 0.5 * u * dt * dt, V + u * dt
+    assert np.max(np.linalg.norm(V, axis=0)) <= 0.2 + 1e-9
+    assert np.max(np.linalg.norm(V, axis=0)) > 0.18
+
+
+def test_safety_package_imports_no_solver():
+    code = (
+        "import sys, formation.safety;"
+        "print(sorted(m for m in ('piqp','qpsolvers','cvxopt','daqp','osqp') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------- bad configurations
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "match"),
+    [
+        ({"d_min": 0.2, "d_max": 0.2}, ConfigError, r"d_max must exceed d_min = 0.2"),
+        ({"d_min": 0.2, "d_max": [0.5, 0.1]}, ConfigError, r"d_max must exceed d_min"),
+        ({"solver": "piqpp"}, RangeError, r"solver must be one of .*did you mean 'piqp'"),
+        ({"accel_max": 0.0}, RangeError, r"accel_max must be > 0.0, got 0.0"),
+        ({"accel_max": [0.5, -1.0]}, RangeError, r"accel_max must be > 0.0 everywhere"),
+        ({"dmin": 0.1}, UnknownOptionError, r"unknown option 'dmin' \(did you mean 'd_min'\?\)"),
+        ({"on_infeasible": "stop"}, RangeError, r"on_infeasible must be one of"),
+        ({"cbf_form": "sampled"}, ConfigError, r"needs sample_time"),
+        ({"sample_time": 0.01}, ConfigError, r"only used with cbf_form='sampled'"),
+        ({"d_min": -0.1}, RangeError, r"d_min must be > 0.0, got -0.1"),
+        ({"links": [[0, 0]]}, RobotIdError, r"links\[0\] links robot 0 to itself"),
+        ({"arena": (1, 0, -1, 1)}, RangeError, r"arena must be"),
+        ({"brake_accel": 1.0, "accel_max": 0.5}, RangeError, r"brake_accel must not exceed"),
+    ],
+)
+def test_safety_bad_config_errors(options, error, match):
+    with pytest.raises(error, match=match):
+        f = SafetyFilter(**options)
+        f.build(_ring(3), np.zeros((2, 3)), np.zeros((2, 3)))
+
+
+def test_safety_bad_obstacle_and_input_errors():
+    with pytest.raises(RangeError, match=r"Obstacle radius must be > 0.0, got -0.1"):
+        Obstacle((0, 0), (0, 0), -0.1)
+    f = SafetyFilter()
+    P, Z = _ring(3), np.zeros((2, 3))
+    with pytest.raises(RangeError, match=r"obstacles\[1\]: Obstacle radius must be > 0"):
+        f.filter(P, Z, Z, [((1, 1), (0, 0), 0.2), ((0, 2), (0, 0), -1.0)])
+    with pytest.raises(ShapeError, match=r"obstacles\[0\] must be an Obstacle or a"):
+        f.filter(P, Z, Z, [(1.0, 2.0)])
+    with pytest.raises(ShapeError, match=r"V must have shape \(2, 3\), got shape \(2, 4\)"):
+        f.filter(P, np.zeros((2, 4)), Z)
+    with pytest.raises(NonFiniteError, match=r"U_nominal must be finite"):
+        f.filter(P, Z, np.full((2, 3), np.nan))
+    with pytest.raises(ShapeError, match=r"accel_max has 2 entries, expected N = 3"):
+        SafetyFilter(accel_max=[0.5, 0.5]).filter(P, Z, Z)
+    with pytest.raises(RobotIdError, match=r"links has robot index 5 but N = 3"):
+        SafetyFilter(d_max=1.0, links=[[0, 5]]).filter(P, Z, Z)
