@@ -5,15 +5,17 @@ counters across instances of one process), headless: the runner only replaces th
 constructor arguments ``show_figure`` and ``sim_in_real_time`` by ``False``.  Both experiments run
 in parallel with the harness runs of the same experiments.
 
-Final formation errors are compared with the harness run.  Tolerance, per error:
-``|e_export - e_harness| <= ATOL`` with ``ATOL = 2e-3`` (γ, e_s, e_θ [rad], each component of e_g
-[m]).  Why not equal: the export solves the CBF QP with CVXOPT (interior point, gap tolerances
-1e-10, so u is within ~1e-5 of the exact QP solution) where the harness uses piqp (1e-10
-residuals); and rps PyPI-2020 clamps |v| ≤ 0.2, |ω| ≤ 3.64 in ``set_velocities`` while the
-harness thresholds each wheel at 12.5 rad/s (the current rule).  Both only perturb the transient;
-the final errors of the converged formation are ≈ 1e-6 or smaller in both runs, so 2e-3 (well
-below the errors' initial values of order 0.1–1) still detects a run that did not converge or
-converged elsewhere.
+Final formation errors are compared with the harness run (``experiments.runner.run_experiment``,
+piqp, harness Robotarium).  Tolerance, per error: ``|e_export - e_harness| <= ATOL = 2e-3``
+(γ, e_s, e_θ [rad], each component of e_g [m]).  Why they are not equal: the export solves the
+CBF QP with CVXOPT (interior point, gap tolerances 1e-10, so u is only within ~1e-5 of the exact
+QP solution while a constraint is active) where the harness uses piqp (1e-10 residuals); over
+5000 steps around the obstacles these differences move the robots by a little.  (rps PyPI-2020
+also clamps |v| ≤ 0.2, |ω| ≤ 3.64 in ``set_velocities`` while the harness thresholds each
+wheel; with ``max_speed_mps = 0.13`` no wheel exceeds 12.5 rad/s, so this does not act.)
+Measured: fig2 (no QP) bit-identical; fig3 |Δe_s| = 6.3e-4, |Δe_g| ≤ 3.4e-4, |Δγ| = 1.4e-5,
+|Δe_θ| = 1.1e-4.  2e-3 is three times the largest measured difference and far below the
+errors' initial values (order 0.1-1), so a run that ends elsewhere still fails.
 """
 
 from __future__ import annotations
@@ -45,9 +47,13 @@ ATOL = 2e-3
 _ALL = ("fig2-transport-v1", "fig3-obstacles-v1")
 
 
-def _rps_run(exp_id, tmp):
+def _export(exp_id, tmp):
     out = tmp / exp_id
     export_experiment(resolved_config(exp_id), target="v1", out_dir=out)
+    return out
+
+
+def _rps_run(exp_id, out, tmp):
     js = tmp / f"{exp_id}.json"
     proc = subprocess.run(
         [sys.executable, "-m", "harness.export.rps_runner", str(out), "--json", str(js)],
@@ -83,8 +89,11 @@ def _harness_run(exp_id, tmp):
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("rps-runs")
     ids = [i for i in _ALL if (CONFIG_DIR / f"{i}.yaml").is_file()]
+    # export in this thread (CPython 3.11's ast.parse is not safe in concurrent threads),
+    # then run the four simulations as parallel processes
+    exports = {i: _export(i, tmp) for i in ids}
     with ThreadPoolExecutor(max_workers=2) as pool:
-        rps = {i: pool.submit(_rps_run, i, tmp) for i in ids}
+        rps = {i: pool.submit(_rps_run, i, exports[i], tmp) for i in ids}
         harness = {i: pool.submit(_harness_run, i, tmp) for i in ids}
         return {i: (rps[i].result(), harness[i].result()) for i in ids}
 
