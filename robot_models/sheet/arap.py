@@ -38,6 +38,11 @@ from .mesh import SheetMesh
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
 
 _WEIGHTS = ("cotangent", "uniform")
+_EYE3 = np.eye(3)[:, :, None]
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_MINUS_LEVI_CIVITA = -_LEVI_CIVITA  # [u]x_ij = −ε_ijk u_k
 _ROTATIONS = ("newton", "svd")
 _WARM = ("rigid", "previous")
 
@@ -73,7 +78,7 @@ def arap_weights(mesh: SheetMesh, kind: str = "cotangent") -> np.ndarray:
 def _newton_rotations(
     a: np.ndarray, r: np.ndarray, max_iter: int, tol: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Maximize ``tr(Rᵀ A_k)`` over SO(3) by Newton steps ``R ← R exp([ω]×)``, batched.
+    """Maximize ``tr(Rᵀ A_k)`` over SO(3) by Newton steps ``R ← R cay([ω]×)``, batched.
 
     Works on row-major components: ``a``, ``r`` are ``(9, K)`` (``a[3 i + j] = A_ij``). With
     ``M = Rᵀ A``, ``P = sym(M)`` and ``v = vee(M − Mᵀ)`` the second-order expansion is
@@ -92,57 +97,36 @@ def _newton_rotations(
     pd = np.zeros(k, bool)
     norm = np.full(k, np.inf)
     a3 = a.reshape(3, 3, k)
+    i1, i2 = [1, 2, 0], [2, 0, 1]
     for _ in range(max_iter):
         r3 = r.reshape(3, 3, k)
         m = np.einsum("piK,pjK->ijK", r3, a3)  # M = Rᵀ A, (3, 3, K)
-        v = np.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
-        m00, m11, m22 = m[0, 0], m[1, 1], m[2, 2]
-        tr = m00 + m11 + m22
-        h00, h11, h22 = m11 + m22, m00 + m22, m00 + m11
-        h01, h02, h12 = (
-            -0.5 * (m[0, 1] + m[1, 0]),
-            -0.5 * (m[0, 2] + m[2, 0]),
-            -0.5 * (m[1, 2] + m[2, 1]),
-        )
-        c00 = h11 * h22 - h12 * h12
-        c11 = h00 * h22 - h02 * h02
-        c22 = h00 * h11 - h01 * h01
-        c01 = h02 * h12 - h01 * h22
-        c02 = h01 * h12 - h02 * h11
-        c12 = h01 * h02 - h00 * h12
-        det = h00 * c00 + h01 * c01 + h02 * c02
+        mt = m.transpose(1, 0, 2)
+        v = np.einsum("ijk,jkK->iK", _MINUS_LEVI_CIVITA, m)  # vee(M − Mᵀ)
+        tr = np.einsum("iiK->K", m)
+        h = _EYE3 * tr - 0.5 * (m + mt)  # Hessian tr(P) I − P (symmetric)
+        # cofactors C_ij = h[i+1, j+1] h[i+2, j+2] − h[i+1, j+2] h[i+2, j+1] (indices mod 3)
+        ha, hb = h[i1], h[i2]
+        cof = ha[:, i1] * hb[:, i2] - ha[:, i2] * hb[:, i1]
+        det = np.einsum("jK,jK->K", h[0], cof[0])
         scale = np.abs(tr) + 1e-300
-        pd = (h00 > 0) & (c22 > 0) & (det > 1e-12 * scale**3)
-        inv = np.where(pd, 1.0 / np.where(pd, det, 1.0), 0.0)
+        pd = (h[0, 0] > 0) & (cof[2, 2] > 0) & (det > 1e-12 * scale**3)
         vnorm = np.sqrt(np.einsum("iK,iK->K", v, v))
-        g = np.where(pd, 0.0, 1.0 / (scale + vnorm))  # gradient step, at most 1 rad
-        cof = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22]).reshape(3, 3, k)
+        # Newton step where the Hessian is positive definite, else a gradient step (<= 1 rad)
+        inv = np.where(pd, 1.0 / np.where(pd, det, 1.0), 0.0)
+        g = np.where(pd, 0.0, 1.0 / (scale + vnorm))
         w = np.einsum("ijK,jK->iK", cof, v) * inv + g * v  # (3, K)
         th2 = np.einsum("iK,iK->K", w, w)
         norm = np.sqrt(th2)
         if np.all(pd) and float(np.max(norm)) <= tol:
             break
-        cap = np.minimum(1.0, 1.0 / np.maximum(norm, 1e-300))
-        w = w * cap
-        th2 = th2 * cap * cap
-        th = np.sqrt(th2)
-        small = th < 1e-6
-        safe = np.where(small, 1.0, th)
-        sa = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / safe)
-        sb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (safe * safe))
-        # E = exp([w]x) = (1 − sb |w|²) I + sa [w]x + sb w wᵀ
-        w0, w1, w2 = w
-        e = sb * (w[:, None, :] * w[None, :, :])
-        diag = 1.0 - sb * th2
-        e[0, 0] += diag
-        e[1, 1] += diag
-        e[2, 2] += diag
-        e[0, 1] -= sa * w2
-        e[1, 0] += sa * w2
-        e[0, 2] += sa * w1
-        e[2, 0] -= sa * w1
-        e[1, 2] -= sa * w0
-        e[2, 1] += sa * w0
+        w *= np.minimum(1.0, 1.0 / np.maximum(norm, 1e-300))
+        # Cayley retraction (agrees with exp([w]x) to second order, keeps the convergence):
+        # E = I + 2 / (1 + |u|²) ([u]x + [u]x²), u = w / 2, [u]x² = u uᵀ − |u|² I
+        u = 0.5 * w
+        uu = np.einsum("iK,iK->K", u, u)
+        ux = np.einsum("ijk,kK->ijK", _MINUS_LEVI_CIVITA, u)
+        e = _EYE3 + (2.0 / (1.0 + uu)) * (ux + u[:, None, :] * u[None, :, :] - _EYE3 * uu)
         r = np.einsum("ipK,pjK->ijK", r3, e).reshape(9, k)  # R ← R E
     return r, ~pd, norm
 
@@ -266,17 +250,12 @@ class ArapSheet(_SheetBase):
         self._w = arap_weights(mesh, self.weights)
         self._ei, self._ej = edges[:, 0], edges[:, 1]
         b = _incidence(edges, m)  # (E, M): −1 at i, +1 at j
-        self._Bt = b.T.tocsr()  # (M, E)
-        babs = abs(b)
-        self._Babs_t = babs.T.tocsr()
         rest = self._rest.T  # (M, 3)
         self._ebar = rest[self._ei] - rest[self._ej]  # (E, 3), x̄_i − x̄_j
-        wbar = (self._w[:, None] * self._ebar).T  # (3, E)
-        self._wbar9 = np.repeat(wbar[None], 3, axis=0).reshape(9, -1)  # row 3i+j: w ēⱼ
-        self._half_wbar = 0.5 * wbar
         self._eye9 = np.eye(3).reshape(9, 1)
         lap = (b.T @ sp.diags(self._w) @ b).tocsc()
         f, g = self._free, self._grasp
+        self._cov_map, self._rhs_map = self._linear_maps(f)
         l_ff = lap[f][:, f].tocsc()
         try:
             self._lu = splu(l_ff)
@@ -336,11 +315,55 @@ class ArapSheet(_SheetBase):
         return elastic + 4.0 * self.sag * float(np.sum(areas * x[:, 2]))
 
     # ------------------------------------------------------------------ iterations
+    def _linear_maps(self, free: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """Constant sparse maps of the local and global steps.
+
+        ``C (9M, 3M)``: ``vec(x (M, 3)) ↦ A (9, M)``, ``A_k = S_kᵀ = Σ_l w_kl (x_k − x_l) ēᵀ``;
+        ``D (3F, 9M)``: ``vec(R (9, M)) ↦ b_f (F, 3)``, ``b_k = Σ_l ½ w_kl (R_k + R_l) ē``, with
+        ``ē = x̄_k − x̄_l``. Both are linear, so each iteration needs one sparse product each.
+        """
+        m = self.mesh.n_nodes
+        ea, eb, w, ebar = self._ei, self._ej, self._w, self._ebar
+        ii, jj = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+        ii, jj = ii.ravel(), jj.ravel()  # component c = 3 i + j
+        comp = 3 * ii + jj
+        val = w[:, None] * ebar[:, jj]  # (E, 9): w ē_j for component (i, j)
+        rows, cols, vals = [], [], []
+        for k in (ea, eb):  # both end nodes get the same (x_a − x_b) ēᵀ term
+            r = comp[None, :] * m + k[:, None]
+            rows += [r, r]
+            cols += [3 * ea[:, None] + ii[None, :], 3 * eb[:, None] + ii[None, :]]
+            vals += [val, -val]
+        cov = sp.csr_matrix(
+            (
+                np.concatenate(vals).ravel(),
+                (np.concatenate(rows).ravel(), np.concatenate(cols).ravel()),
+            ),
+            shape=(9 * m, 3 * m),
+        )
+        pos = -np.ones(m, dtype=np.intp)
+        pos[free] = np.arange(len(free))
+        rows, cols, vals = [], [], []
+        for k, sign in ((ea, 0.5), (eb, -0.5)):
+            keep = pos[k] >= 0
+            r = 3 * pos[k][keep][:, None] + ii[None, :]
+            half = sign * val[keep]
+            for end in (ea, eb):
+                rows.append(r)
+                cols.append(comp[None, :] * m + end[keep][:, None])
+                vals.append(half)
+        rhs = sp.csr_matrix(
+            (
+                np.concatenate(vals).ravel(),
+                (np.concatenate(rows).ravel(), np.concatenate(cols).ravel()),
+            ),
+            shape=(3 * len(free), 9 * m),
+        )
+        return cov, rhs
+
     def _cov_t9(self, x: np.ndarray) -> np.ndarray:
         """``A_k = S_kᵀ = Σ_l w_kl (x_k − x_l)(x̄_k − x̄_l)ᵀ`` as row-major components (9, M)."""
-        e = (x[self._ei] - x[self._ej]).T  # (3, E)
-        q = np.repeat(e, 3, axis=0) * self._wbar9  # (9, E), row 3i+j: eᵢ w ēⱼ
-        return np.ascontiguousarray((self._Babs_t @ q.T).T)
+        return (self._cov_map @ x.ravel()).reshape(9, -1)
 
     def _covariances(self, x: np.ndarray) -> np.ndarray:
         """``S_k = Σ_l w_kl (x̄_k − x̄_l)(x_k − x_l)ᵀ``, shape (M, 3, 3)."""
@@ -403,18 +426,8 @@ class ArapSheet(_SheetBase):
                 r, not_pd, _ = _newton_rotations(a, r, self.rotation_steps, 1e-12)
                 if np.any(not_pd):
                     r = self._svd9(a, not_pd, r)
-            rs = r[:, self._ei] + r[:, self._ej]  # (9, E)
-            hw = self._half_wbar
-            t = np.stack(
-                [
-                    rs[0] * hw[0] + rs[1] * hw[1] + rs[2] * hw[2],
-                    rs[3] * hw[0] + rs[4] * hw[1] + rs[5] * hw[2],
-                    rs[6] * hw[0] + rs[7] * hw[1] + rs[8] * hw[2],
-                ],
-                axis=1,
-            )  # (E, 3) = ½ w (R_i + R_j)(x̄_i − x̄_j)
-            b = -(self._Bt @ t)  # (M, 3)
-            xf = self._lu.solve(b[f] - rhs_h - self._load)
+            b_f = (self._rhs_map @ r.ravel()).reshape(-1, 3)  # ½ Σ w (R_k + R_l) ē, free rows
+            xf = self._lu.solve(b_f - rhs_h - self._load)
             change = float(np.max(np.abs(xf - x[f]))) if len(f) else 0.0
             x[f] = xf
             if change <= self.tol:
