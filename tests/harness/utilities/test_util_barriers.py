@@ -436,7 +436,9 @@ def test_solver_selectable_by_name_gives_the_same_solution(solver):
     x = rng.uniform(-0.5, 0.5, (2, 6))
     u = rng.uniform(-0.2, 0.2, (2, 6))
     base = hb.create_single_integrator_barrier_certificate_with_boundary()(u, x)
-    opts = {"eps_abs": 1e-9, "eps_rel": 0.0, "polish": True} if solver == "osqp" else None
+    opts = {"eps_abs": 1e-9, "eps_rel": 0.0, "polishing": True, "raise_error": False}
+    if solver != "osqp":
+        opts = None
     if solver == "proxqp":
         opts = {"eps_abs": 1e-10}
     other = hb.create_single_integrator_barrier_certificate_with_boundary(
