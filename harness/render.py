@@ -40,6 +40,8 @@ class Renderer:
         show: bool = False,
         boundaries=BOUNDARIES,
         show_arena_boundaries: bool = True,
+        show_robot_patches: bool = True,
+        show_obstacles: bool = True,
     ) -> None:
         from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
         from matplotlib.patches import Rectangle
@@ -80,6 +82,8 @@ class Renderer:
         ax.add_collection(self._robots)
         self._headings = LineCollection(self._heading_segments(poses), colors="k", zorder=4)
         ax.add_collection(self._headings)
+        self._robots.set_visible(show_robot_patches)
+        self._headings.set_visible(show_robot_patches)
         self._obstacles = None
         if obstacles:
             centres = np.array([o[0] for o in obstacles], dtype=float)
@@ -96,6 +100,7 @@ class Renderer:
                 zorder=2,
             )
             ax.add_collection(self._obstacles)
+            self._obstacles.set_visible(show_obstacles)
         self._sheet = PolyCollection(
             [],
             facecolors=(0.2, 0.4, 0.9, 0.35),

@@ -204,7 +204,10 @@ class RobotariumABC:
                 boundaries=self.boundaries,
                 time_step=self.time_step,
             )
-        self._show_arena_boundaries = bool(opts["show_arena_boundaries"])
+        self._show = {
+            k: bool(opts[k])
+            for k in ("show_arena_boundaries", "show_robot_patches", "show_obstacles")
+        }
         self._renderer = None
         if self.show_figure and not _session["headless"]:
             self._make_renderer(show=True)
@@ -219,7 +222,7 @@ class RobotariumABC:
             self.obstacle_states(),
             show=show,
             boundaries=self.boundaries,
-            show_arena_boundaries=self._show_arena_boundaries,
+            **self._show,
         )
         return self._renderer
 

@@ -61,3 +61,21 @@ def test_out_runs_the_script_inside_the_folder(tmp_path):
     out = tmp_path / "results" / "run1"
     assert main(["run", "--out", str(out), str(script)]) == 0
     np.testing.assert_array_equal(np.load(out / "data.npy"), [0, 1, 2])
+
+
+def test_v2_display_flags_hide_artists():
+    r = Robotarium(
+        2,
+        False,
+        False,
+        obstacles=[CircleObstacle((0.5, 0.5), 0.1)],
+        show_robot_patches=False,
+        show_obstacles=False,
+        show_arena_boundaries=False,
+    )
+    ren = r.axes and r._renderer
+    assert not ren._robots.get_visible() and not ren._obstacles.get_visible()
+    assert not hasattr(ren, "boundary_patch")
+    shown = Robotarium(2, False, False, obstacles=[CircleObstacle((0.5, 0.5), 0.1)])
+    assert shown.axes is shown._renderer.axes
+    assert shown._renderer._robots.get_visible() and shown._renderer._obstacles.get_visible()
