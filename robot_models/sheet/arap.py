@@ -296,6 +296,24 @@ class ArapSheet(_SheetBase):
             self._place(p)
         return self.nodes
 
+    def settle(self, grasp_xy, *, iterations: int = 5000, tol: float = 1e-9) -> np.ndarray:
+        """Solve the shape for handles at ``grasp_xy (2, N)`` to convergence.
+
+        Runs up to ``iterations`` local/global iterations until no node moves more than ``tol``
+        [m] (the per-update budget is unchanged afterwards). Use it to start from the converged
+        drooping sheet. Returns the node positions ``(3, M)`` [m].
+        """
+        budget, stop = self.iterations, self.tol
+        self.iterations = check_int("iterations", iterations, low=1)
+        self.tol = check_scalar("tol", tol, low=0.0)
+        try:
+            time_before = self.time
+            x = self.update(grasp_xy, 1.0)
+            self.time = time_before
+        finally:
+            self.iterations, self.tol = budget, stop
+        return x
+
     def energy(self, nodes=None) -> float:
         """Objective ``min_R E(x, R) + 4 sag Σ_k A_k z_k`` (the value the iterations decrease).
 

@@ -17,11 +17,13 @@ from a Gershgorin bound of the stability limit) is available as a cross-check.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from formation.errors import DivergenceError
+from formation.errors import DivergenceError, HarnessWarning
 from formation.validation import check_choice, check_int, check_scalar, reject_unknown
 
 from ._base import _incidence, _option_names, _SheetBase
@@ -223,6 +225,33 @@ class MassSpringSheet(_SheetBase):
             p, _ = self._check_update(grasp_xy, 1.0)
             self._place(p)
         return self.nodes
+
+    def settle(
+        self, grasp_xy, dt: float = 0.01, *, max_time: float = 30.0, speed_tol: float = 1e-6
+    ) -> np.ndarray:
+        """Hold the grasp points at ``grasp_xy (2, N)`` until the sheet is at rest.
+
+        Steps with ``dt`` [s] until every node is slower than ``speed_tol`` [m/s] or
+        ``max_time`` [s] has passed (then a :class:`HarnessWarning` is emitted). Use it to start
+        an experiment from the hanging sheet. Returns the node positions ``(3, M)`` [m].
+        """
+        p, dt = self._check_update(grasp_xy, dt)
+        t_max = check_scalar("max_time", max_time, low=0.0, low_open=True)
+        tol = check_scalar("speed_tol", speed_tol, low=0.0, low_open=True)
+        t = 0.0
+        x = self.update(p, dt)
+        while np.max(np.abs(self._v)) > tol:
+            if t >= t_max:
+                warnings.warn(
+                    f"MassSpringSheet.settle: still moving at {np.max(np.abs(self._v)):.3g} m/s "
+                    f"after max_time={t_max} s",
+                    HarnessWarning,
+                    stacklevel=2,
+                )
+                break
+            x = self.update(p, dt)
+            t += dt
+        return x
 
     def energy(self) -> dict[str, float]:
         """Kinetic, elastic and gravitational (``m g z``) energy [J] of the current state."""

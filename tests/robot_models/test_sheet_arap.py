@@ -247,3 +247,14 @@ def test_bad_update_input():
         ArapSheet("mesh", 6)
     with pytest.raises(ShapeError, match=r"nodes must have shape \(3, 25\)"):
         a.energy(np.zeros((3, 24)))
+
+
+def test_settle_converges_and_keeps_the_per_update_budget():
+    m = rectangle_mesh(0.45, 0.56, 8, 9)
+    a = ArapSheet(m, 4, sag=1e-2)
+    p = a.rest_grasp_xy * 0.9
+    x = a.settle(p, tol=1e-10)
+    assert a.last_change <= 1e-10
+    assert a.iterations == 5 and a.tol == 1e-6 and a.time == 0.0
+    np.testing.assert_allclose(a.update(p, 0.033), x, atol=1e-9)  # already the solution
+    assert a.iterations_used == 1

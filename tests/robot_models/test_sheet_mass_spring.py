@@ -5,7 +5,13 @@ import inspect
 import numpy as np
 import pytest
 
-from formation.errors import NonFiniteError, RangeError, ShapeError, UnknownOptionError
+from formation.errors import (
+    HarnessWarning,
+    NonFiniteError,
+    RangeError,
+    ShapeError,
+    UnknownOptionError,
+)
 from robot_models.sheet import (
     MAX_STIFFNESS,
     MassSpringSheet,
@@ -272,3 +278,16 @@ def test_bad_update_input():
         MassSpringSheet(np.zeros((3, 4)), 4)
     with pytest.raises(RangeError, match=r"n_robots must be an integer in \[2, 16\], got 17"):
         MassSpringSheet(m, 17)
+
+
+def test_settle_reaches_rest_or_warns():
+    m = rectangle_mesh(0.5, 0.5, 6, 6)
+    s = MassSpringSheet(m, 4)
+    x = s.settle(s.rest_grasp_xy, 0.01, speed_tol=1e-7)
+    assert np.max(np.abs(s.velocities)) <= 1e-7
+    assert x[2].min() < -1e-3
+    fresh = MassSpringSheet(m, 4)
+    with pytest.warns(HarnessWarning, match="still moving .* after max_time=0.05 s"):
+        fresh.settle(fresh.rest_grasp_xy, 0.01, max_time=0.05)
+    with pytest.raises(RangeError, match="speed_tol must be > 0.0"):
+        fresh.settle(fresh.rest_grasp_xy, 0.01, speed_tol=0.0)
