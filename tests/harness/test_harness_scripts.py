@@ -179,3 +179,41 @@ def test_examples_run_headless_without_errors(name, argv, check, capsys):
     else:
         assert np.all(np.abs(ns["gaps"] - ns["spacing"]) < 0.1)
     assert "DEBUG OUTPUT" in capsys.readouterr().out
+
+
+V2_SCRIPT = textwrap.dedent(
+    """
+    import numpy as np
+    import rps.robotarium as robotarium
+    from rps.utilities.barrier_certificates import create_uni_barrier_certificate_with_boundary
+    from rps.utilities.controllers import create_pose_controller_hybrid
+    from rps.utilities.misc import create_at_pose, generate_random_poses
+
+    N = 4
+    r = robotarium.Robotarium(number_of_robots=N, show_figure=False, sim_in_real_time=False,
+                              initial_conditions=generate_random_poses(N))
+    goals = generate_random_poses(N)
+    controller = create_pose_controller_hybrid()
+    barrier = create_uni_barrier_certificate_with_boundary()
+    at_pose = create_at_pose()
+    done = False
+    for k in range(1500):
+        x = r.get_poses()
+        done, _ = at_pose(x, goals)
+        if done:
+            break
+        r.set_velocities(np.arange(N), barrier(controller(x, goals), x))
+        r.step()
+    r._axes_handle.plot([0], [0])
+    r.debug()
+    """
+)
+
+
+def test_as_rps_runs_a_v2_script(tmp_path, capsys):
+    script = tmp_path / "v2.py"
+    script.write_text(V2_SCRIPT)
+    ns = run_script(script, as_rps=True, seed=1)
+    assert bool(ns["done"])  # all robots reached their goal poses
+    assert ns["r"].errors["collision"] == 0
+    assert "real seconds when deployed on the Robotarium." in capsys.readouterr().out
