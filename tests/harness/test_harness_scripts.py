@@ -190,9 +190,11 @@ V2_SCRIPT = textwrap.dedent(
     from rps.utilities.misc import create_at_pose, generate_random_poses
 
     N = 4
+    start = np.array([[-1.0, -0.4, 0.4, 1.0], [-0.5, 0.5, -0.5, 0.5], [0.0, 1.0, 2.0, 3.0]])
     r = robotarium.Robotarium(number_of_robots=N, show_figure=False, sim_in_real_time=False,
-                              initial_conditions=generate_random_poses(N))
-    goals = generate_random_poses(N)
+                              initial_conditions=start)
+    assert generate_random_poses(N).shape == (3, N)
+    goals = start[:, ::-1] * np.array([[1.0], [-1.0], [1.0]])
     controller = create_pose_controller_hybrid()
     barrier = create_uni_barrier_certificate_with_boundary()
     at_pose = create_at_pose()
