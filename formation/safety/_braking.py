@@ -18,9 +18,9 @@ def pair_terms(
     Vij: np.ndarray,
     A: np.ndarray,
     D: np.ndarray,
-    gain: float,
+    gain: float | np.ndarray,
     exact: bool,
-    stretch: bool,
+    stretch: bool | np.ndarray,
     what: str,
 ) -> tuple[np.ndarray, ...]:
     """Barrier value and linear CBF row for k body pairs (method-notes §A.2 / §A.3).
@@ -36,7 +36,8 @@ def pair_terms(
     Pij, Vij : (2, k) relative position [m] and velocity [m/s] ``p_i - q_j``, ``ṗ_i - q̇_j``.
     A : (k,) summed braking bound ``α_i + α_j`` [m/s²].
     D : (k,) ``D_min`` or ``D_max`` [m].
-    gain : linear class-K gain of ε(h) = gain·h [1/s].
+    gain : linear class-K gain of ε(h) = gain·h [1/s] (scalar or (k,)).
+    stretch : bool, or a (k,) sign array (+1 collision, -1 overstretch).
 
     Returns
     -------
@@ -56,8 +57,9 @@ def pair_terms(
         )
     pv = px * vx + py * vy
     vperp = pv / d
-    h = (2.0 * A) * ((D - d) if stretch else (d - D)) - vperp * vperp
-    rhs = (-A * pv if stretch else A * pv) + (0.5 * gain) * d * h
+    sgn = stretch if isinstance(stretch, np.ndarray) else (-1.0 if stretch else 1.0)
+    h = (2.0 * A) * (sgn * (d - D)) - vperp * vperp
+    rhs = sgn * A * pv + (0.5 * gain) * d * h
     if exact:
         rhs -= vperp * (vx * vx + vy * vy - vperp * vperp)
     coef = Pij * vperp
@@ -119,9 +121,9 @@ def sampled_pair_rows(
     Vij: np.ndarray,
     A: np.ndarray,
     D: np.ndarray,
-    gain: float,
+    gain: float | np.ndarray,
     dt: float,
-    stretch: bool,
+    stretch: bool | np.ndarray,
     what: str,
     amax: np.ndarray,
 ) -> tuple[np.ndarray, ...]:
@@ -154,7 +156,7 @@ def sampled_pair_rows(
     vperp = (px * vx + py * vy) / d
     Vt = Vij - Pij * (vperp / d)
     vt2 = np.maximum(vx * vx + vy * vy - vperp * vperp, 0.0)
-    sgn = -1.0 if stretch else 1.0
+    sgn = stretch if isinstance(stretch, np.ndarray) else (-1.0 if stretch else 1.0)
     x = sgn * (d - D)
     w = sgn * vperp
     h = 2.0 * A * x - w * w

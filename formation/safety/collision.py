@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation.safety._braking import pair_hdot, pair_terms, sampled_pair_rows
+from formation.safety._braking import pair_hdot
+from formation.safety._pairs import PairSpec, evaluate
 from formation.safety.obstacle import ObstacleSet
-from formation.safety.problem import BarrierRows
+from formation.safety.problem import KINDS, BarrierRows
 
 __all__ = ["RobotCollisionBarrier"]
 
@@ -66,6 +67,23 @@ class RobotCollisionBarrier:
             i, j = i[near], j[near]
         return i, j
 
+    def spec(self, n_robots: int, n_obstacles: int = 0) -> PairSpec:
+        """Every robot pair ``i < j`` (``np.triu_indices``); the sensing radius is applied later."""
+        i, j = _all_pairs(n_robots)
+        return PairSpec.make(
+            KINDS.index(self.kind),
+            i,
+            j,
+            n_robots + n_obstacles,
+            1.0,
+            -1.0,
+            1.0,
+            self.d_min,
+            0.0,
+            self.gain,
+            sensed=True,
+        )
+
     def rows(
         self,
         P: np.ndarray,
@@ -74,34 +92,21 @@ class RobotCollisionBarrier:
         obs: ObstacleSet,
         box: np.ndarray | None = None,
     ) -> BarrierRows:
-        """One row per sensed robot pair, with ``U_ij = u_i - u_j`` (weights 1, -1)."""
-        i, j = self.pairs(P)
-        A = alpha[i] + alpha[j]
-        if self.sample_time is not None:
-            box = alpha if box is None else box
-            h, coef, rhs = sampled_pair_rows(
-                P[:, i] - P[:, j],
-                V[:, i] - V[:, j],
-                A,
-                self.d_min,
-                self.gain,
-                self.sample_time,
-                False,
-                "robot collision",
-                np.sqrt(2.0) * (box[i] + box[j]),
-            )
-            return BarrierRows.make_sampled(self.kind, i, j, 1.0, -1.0, coef, rhs, h)
-        h, coef, rhs, scale = pair_terms(
-            P[:, i] - P[:, j],
-            V[:, i] - V[:, j],
-            A,
-            self.d_min,
-            self.gain,
+        """One row per sensed robot pair (two with ``sample_time``), ``U_ij = u_i - u_j``."""
+        N = P.shape[1]
+        R = self.sensing_radius if N >= self.sensing_from else None
+        return evaluate(
+            self.spec(N, obs.size),
+            P,
+            V,
+            alpha,
+            alpha if box is None else box,
+            obs,
             self.exact,
-            False,
+            self.sample_time,
+            R,
             "robot collision",
         )
-        return BarrierRows.make(self.kind, i, j, 1.0, -1.0, coef, rhs, h, scale)
 
     def evaluate(self, P, V, U, alpha, obs=None) -> tuple[np.ndarray, np.ndarray]:
         """``(h, ḣ)`` for the sensed pairs under inputs ``U`` (2, N) (exact ḣ)."""

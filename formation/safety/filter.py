@@ -22,11 +22,13 @@ from formation.errors import (
     RobotIdError,
     ShapeError,
 )
+from formation.safety._pairs import PairSpec
+from formation.safety._pairs import evaluate as evaluate_pairs
 from formation.safety.arena import ArenaBarrier
 from formation.safety.collision import RobotCollisionBarrier
 from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
-from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
+from formation.safety.problem import BarrierRows, RowInfo, SafetyProblem
 from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
 from formation.safety.solvers import SOLVERS, QPSolver
 from formation.safety.velocity import VelocityLimitBarrier
@@ -380,7 +382,9 @@ class SafetyFilter:
         if self.velocity_limit is not None:
             barriers.append(VelocityLimitBarrier(self.velocity_limit, self.velocity_gain))
         self._barriers = barriers
-        self._codes = [KINDS.index(b.kind) for b in barriers]
+        self._pair_barriers = [b for b in barriers if hasattr(b, "spec")]
+        self._row_barriers = [b for b in barriers if not hasattr(b, "spec")]
+        self._specs: dict[int, PairSpec] = {}
         self._n = N
         self._last_u = None
 
@@ -404,24 +408,55 @@ class SafetyFilter:
         obs = obstacle_set(obstacles)
         self._setup(N)
         alpha = self._alpha
-        blocks: list[BarrierRows] = [b.rows(P, V, self._brake, obs, alpha) for b in self._barriers]
-        sizes = [blk.size for blk in blocks]
-        cat = np.concatenate
-        a = cat([blk.a for blk in blocks])
-        b = cat([blk.b for blk in blocks])
-        coef = cat([blk.coef for blk in blocks], axis=1)
-        ca = coef * cat([blk.wa for blk in blocks])
-        cb = coef * cat([blk.wb for blk in blocks])
-        rhs = cat([blk.rhs for blk in blocks])
+        M = obs.size
+        spec = self._specs.get(M)
+        if spec is None:
+            spec = PairSpec.concat([b.spec(N, M) for b in self._pair_barriers])
+            self._specs[M] = spec
+        blocks: list[BarrierRows] = []
+        if spec.a.size:
+            R = self.sensing_radius if N >= self.sensing_from else None
+            exact = self.cbf_form != "paper_eq29"
+            blocks.append(
+                evaluate_pairs(
+                    spec,
+                    P,
+                    V,
+                    self._brake,
+                    alpha,
+                    obs,
+                    exact,
+                    self.sample_time,
+                    R,
+                    "robot/obstacle pair",
+                )
+            )
+        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
+        if not blocks:
+            z = np.zeros(0)
+            blk = BarrierRows.make("collision", z, z, z, z, np.zeros((2, 0)), z, z, z)
+        elif len(blocks) == 1:
+            blk = blocks[0]
+        else:
+            cat = np.concatenate
+            blk = BarrierRows(
+                **{
+                    name: cat([getattr(x, name) for x in blocks], axis=-1)
+                    for name in BarrierRows.__dataclass_fields__
+                }
+            )
+        a, b, coef, rhs = blk.a, blk.b, blk.coef, blk.rhs
+        ca = coef * blk.wa
+        cb = coef * blk.wb
         # max over the box of each row's left side: rows that cannot bind are left to no solver
         reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
             np.abs(cb[0]) + np.abs(cb[1])
         ) * alpha[b]
         rows = RowInfo(
-            kind_code=np.repeat(np.asarray(self._codes, dtype=np.int8), sizes),
-            robots=np.stack([a, np.where(cat([blk.wb for blk in blocks]) != 0.0, b, -1)], axis=1),
-            other=cat([blk.other for blk in blocks]),
-            nu=cat([blk.nu for blk in blocks]),
+            kind_code=blk.kind,
+            robots=np.stack([a, np.where(blk.wb != 0.0, b, -1)], axis=1),
+            other=blk.other,
+            nu=blk.nu,
         )
         problem = SafetyProblem(
             n_robots=N,
@@ -430,8 +465,8 @@ class SafetyFilter:
             h=rhs,
             lb=self._lb,
             ub=self._ub,
-            barrier=cat([blk.h for blk in blocks]),
-            scale=cat([blk.scale for blk in blocks]),
+            barrier=blk.h,
+            scale=blk.scale,
             rows=rows,
             candidate=reach > rhs,
             _a=a,

@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 
 from formation.errors import RangeError, ShapeError
-from formation.safety._braking import pair_hdot, pair_terms, sampled_pair_rows
-from formation.safety.problem import BarrierRows
+from formation.safety._braking import pair_hdot
+from formation.safety._pairs import PairSpec, evaluate
+from formation.safety.problem import KINDS, BarrierRows
 from formation.validation import as_array, check_scalar
 
 __all__ = ["Obstacle", "ObstacleBarrier", "ObstacleSet", "obstacle_set"]
@@ -149,6 +150,19 @@ class ObstacleBarrier:
         Vij = V[:, i] - obs.velocities[:, j]
         return i, j, Pij, Vij, alpha[i], self.distances(obs)[j]
 
+    def spec(self, n_robots: int, n_obstacles: int) -> PairSpec:
+        """Every (robot, obstacle) pair, robot-major; ``D = r + robot_radius + margin``."""
+        N, M = n_robots, n_obstacles
+        i = np.repeat(np.arange(N), M)
+        j = np.tile(np.arange(M), N)
+        if self.d_min is not None:
+            D0, Dr = self.d_min, 0.0
+        else:
+            D0, Dr = self.robot_radius + self.margin, 1.0
+        return PairSpec.make(
+            KINDS.index(self.kind), i, i, N + j, 1.0, 0.0, 1.0, D0, Dr, self.gain, other=j
+        )
+
     def rows(
         self,
         P: np.ndarray,
@@ -157,24 +171,19 @@ class ObstacleBarrier:
         obs: ObstacleSet,
         box: np.ndarray | None = None,
     ) -> BarrierRows:
-        """CBF rows for every (robot, obstacle) pair, robot-major order."""
-        i, j, Pij, Vij, A, D = self._pairs(P, V, alpha, obs)
-        if self.sample_time is not None:
-            box = alpha if box is None else box
-            h, coef, rhs = sampled_pair_rows(
-                Pij,
-                Vij,
-                A,
-                D,
-                self.gain,
-                self.sample_time,
-                False,
-                "obstacle",
-                np.sqrt(2.0) * box[i],
-            )
-            return BarrierRows.make_sampled(self.kind, i, i, 1.0, 0.0, coef, rhs, h, other=j)
-        h, coef, rhs, scale = pair_terms(Pij, Vij, A, D, self.gain, self.exact, False, "obstacle")
-        return BarrierRows.make(self.kind, i, i, 1.0, 0.0, coef, rhs, h, scale, other=j)
+        """CBF rows for every (robot, obstacle) pair (two each with ``sample_time``)."""
+        return evaluate(
+            self.spec(P.shape[1], obs.size),
+            P,
+            V,
+            alpha,
+            alpha if box is None else box,
+            obs,
+            self.exact,
+            self.sample_time,
+            None,
+            "obstacle",
+        )
 
     def evaluate(self, P, V, U, alpha, obs: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
         """``(h, ḣ)`` per (robot, obstacle) pair for inputs ``U`` (2, N) (exact ḣ)."""

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation.safety._braking import pair_hdot, pair_terms, sampled_pair_rows
+from formation.safety._braking import pair_hdot
+from formation.safety._pairs import PairSpec, evaluate
 from formation.safety.obstacle import ObstacleSet
-from formation.safety.problem import BarrierRows
+from formation.safety.problem import KINDS, BarrierRows
 
 __all__ = ["OverstretchBarrier"]
 
@@ -41,6 +42,21 @@ class OverstretchBarrier:
         self.exact = bool(exact)
         self.sample_time = None if sample_time is None else float(sample_time)
 
+    def spec(self, n_robots: int, n_obstacles: int = 0) -> PairSpec:
+        """One pair per link, ``D = D_max`` and sign -1 (keep ``d ≤ D``)."""
+        return PairSpec.make(
+            KINDS.index(self.kind),
+            self.i,
+            self.j,
+            n_robots + n_obstacles,
+            1.0,
+            -1.0,
+            -1.0,
+            self.d_max,
+            0.0,
+            self.gain,
+        )
+
     def rows(
         self,
         P: np.ndarray,
@@ -49,34 +65,19 @@ class OverstretchBarrier:
         obs: ObstacleSet,
         box: np.ndarray | None = None,
     ) -> BarrierRows:
-        """One row per link, with ``U_ij = u_i - u_j``."""
-        i, j = self.i, self.j
-        A = alpha[i] + alpha[j]
-        if self.sample_time is not None:
-            box = alpha if box is None else box
-            h, coef, rhs = sampled_pair_rows(
-                P[:, i] - P[:, j],
-                V[:, i] - V[:, j],
-                A,
-                self.d_max,
-                self.gain,
-                self.sample_time,
-                True,
-                "overstretch",
-                np.sqrt(2.0) * (box[i] + box[j]),
-            )
-            return BarrierRows.make_sampled(self.kind, i, j, 1.0, -1.0, coef, rhs, h)
-        h, coef, rhs, scale = pair_terms(
-            P[:, i] - P[:, j],
-            V[:, i] - V[:, j],
-            A,
-            self.d_max,
-            self.gain,
+        """One row per link (two with ``sample_time``), with ``U_ij = u_i - u_j``."""
+        return evaluate(
+            self.spec(P.shape[1], obs.size),
+            P,
+            V,
+            alpha,
+            alpha if box is None else box,
+            obs,
             self.exact,
-            True,
+            self.sample_time,
+            None,
             "overstretch",
         )
-        return BarrierRows.make(self.kind, i, j, 1.0, -1.0, coef, rhs, h, scale)
 
     def evaluate(self, P, V, U, alpha, obs=None) -> tuple[np.ndarray, np.ndarray]:
         """``(h', ḣ')`` per link under inputs ``U`` (2, N) (exact ḣ')."""

@@ -34,7 +34,7 @@ class BarrierRows:
 
     Attributes
     ----------
-    kind : one of :data:`KINDS`.
+    kind : (k,) int8 codes into :data:`KINDS`.
     a, b : (k,) robot indices of the two input blocks (``b == a`` with ``wb == 0`` when a row
         involves one robot only).
     wa, wb : (k,) block weights: ``1, -1`` for a robot pair (``U_ij = u_i - u_j``), ``1, 0`` for
@@ -47,7 +47,7 @@ class BarrierRows:
     nu : (k,) virtual-agent position ν on its edge (NaN for other rows).
     """
 
-    kind: str
+    kind: np.ndarray
     a: np.ndarray
     b: np.ndarray
     wa: np.ndarray
@@ -90,6 +90,8 @@ class BarrierRows:
     def make(kind, a, b, wa, wb, coef, rhs, h, scale, other=None, nu=None) -> BarrierRows:
         """Build rows, broadcasting scalar weights and filling absent ``other``/``nu``."""
         k = rhs.shape[0]
+        if isinstance(kind, str):
+            kind = np.full(k, KINDS.index(kind), dtype=np.int8)
         a = np.asarray(a, dtype=np.intp)
         b = np.asarray(b, dtype=np.intp)
         return BarrierRows(

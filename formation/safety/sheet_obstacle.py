@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation.safety._braking import pair_hdot, pair_terms, sampled_pair_rows
+from formation.safety._braking import pair_hdot
+from formation.safety._pairs import PairSpec, evaluate
 from formation.safety.obstacle import ObstacleSet
-from formation.safety.problem import BarrierRows
+from formation.safety.problem import KINDS, BarrierRows
 
 __all__ = ["SheetObstacleBarrier", "contour_edges"]
 
@@ -90,6 +91,28 @@ class SheetObstacleBarrier:
         )
         return a, b, nu, j, Pkj, Vkj, A, D
 
+    def spec(self, n_robots: int, n_obstacles: int) -> PairSpec:
+        """Every (virtual agent, obstacle) pair, agent-major; ``D = r + margin``."""
+        K, M = self.a.shape[0], n_obstacles
+        k = np.repeat(np.arange(K), M)
+        j = np.tile(np.arange(M), K)
+        nu = self.nu[k]
+        D0, Dr = (self.d_min, 0.0) if self.d_min is not None else (self.margin, 1.0)
+        return PairSpec.make(
+            KINDS.index(self.kind),
+            self.a[k],
+            self.b[k],
+            n_robots + j,
+            1.0 - nu,
+            nu,
+            1.0,
+            D0,
+            Dr,
+            self.gain,
+            other=j,
+            nu=nu,
+        )
+
     def rows(
         self,
         P: np.ndarray,
@@ -98,24 +121,19 @@ class SheetObstacleBarrier:
         obs: ObstacleSet,
         box: np.ndarray | None = None,
     ) -> BarrierRows:
-        """One row per (virtual agent, obstacle) pair."""
-        a, b, nu, j, Pkj, Vkj, A, D = self._pairs(P, V, alpha, obs)
-        if self.sample_time is not None:
-            box = alpha if box is None else box
-            h, coef, rhs = sampled_pair_rows(
-                Pkj,
-                Vkj,
-                A,
-                D,
-                self.gain,
-                self.sample_time,
-                False,
-                "sheet",
-                np.sqrt(2.0) * (box[a] * (1.0 - nu) + box[b] * nu),
-            )
-            return BarrierRows.make_sampled(self.kind, a, b, 1.0 - nu, nu, coef, rhs, h, j, nu)
-        h, coef, rhs, scale = pair_terms(Pkj, Vkj, A, D, self.gain, self.exact, False, "sheet")
-        return BarrierRows.make(self.kind, a, b, 1.0 - nu, nu, coef, rhs, h, scale, j, nu)
+        """One row per (virtual agent, obstacle) pair (two with ``sample_time``)."""
+        return evaluate(
+            self.spec(P.shape[1], obs.size),
+            P,
+            V,
+            alpha,
+            alpha if box is None else box,
+            obs,
+            self.exact,
+            self.sample_time,
+            None,
+            "sheet",
+        )
 
     def evaluate(self, P, V, U, alpha, obs: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
         """``(h, ḣ)`` per (virtual agent, obstacle) pair under inputs ``U`` (2, N)."""

@@ -1,0 +1,149 @@
+"""Fused evaluation of every pairwise braking barrier in one vectorized pass (private).
+
+Each pair barrier (robot–robot, robot–obstacle, virtual agent–obstacle, overstretch) describes its
+rows once per (N, M) as a :class:`PairSpec`: the first body is ``wa·x_a + wb·x_b`` (a robot, or a
+virtual agent blending two robots, or for a robot pair ``p_i - p_j`` with ``wb = -1``), the second
+``x_c`` (an obstacle centre or the origin).  The filter concatenates the specs and evaluates all
+rows with one call of :func:`~formation.safety._braking.pair_terms` (or the sampled form).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from formation.safety._braking import pair_terms, sampled_pair_rows
+from formation.safety.problem import BarrierRows
+
+if TYPE_CHECKING:
+    from formation.safety.obstacle import ObstacleSet
+
+_SQRT2 = float(np.sqrt(2.0))
+
+
+@dataclass(frozen=True)
+class PairSpec:
+    """k pair rows.  ``c`` indexes ``[robots | obstacles | origin]`` (origin = N + M).
+
+    ``D = D0 + Dr·r_c`` [m] (``r_c`` the obstacle radius, 0 for robots); ``sign`` +1 for
+    collision (keep ``d ≥ D``), -1 for overstretch (keep ``d ≤ D``); ``sensed`` marks rows that
+    the sensing radius may drop.
+    """
+
+    kind: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    wa: np.ndarray
+    wb: np.ndarray
+    sign: np.ndarray
+    D0: np.ndarray
+    Dr: np.ndarray
+    gain: np.ndarray
+    other: np.ndarray
+    nu: np.ndarray
+    sensed: np.ndarray
+
+    @staticmethod
+    def make(kind, a, b, c, wa, wb, sign, D0, Dr, gain, other=None, nu=None, sensed=False):
+        a = np.asarray(a, dtype=np.intp)
+        k = a.shape[0]
+
+        def vec(x, dtype=float):
+            return np.full(k, x, dtype=dtype) if np.ndim(x) == 0 else np.asarray(x, dtype=dtype)
+
+        return PairSpec(
+            kind=np.full(k, kind, dtype=np.int8),
+            a=a,
+            b=vec(b, np.intp),
+            c=vec(c, np.intp),
+            wa=vec(wa),
+            wb=vec(wb),
+            sign=vec(sign),
+            D0=vec(D0),
+            Dr=vec(Dr),
+            gain=vec(gain),
+            other=vec(-1 if other is None else other, np.intp),
+            nu=vec(np.nan if nu is None else nu),
+            sensed=vec(sensed, bool),
+        )
+
+    @staticmethod
+    def concat(specs: list[PairSpec]) -> PairSpec:
+        names = PairSpec.__dataclass_fields__
+        return PairSpec(**{n: np.concatenate([getattr(s, n) for s in specs]) for n in names})
+
+
+def evaluate(
+    spec: PairSpec,
+    P: np.ndarray,
+    V: np.ndarray,
+    brake: np.ndarray,
+    box: np.ndarray,
+    obs: ObstacleSet,
+    exact: bool,
+    dt: float | None,
+    sensing_radius: float | None,
+    what: str,
+) -> BarrierRows:
+    """Rows of every pair in ``spec`` (method-notes §A.2–A.4), in spec order.
+
+    ``brake`` (N,) is the braking bound α_i inside the barriers and ``box`` (N,) the input box
+    (only the sampled form's margin uses it) [m/s²]; ``sensing_radius`` [m] drops ``sensed`` pairs
+    farther apart than it (None keeps all).
+    """
+    N = P.shape[1]
+    X = np.concatenate([P, obs.centers, np.zeros((2, 1))], axis=1)
+    XV = np.concatenate([V, obs.velocities, np.zeros((2, 1))], axis=1)
+    a, b, c, wa, wb = spec.a, spec.b, spec.c, spec.wa, spec.wb
+    Pr = X[:, a] * wa + X[:, b] * wb - X[:, c]
+    keep = None
+    if sensing_radius is not None and spec.sensed.any():
+        keep = ~(spec.sensed & ((Pr * Pr).sum(axis=0) > sensing_radius**2))
+        if keep.all():
+            keep = None
+    if keep is not None:
+        spec = PairSpec(**{n: getattr(spec, n)[keep] for n in PairSpec.__dataclass_fields__})
+        a, b, c, wa, wb = spec.a, spec.b, spec.c, spec.wa, spec.wb
+        Pr = Pr[:, keep]
+    Vr = XV[:, a] * wa + XV[:, b] * wb - XV[:, c]
+    awa, awb = np.abs(wa), np.abs(wb)
+    A = awa * brake[a] + awb * brake[b]
+    radii = np.concatenate([np.zeros(N), obs.radii, [0.0]])
+    D = spec.D0 + spec.Dr * radii[c]
+    if dt is None:
+        h, coef, rhs, scale = pair_terms(Pr, Vr, A, D, spec.gain, exact, spec.sign, what)
+        return BarrierRows(
+            kind=spec.kind,
+            a=a,
+            b=b,
+            wa=wa,
+            wb=wb,
+            coef=coef,
+            rhs=rhs,
+            h=h,
+            scale=scale,
+            other=spec.other,
+            nu=spec.nu,
+        )
+    amax = _SQRT2 * (awa * box[a] + awb * box[b])
+    h, coef, rhs = sampled_pair_rows(Pr, Vr, A, D, spec.gain, dt, spec.sign, what, amax)
+
+    def two(x):
+        return np.concatenate([x, x])
+
+    return BarrierRows(
+        kind=two(spec.kind),
+        a=two(a),
+        b=two(b),
+        wa=two(wa),
+        wb=two(wb),
+        coef=coef,
+        rhs=rhs,
+        h=two(h),
+        scale=np.full(rhs.shape[0], np.nan),
+        other=two(spec.other),
+        nu=two(spec.nu),
+    )
