@@ -35,8 +35,8 @@ ARENA = (-1.6, 1.6, -1.0, 1.0)
 _MESH = "#1f5fbf"
 
 
-def _figure(w: float, h: float) -> Figure:
-    fig = Figure(figsize=(w, h), layout="constrained")
+def _figure(w: float, h: float, layout: str | None = "constrained") -> Figure:
+    fig = Figure(figsize=(w, h), layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
@@ -154,24 +154,65 @@ def obstacle_distance_figure(log: RunLog) -> Figure:
     return fig
 
 
-def animation(log: RunLog, path: str | Path, *, max_frames: int = 80, fps: int = 10) -> Path:
-    """Write a GIF of the top view over the logged sheet frames (at most ``max_frames``)."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+def animation(log: RunLog, path: str | Path, *, max_frames: int = 60, fps: int = 8) -> Path:
+    """Write a GIF of the top view over the logged sheet frames (at most ``max_frames``).
 
-    tf = log["t_sheet"]
+    The artists (mesh edges, paths, robots, obstacles) are created once and updated per frame.
+    """
+    from matplotlib.animation import PillowWriter
+    from matplotlib.collections import LineCollection
+
+    tf, ts = log["t_sheet"], log["t"]
     frames = np.unique(np.linspace(0, len(tf) - 1, min(max_frames, len(tf))).astype(int))
-    fig = _figure(5.6, 3.8)
+    # no layout engine: it would re-measure every text on every frame
+    fig = _figure(5.6, 3.8, layout=None)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.13, top=0.92)
     ax = fig.subplots()
+    edges = log["mesh_edges"]
+    nodes = log["sheet_nodes"]
+    P = log["P"]
+    mesh = LineCollection([], colors=_MESH, linewidths=0.4)
+    ax.add_collection(mesh)
+    paths = [ax.plot([], [], lw=0.8, color="0.3")[0] for _ in range(P.shape[2])]
+    (robots,) = ax.plot([], [], "o", ms=4, color="#d62728")
+    circles = []
+    if "obstacle_centers" in log:
+        for r in log["obstacle_radii"]:
+            circles.append(ax.add_patch(Circle((0, 0), r, fc="#f2a0a0", ec="#a00000", alpha=0.7)))
+    if log.config.get("kind") == "robotarium":
+        x0, x1, y0, y1 = ARENA
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1))
+    else:
+        xy = np.concatenate([nodes[:, :2].reshape(-1), P.reshape(-1)])
+        lo, hi = float(np.min(xy)), float(np.max(xy))
+        x0 = y0 = lo - 0.1
+        x1 = y1 = hi + 0.1
+    ax.set_xlim(x0 - 0.05, x1 + 0.05)
+    ax.set_ylim(y0 - 0.05, y1 + 0.05)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    title = ax.set_title("")
 
     def draw(f: int):
-        ax.clear()
-        _draw_scene(ax, log, float(tf[f]))
+        n = nodes[f]
+        k = _nearest(ts, float(tf[f]))
+        mesh.set_segments(np.stack([n[:2, edges[:, 0]].T, n[:2, edges[:, 1]].T], axis=1))
+        for i, line in enumerate(paths):
+            line.set_data(P[: k + 1, 0, i], P[: k + 1, 1, i])
+        robots.set_data(P[k, 0], P[k, 1])
+        for c, circ in zip(circles, log["obstacle_centers"][k].T if circles else ()):
+            circ.set_center(c)
+        title.set_text(f"{log.experiment}  t = {ts[k]:.1f} s")
         return ()
 
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(path, writer=PillowWriter(fps=fps), dpi=70)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi=60):  # one draw per frame (grab_frame)
+        for f in frames:
+            draw(int(f))
+            writer.grab_frame()
     return path
 
 

@@ -205,6 +205,15 @@ _ROBOTARIUM = {
 
 _SAFETY = {
     "enabled": _f("bool", default=False, doc="filter U through the CBF QP (method-notes A)"),
+    "d_max_ratio": _f(
+        "float",
+        low=1.0,
+        low_open=True,
+        high=5.0,
+        default=None,
+        nullable=True,
+        doc="D_max of each contour link = ratio x its rest length (sets options.d_max, links)",
+    ),
     "options": _f("mapping", default={}, doc="keyword options of formation.safety.SafetyFilter"),
 }
 

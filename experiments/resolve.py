@@ -149,4 +149,20 @@ def resolve_config(config: dict[str, Any], sheet=None) -> dict[str, Any]:
         poses = np.vstack([P0[0] - ell * np.cos(heading), P0[1] - ell * np.sin(heading), heading])
         out["initial"]["positions"] = P0.tolist()
         out["initial"]["poses"] = poses.tolist()
+        ratio = config["safety"]["d_max_ratio"]
+        if ratio is not None:
+            given = {"d_max", "links"} & set(config["safety"]["options"])
+            if given:
+                raise ConfigError(
+                    f"{config.get('_source', config['id'])}: safety: d_max_ratio sets "
+                    f"options.d_max and options.links; remove options.{sorted(given)[0]}"
+                )
+            # explicit links, so each D_max is paired with its link whatever the filter's default
+            out["safety"]["options"]["links"] = [[i, (i + 1) % n] for i in range(n)]
+            out["safety"]["options"]["d_max"] = (ratio * _link_rest_lengths(rest)).tolist()
     return out
+
+
+def _link_rest_lengths(rest: np.ndarray) -> np.ndarray:
+    """Rest distances [m] (N,) between contour-consecutive grasp points (i, i+1 mod N)."""
+    return np.linalg.norm(np.roll(rest, -1, axis=1) - rest, axis=0)

@@ -238,18 +238,29 @@ def run_config(config: ExperimentConfig, *, show: bool = False, solver: Any = No
 
 
 def _settle_sheet(sheet, config: dict[str, Any]) -> None:
-    """Let the sheet settle (sag) under gravity with the grasp points held at P(0).
+    """Bring the sheet to rest at the start P(0) before t = 0 (``sheet.settle_s`` [s], not logged).
 
-    Every experiment starts at rest, so the sheet starts near its static equilibrium rather than
-    flat (``sheet.settle_s`` [s] of simulated settling before t = 0, not logged).
+    The grasp points start at the rest layout rigidly fitted to P(0) (the sheet undeformed), move
+    linearly to P(0) during the first half of ``settle_s`` and are held there for the second
+    half, so the sheet starts sagged and deformed as the start requires, and at rest (every
+    experiment starts at rest). Nothing is done when ``settle_s`` is 0.
     """
     settle = float(config["sheet"].get("settle_s", 0.0))
     if settle <= 0:
         return
     P0 = np.asarray(config["initial"]["positions"], dtype=float)
+    rest = np.asarray(sheet.rest_grasp_xy, dtype=float)
+    rest_c = rest - rest.mean(axis=1, keepdims=True)
+    P0_c = P0 - P0.mean(axis=1, keepdims=True)
+    angle = np.arctan2(np.sum(rest_c[0] * P0_c[1] - rest_c[1] * P0_c[0]), np.sum(rest_c * P0_c))
+    c, s = np.cos(angle), np.sin(angle)
+    start = np.array([[c, -s], [s, c]]) @ rest_c + P0.mean(axis=1, keepdims=True)
     dt = float(config["dt_s"])
-    for _ in range(round(settle / dt)):
-        sheet.update(P0, dt)
+    n = max(2, round(settle / dt))
+    ramp = n // 2
+    for k in range(n):
+        a = min(1.0, k / ramp)
+        sheet.update((1.0 - a) * start + a * P0, dt)
 
 
 def run_experiment(

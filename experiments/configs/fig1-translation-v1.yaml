@@ -42,7 +42,8 @@ sheet:
   ny: 11
   update_every: 1   # the sheet is stepped with the robots, every 0.01 s
   log_every: 10     # nodes logged every 0.1 s (figures only)
-  # 2 s of settling under gravity with the grasp points held at P(0), so t = 0 is at rest.
+  # 2 s before t = 0: the grasp points move from the undeformed layout to P(0) (1 s), then hold
+  # (1 s), so the sheet starts deformed as P(0) requires, sagged and at rest.
   settle_s: 2.0
   options:
     # The 6 grasp points: 4 corners + midpoints of two opposite sides (method-notes C.1).

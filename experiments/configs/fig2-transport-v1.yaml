@@ -51,7 +51,8 @@ sheet:
     # sag [1/m] of the gravity-augmented ARAP (method-notes C.2 (a); not given by the paper):
     # 0.05 gives ~2-4 cm droop at rest and ~15 cm when compressed to the target, a sheet-like look.
     sag: 0.05
-    iterations: 10
+    iterations: 3   # warm-started local/global iterations: the min mesh-obstacle distance
+                    # differs by 3e-5 m from 10 iterations, at a third of the cost
 robotarium:
   projection_distance_m: 0.05   # the Robotarium default of create_si_to_uni_mapping
   angular_velocity_limit: 3.141592653589793
