@@ -12,6 +12,8 @@ from harness.export.exporter import (
     TARGETS,
     ExportResult,
     export_experiment,
+    export_script,
+    static_robot_setup,
 )
 from harness.export.grammar import NEWER_THAN_310, check_python310
 from harness.export.imports import ImportRecord, check_imports, collect_imports, import_origin
@@ -25,7 +27,8 @@ from harness.export.libraries import (
     stdlib_modules,
 )
 from harness.export.manifest import canonical_config_json, config_sha256
-from harness.export.testbed import MAX_TESTBED_ROBOTS, check_testbed
+from harness.export.signatures import check_rps_calls, rps_available
+from harness.export.testbed import MAX_TESTBED_ROBOTS, check_robot_count, check_testbed
 from harness.export.v2names import load_v2_renames, v2_name_sets
 
 __all__ = [
@@ -43,14 +46,19 @@ __all__ = [
     "canonical_config_json",
     "check_imports",
     "check_python310",
+    "check_robot_count",
+    "check_rps_calls",
     "check_testbed",
     "collect_imports",
     "config_sha256",
     "export_experiment",
+    "export_script",
     "import_origin",
     "load_v2_renames",
     "parse_server_libraries",
+    "rps_available",
     "server_libraries",
+    "static_robot_setup",
     "stdlib_modules",
     "v2_name_sets",
 ]

@@ -11,7 +11,9 @@ The export of ``export_experiment(config, target="v1", out_dir=DIR)`` is::
     DIR/<id>-<target>.zip       the same files, flat, for upload
 
 Refusals (:class:`~formation.errors.ExportError`, nothing written): more than 20 robots, initial
-poses outside the arena or colliding, a forbidden or unknown import, Python newer than 3.10.
+poses outside the arena or colliding, a forbidden or unknown import, Python newer than 3.10, and
+(V1, when the reference rps is installed) a call of an rps function with arguments rps does not
+accept, such as the harness's extra keywords.
 """
 
 from __future__ import annotations
@@ -28,15 +30,24 @@ from typing import Any
 
 from formation.errors import ExportError
 from formation.validation import check_choice
-from harness.export.bundle import bundle_modules
+from harness.export.bundle import _project_path, bundle_modules
 from harness.export.grammar import check_python310
 from harness.export.imports import check_imports, import_origin
 from harness.export.libraries import SERVER_LIBRARIES_DATE, SERVER_PYTHON
 from harness.export.manifest import canonical_config_json, config_sha256, sha256_text
-from harness.export.testbed import MAX_TESTBED_ROBOTS, check_testbed
+from harness.export.signatures import check_rps_calls, rps_available
+from harness.export.testbed import MAX_TESTBED_ROBOTS, check_robot_count, check_testbed
 from harness.export.v2names import load_v2_renames
 
-__all__ = ["ADAPTER_FILE", "MAIN_FILE", "TARGETS", "ExportResult", "export_experiment"]
+__all__ = [
+    "ADAPTER_FILE",
+    "MAIN_FILE",
+    "TARGETS",
+    "ExportResult",
+    "export_experiment",
+    "export_script",
+    "static_robot_setup",
+]
 
 TARGETS = ("v1", "v2")
 MAIN_FILE = "main.py"
@@ -247,7 +258,7 @@ def export_experiment(
     main_text = main_text.rstrip("\n") + "\n" + _tail(config, target, options)
     files: dict[str, str] = {MAIN_FILE: main_text, ADAPTER_FILE: extra[ADAPTER_FILE]}
     sources = {
-        MAIN_FILE: script_path.as_posix(),
+        MAIN_FILE: _project_path(script_path),
         ADAPTER_FILE: "harness/export/templates/cvxopt_qp.py",
     }
     for f in modules:
@@ -256,9 +267,146 @@ def export_experiment(
         files[f.name] = f.text
         sources[f.name] = f.source or ""
 
+    return _finish(
+        files,
+        sources,
+        notes,
+        exp_id=exp_id,
+        target=target,
+        out_dir=out_dir,
+        n_robots=int(config["n_robots"]),
+        config_hash=config_hash,
+        qp={"name": "cvxopt", "options": options, "file": ADAPTER_FILE},
+    )
+
+
+def static_robot_setup(source: str, file: str = "<script>") -> tuple[int | None, Any]:
+    """``number_of_robots`` and ``initial_conditions`` of a script's ``Robotarium(...)`` call.
+
+    Read statically: an int literal (or a module-level name bound to one) for N, and
+    ``np.array(<literal>)`` (or ``numpy.array``) for the initial conditions.  Each is ``None``
+    when it is not a literal (or there is no call).
+
+    Raises
+    ------
+    ExportError
+        If the script builds more than one Robotarium.
+    """
+    tree = ast.parse(source, filename=file)
+    ints: dict[str, int] = {}
+    for node in tree.body:
+        if (
+            isinstance(node, ast.Assign)
+            and len(node.targets) == 1
+            and isinstance(node.targets[0], ast.Name)
+            and isinstance(node.value, ast.Constant)
+            and type(node.value.value) is int
+        ):
+            ints[node.targets[0].id] = node.value.value
+    calls = [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Call)
+        and (getattr(n.func, "attr", None) or getattr(n.func, "id", None)) == "Robotarium"
+    ]
+    if len(calls) > 1:
+        raise ExportError(f"{file}: the script builds {len(calls)} Robotarium objects, expected 1")
+    if not calls:
+        return None, None
+    call = calls[0]
+    args = dict(
+        zip(
+            ("number_of_robots", "show_figure", "sim_in_real_time", "initial_conditions"), call.args
+        )
+    )
+    args.update({kw.arg: kw.value for kw in call.keywords if kw.arg})
+    n = None
+    node = args.get("number_of_robots")
+    if isinstance(node, ast.Constant) and type(node.value) is int:
+        n = node.value
+    elif isinstance(node, ast.Name) and node.id in ints:
+        n = ints[node.id]
+    poses = None
+    node = args.get("initial_conditions")
+    if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "array" and node.args:
+        try:
+            poses = ast.literal_eval(node.args[0])
+        except ValueError:
+            poses = None
+    return n, poses
+
+
+def export_script(
+    script: str | Path, *, target: str, out_dir: str | Path, experiment_id: str | None = None
+) -> ExportResult:
+    """Export a plain Robotarium script (written for the harness) as it is.
+
+    The script keeps its own ``__main__`` code; its imports are rewritten and the project modules
+    it uses are bundled exactly as for :func:`export_experiment`, and every check applies.
+    ``number_of_robots`` and ``initial_conditions`` are checked against the testbed when they are
+    literals in the ``Robotarium(...)`` call (:func:`static_robot_setup`); otherwise the manifest
+    says they were not checked.  A script that uses ``formation.safety`` must choose a solver the
+    server has (``SafetyFilter(solver="cvxopt")``), since piqp is not there.
+    """
+    target = check_choice("target", target, TARGETS)
+    path = Path(script)
+    if path.suffix != ".py" or not path.is_file():
+        raise ExportError(f"script: {str(script)!r} is not an existing .py file")
+    exp_id = experiment_id or re.sub(r"[^A-Za-z0-9._-]", "-", path.stem)
+    source = path.read_text(encoding="utf-8")
+    n, poses = static_robot_setup(source, str(path))
+    notes: list[str] = []
+    if n is not None and poses is not None:
+        check_testbed(n, poses)
+    elif n is not None:
+        check_robot_count(n)
+        notes.append(f"{MAIN_FILE}: initial_conditions are not a literal: not checked")
+    else:
+        notes.append(
+            f"{MAIN_FILE}: number_of_robots / initial_conditions are not literals: not checked"
+        )
+    v2 = load_v2_renames() if target == "v2" else None
+    main_text, _, modules = bundle_modules(source, MAIN_FILE, v2=v2, notes=notes)
+    files = {MAIN_FILE: main_text}
+    sources = {MAIN_FILE: _project_path(path)}
+    for f in modules:
+        files[f.name] = f.text
+        sources[f.name] = f.source or ""
+    return _finish(
+        files,
+        sources,
+        notes,
+        exp_id=exp_id,
+        target=target,
+        out_dir=out_dir,
+        n_robots=n,
+        config_hash=None,
+        qp=None,
+    )
+
+
+def _finish(
+    files: dict[str, str],
+    sources: dict[str, str],
+    notes: list[str],
+    *,
+    exp_id: str,
+    target: str,
+    out_dir: str | Path,
+    n_robots: int | None,
+    config_hash: str | None,
+    qp: dict | None,
+) -> ExportResult:
+    """Check the generated files, then write them, ``MANIFEST.json`` and the zip."""
     local = [name[:-3] for name in files]
     records = check_imports(files, local)
     check_python310(files)
+    rps_calls = None
+    if target == "v1" and rps_available():
+        rps_calls = check_rps_calls(files)
+    else:
+        why = "V2 rps is not installed" if target == "v2" else "rps is not installed"
+        notes = [*notes, f"calls of rps functions not checked against their signatures ({why})"]
 
     zip_name = f"{exp_id}-{target}.zip"
     manifest = {
@@ -268,15 +416,20 @@ def export_experiment(
         "main": MAIN_FILE,
         "zip": zip_name,
         "config_sha256": config_hash,
-        "config_hash_of": "UTF-8 canonical JSON of the embedded CONFIG (sorted keys, no spaces)",
-        "n_robots": int(config["n_robots"]),
+        "config_hash_of": (
+            "UTF-8 canonical JSON of the embedded CONFIG (sorted keys, no spaces)"
+            if config_hash
+            else None
+        ),
+        "n_robots": n_robots,
         "max_testbed_robots": MAX_TESTBED_ROBOTS,
         "python": f"{SERVER_PYTHON[0]}.{SERVER_PYTHON[1]}",
         "server_libraries": {
             "file": "harness/export/data/robotarium-server-libraries.txt",
             "date": SERVER_LIBRARIES_DATE,
         },
-        "qp_solver": {"name": "cvxopt", "options": options, "file": ADAPTER_FILE},
+        "qp_solver": qp,
+        "rps_calls_checked": rps_calls,
         "files": [
             {
                 "name": name,

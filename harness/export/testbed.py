@@ -16,10 +16,29 @@ from formation.errors import ExportError
 from harness.checks import ErrorChecker
 from robot_models.unicycle import BOUNDARIES, COLLISION_DIAMETER, COLLISION_OFFSET
 
-__all__ = ["MAX_TESTBED_ROBOTS", "check_testbed"]
+__all__ = ["MAX_TESTBED_ROBOTS", "check_robot_count", "check_testbed"]
 
 #: The most robots the testbed runs (Robotarium guide §2.1).
 MAX_TESTBED_ROBOTS = 20
+
+
+def check_robot_count(n_robots: int) -> int:
+    """Refuse N outside 1..:data:`MAX_TESTBED_ROBOTS`; return N as an int.
+
+    Raises
+    ------
+    ExportError
+        ``"refusing to export: N = 21 robots, the Robotarium testbed runs 1 to 20"``.
+    """
+    if isinstance(n_robots, bool) or not isinstance(n_robots, (int, np.integer)):
+        raise ExportError(f"refusing to export: n_robots must be an integer, got {n_robots!r}")
+    n = int(n_robots)
+    if n > MAX_TESTBED_ROBOTS or n < 1:
+        raise ExportError(
+            f"refusing to export: N = {n} robots, the Robotarium testbed runs 1 to "
+            f"{MAX_TESTBED_ROBOTS}"
+        )
+    return n
 
 
 def check_testbed(n_robots: int, initial_poses) -> None:
@@ -38,14 +57,7 @@ def check_testbed(n_robots: int, initial_poses) -> None:
         ``"refusing to export: N = 21 robots, the Robotarium testbed runs at most 20"``; or
         naming the robots that start outside the arena or closer than the collision distance.
     """
-    if isinstance(n_robots, bool) or not isinstance(n_robots, (int, np.integer)):
-        raise ExportError(f"refusing to export: n_robots must be an integer, got {n_robots!r}")
-    n = int(n_robots)
-    if n > MAX_TESTBED_ROBOTS or n < 1:
-        raise ExportError(
-            f"refusing to export: N = {n} robots, the Robotarium testbed runs 1 to "
-            f"{MAX_TESTBED_ROBOTS}"
-        )
+    n = check_robot_count(n_robots)
     poses = np.asarray(initial_poses, dtype=float)
     if poses.shape != (3, n):
         raise ExportError(

@@ -150,7 +150,7 @@ def test_v2_export_uses_only_v2_names(exported):
             assert "debug" in on_r
     main = out["v2"].files["main.py"]
     assert "angular_velocity_limit=" not in main.split("CONFIG = ")[0]
-    assert out["v2"].manifest["notes"]  # the dropped keyword is reported
+    assert any("angular_velocity_limit" in n for n in out["v2"].manifest["notes"])
 
 
 @pytest.mark.skipif(
@@ -225,3 +225,20 @@ def test_re_export_into_the_same_folder_replaces_it(tmp_path):
     b = export_experiment(config, target="v2", out_dir=tmp_path)
     assert not a.zip_path.exists() and b.zip_path.exists()
     assert json.loads((tmp_path / "MANIFEST.json").read_text())["target"] == "v2"
+
+
+def test_v2_export_runs_on_the_harness_standing_in_for_v2_rps(tmp_path):
+    # `harness run --as-rps` resolves rps.* to the harness, which accepts the V2 names and debug()
+    import subprocess
+    import sys
+
+    config = resolved_config("fig3-obstacles-v1", ["duration_s=3.3"])
+    res = export_experiment(config, target="v2", out_dir=tmp_path / "v2")
+    proc = subprocess.run(
+        [sys.executable, "-m", "harness", "run", "--as-rps", str(res.out_dir / "main.py")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "No errors detected, your script will run on the Robotarium." in proc.stdout
