@@ -13,9 +13,11 @@ QP solution while a constraint is active) where the harness uses piqp (1e-10 res
 5000 steps around the obstacles these differences move the robots by a little.  (rps PyPI-2020
 also clamps |v| ≤ 0.2, |ω| ≤ 3.64 in ``set_velocities`` while the harness thresholds each
 wheel; with ``max_speed_mps = 0.13`` no wheel exceeds 12.5 rad/s, so this does not act.)
-Measured: fig2 (no QP) bit-identical; fig3 |Δe_s| = 6.3e-4, |Δe_g| ≤ 3.4e-4, |Δγ| = 1.4e-5,
-|Δe_θ| = 1.1e-4.  2e-3 is three times the largest measured difference and far below the
-errors' initial values (order 0.1-1), so a run that ends elsewhere still fails.
+Measured (2026-12-13): fig2 (no QP) bit-identical; fig3 |Δe_g| ≤ 1.6e-5 m, |Δe_s| = 5e-10,
+|Δe_θ| = 6e-12, |Δγ| = 4e-18 (an earlier fig3 config, in which the formation stayed blocked
+behind the static obstacle, differed by up to 6.3e-4 in e_s).  2e-3 leaves room for such
+configs and is far below the errors' initial values (order 0.1-1), so a run that ends
+elsewhere still fails.
 """
 
 from __future__ import annotations
