@@ -149,6 +149,19 @@ class Arena:
         if not np.array_equal(ids[rows], want):  # pragma: no cover - pymunk internals changed
             raise ConfigError("pymunk returned the robot bodies out of insertion order")
         self._rows = rows
+        # Batched write of the drive velocities: read every body's (vx, vy, ω), overwrite the
+        # drive rows, write back (robot and obstacle rows are written back unchanged).
+        self._vfields = _batch.BodyFields.VELOCITY | _batch.BodyFields.ANGULAR_VELOCITY
+        self._vget = _batch.Buffer()
+        want = np.array([b.id for b in self.drives], dtype=np.int64)
+        drive_rows = np.flatnonzero(np.isin(ids, want))
+        if not np.array_equal(ids[drive_rows], want):  # pragma: no cover - pymunk changed
+            raise ConfigError("pymunk returned the drive bodies out of insertion order")
+        self._drive_rows = drive_rows
+        self._vel = np.zeros((ids.size, 3))
+        # A separate buffer bound once to self._vel (a bound buffer must never grow).
+        self._vset = _batch.Buffer()
+        self._vset.set_float_buf(self._vel)
 
     def step(self, dxu: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
         """Advance one Robotarium step under commands ``dxu`` (2, N) [m/s, rad/s].
@@ -157,13 +170,16 @@ class Arena:
         ``t`` [s] the time at the start of the step.  Returns the new poses (3, N), heading
         wrapped to (−π, π].
         """
-        v = dxu[0]
-        vx = (v * np.cos(poses[2])).tolist()
-        vy = (v * np.sin(poses[2])).tolist()
-        w = dxu[1].tolist()
-        for i, drive in enumerate(self.drives):
-            drive.velocity = (vx[i], vy[i])
-            drive.angular_velocity = w[i]
+        vget = self._vget
+        vget.clear()
+        _batch.get_space_bodies(self.space, self._vfields, vget)
+        vel = self._vel
+        vel[:] = np.frombuffer(vget.float_buf(), dtype=float).reshape(-1, 3)
+        rows = self._drive_rows
+        vel[rows, 0] = dxu[0] * np.cos(poses[2])
+        vel[rows, 1] = dxu[0] * np.sin(poses[2])
+        vel[rows, 2] = dxu[1]
+        _batch.set_space_bodies(self.space, self._vfields, self._vset)
         for ob, body in self._moving:
             c = ob.position(t)
             u = ob.velocity(t)
