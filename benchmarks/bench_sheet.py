@@ -63,7 +63,7 @@ def run(quick: bool = False) -> list[dict]:
             cases += [
                 (
                     "mass_spring",
-                    "symplectic, k=50",
+                    "symplectic, k=100",
                     MassSpringSheet(rectangle_mesh(1.0, 1.0, n, n), 6, integrator="symplectic"),
                     0.01,
                 ),

@@ -94,7 +94,7 @@ class MassSpringSheet(_SheetBase):
         Number of robots N grasping the contour.
     grasp : str or array_like of int, default "auto"
         A layout of :meth:`SheetMesh.grasp_nodes` or N contour node indices in robot order.
-    stiffness : float, default 50.0
+    stiffness : float, default 100.0
         Structural spring stiffness [N/m], in ``(0, MAX_STIFFNESS]``.
     shear_stiffness, bend_stiffness : float, optional
         Shear and bend stiffness [N/m]; default equal to ``stiffness``.
@@ -131,7 +131,7 @@ class MassSpringSheet(_SheetBase):
         n_robots: int,
         *,
         grasp="auto",
-        stiffness: float = 50.0,
+        stiffness: float = 100.0,
         shear_stiffness: float | None = None,
         bend_stiffness: float | None = None,
         mass: float = 0.025,

@@ -123,9 +123,8 @@ def test_gravity_equilibrium_robots_carry_the_weight():
     m = rectangle_mesh(0.5, 0.5, 8, 8)
     s = MassSpringSheet(m, 6, mass=0.025)
     p = s.rest_grasp_xy
-    for _ in range(1500):
-        x = s.update(p, 0.01)
-    assert np.max(np.abs(s.velocities)) < 1e-8
+    x = s.settle(p, 0.01, speed_tol=1e-9, max_time=60.0)
+    assert np.max(np.abs(s.velocities)) <= 1e-9
     total = s.grasp_forces.sum(axis=1)
     np.testing.assert_allclose(total, [0.0, 0.0, -m.n_nodes * 0.025 * 9.81], atol=1e-6)
     assert x[2].min() < -1e-3  # the interior hangs below the grasp points
