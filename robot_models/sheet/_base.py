@@ -6,7 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formation.errors import RangeError, ShapeError
-from formation.validation import as_array, check_int, check_scalar
+from formation.validation import as_array, check_choice, check_int, check_scalar
 
 from .mesh import GRASP_LAYOUTS, SheetMesh
 
@@ -58,11 +58,7 @@ class _SheetBase:
         self._mesh = mesh
         n = check_int("n_robots", n_robots, low=2, high=len(mesh.contour))
         if isinstance(grasp, str):
-            if grasp not in GRASP_LAYOUTS:
-                # check_choice gives the did-you-mean message
-                from formation.validation import check_choice
-
-                check_choice("grasp", grasp, GRASP_LAYOUTS)
+            check_choice("grasp", grasp, GRASP_LAYOUTS)
             nodes = mesh.grasp_nodes(n, grasp)
         else:
             arr = np.asarray(grasp)

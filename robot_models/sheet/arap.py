@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError
-from formation.validation import check_choice, check_int, check_scalar, reject_unknown
+from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
 
 from ._base import _incidence, _option_names, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
@@ -321,8 +321,6 @@ class ArapSheet(_SheetBase):
         rotations (exact SVD); ``nodes (3, M)`` default the current ones. The factor 4 makes the
         gradient of this objective ``4 (L x − b + sag A e_z)``, i.e. zero at the global step.
         """
-        from formation.validation import as_array
-
         x = self._x if nodes is None else as_array("nodes", nodes, (3, self.mesh.n_nodes)).T
         r = best_rotations(self._covariances(x), method="svd")
         e = x[self._ei] - x[self._ej]

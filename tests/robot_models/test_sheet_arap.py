@@ -258,3 +258,15 @@ def test_settle_converges_and_keeps_the_per_update_budget():
     assert a.iterations == 5 and a.tol == 1e-6 and a.time == 0.0
     np.testing.assert_allclose(a.update(p, 0.033), x, atol=1e-9)  # already the solution
     assert a.iterations_used == 1
+
+
+def test_polygon_sheet_rest_and_droop():
+    m = polygon_mesh([[0.0, 1.0, 1.0, 0.5, 0.5, 0.0], [0.0, 0.0, 0.5, 0.5, 1.0, 1.0]], 0.1)
+    assert np.all(arap_weights(m) >= 0)
+    flat = ArapSheet(m, 6, sag=0.0)
+    for _ in range(50):
+        x = flat.update(flat.rest_grasp_xy, 0.033)
+    np.testing.assert_allclose(x, flat.rest_nodes, atol=1e-12)
+    droop = ArapSheet(m, 6)
+    x = droop.settle(droop.rest_grasp_xy * 0.9)
+    assert sag(m, x, reference_z=0.0)[1] > 0.05

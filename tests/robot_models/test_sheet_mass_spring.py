@@ -290,3 +290,17 @@ def test_settle_reaches_rest_or_warns():
         fresh.settle(fresh.rest_grasp_xy, 0.01, max_time=0.05)
     with pytest.raises(RangeError, match="speed_tol must be > 0.0"):
         fresh.settle(fresh.rest_grasp_xy, 0.01, speed_tol=0.0)
+
+
+def test_polygon_sheet_springs_and_rest_equilibrium():
+    from robot_models.sheet import polygon_mesh
+
+    m = polygon_mesh([[0.0, 1.0, 1.0, 0.5, 0.5, 0.0], [0.0, 0.0, 0.5, 0.5, 1.0, 1.0]], 0.1)
+    _, kind = sheet_springs(m)
+    # structural = triangle edges; one bend spring per interior edge: (3T - boundary) / 2
+    n_interior = (3 * len(m.triangles) - len(m.contour)) // 2
+    assert np.bincount(kind, minlength=3).tolist() == [len(m.edges), 0, n_interior]
+    s = MassSpringSheet(m, 6, gravity=0.0)
+    for _ in range(200):
+        x = s.update(s.rest_grasp_xy, 0.01)
+    np.testing.assert_allclose(x, s.rest_nodes, atol=1e-12)
