@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from formation.errors import ShapeError
+from formation.errors import RangeError, ShapeError
 from formation.validation import as_array, check_int, check_scalar
 
 
@@ -45,3 +45,18 @@ def _boundary(where: str, value: Any) -> np.ndarray:
             f"and y_min < y_max, got {b.tolist()}"
         )
     return b.copy()
+
+
+def _resolve_rng(where: str, rng: Any):
+    """The generator to draw from: ``rng`` if given, else NumPy's legacy global state.
+
+    Falling back to the global ``RandomState`` (as rps does) keeps scripts written for rps
+    reproducible under ``np.random.seed`` (``harness run --seed``); new code should pass ``rng``.
+    """
+    if rng is None:
+        return np.random.random_sample.__self__
+    if isinstance(rng, (np.random.Generator, np.random.RandomState)):
+        return rng
+    raise RangeError(
+        f"{where}: rng must be a numpy.random.Generator or RandomState, got {type(rng).__name__}"
+    )

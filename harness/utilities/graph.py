@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation.errors import RangeError, RobotIdError, ShapeError
+from formation.errors import RobotIdError, ShapeError
 from formation.validation import as_array
-from harness.utilities._checks import _count, _gain
+from harness.utilities._checks import _count, _gain, _resolve_rng
 
 __all__ = [
     "completeGL",
@@ -24,16 +24,6 @@ __all__ = [
     "random_connectedGL",
     "topological_neighbors",
 ]
-
-
-def _rng(where: str, rng):
-    if rng is None:
-        return np.random.default_rng()
-    if isinstance(rng, (np.random.Generator, np.random.RandomState)):
-        return rng
-    raise RangeError(
-        f"{where}: rng must be a numpy.random.Generator or RandomState, got {type(rng).__name__}"
-    )
 
 
 def _integers(rng, high: np.ndarray) -> np.ndarray:
@@ -107,7 +97,7 @@ def random_connectedGL(v, e, *, rng=None):
     where = "random_connectedGL"
     v = _count(where, "v", v, low=1)
     e = _count(where, "e", e, low=0)
-    gen = _rng(where, rng)
+    gen = _resolve_rng(where, rng)
     L = np.zeros((v, v))
     if v > 1:
         child = np.arange(1, v)
@@ -132,7 +122,7 @@ def randomGL(v, e, *, rng=None):
     where = "randomGL"
     v = _count(where, "v", v, low=1)
     e = _count(where, "e", e, low=0)
-    gen = _rng(where, rng)
+    gen = _resolve_rng(where, rng)
     pi, pj = np.triu_indices(v, 1)
     L = np.zeros((v, v))
     k = min(e, pi.size)

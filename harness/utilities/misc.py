@@ -2,7 +2,7 @@
 
 Poses ``(3, N)`` [x; y; θ] in [m, m, rad], points ``(2, N)`` [m].  Random draws come from an
 injected ``rng`` (a ``numpy.random.Generator``, or a ``numpy.random.RandomState`` to reproduce
-rps's draws from NumPy's legacy global state); without one a fresh ``default_rng()`` is used.
+rps's draws); without one they draw from NumPy's legacy global state, as rps does.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from formation.errors import ConfigError, RangeError
-from harness.utilities._checks import _count, _gain, _rows, _same_columns
+from harness.utilities._checks import _count, _gain, _resolve_rng, _rows, _same_columns
 
 __all__ = [
     "at_pose",
@@ -29,16 +29,6 @@ __all__ = [
     "rotation_matrix",
     "unique_filename",
 ]
-
-
-def _rng(where: str, rng):
-    if rng is None:
-        return np.random.default_rng()
-    if isinstance(rng, (np.random.Generator, np.random.RandomState)):
-        return rng
-    raise RangeError(
-        f"{where}: rng must be a numpy.random.Generator or RandomState, got {type(rng).__name__}"
-    )
 
 
 def _uniform01(rng, n: int) -> np.ndarray:
@@ -65,7 +55,7 @@ def generate_initial_conditions(N, spacing=0.3, width=3, height=1.8, *, rng=None
     s = _gain(where, "spacing", spacing)
     w = _gain(where, "width", width)
     h = _gain(where, "height", height)
-    gen = _rng(where, rng)
+    gen = _resolve_rng(where, rng)
     nx, ny = int(np.floor(w / s)), int(np.floor(h / s))
     if nx * ny <= n:
         raise RangeError(
@@ -173,7 +163,7 @@ def determine_font_size(robotarium_instance, font_height_meters):
 # -- V2 names ------------------------------------------------------------------------------------
 def _rejection(where, n, spacing, width, height, rng, attempts=10_000):
     """N uniform points in the centred width × height rectangle, pairwise ≥ ``spacing`` apart."""
-    gen = _rng(where, rng)
+    gen = _resolve_rng(where, rng)
     if n > width * height / spacing**2:
         raise RangeError(
             f"{where}: cannot place N={n} robots {spacing} m apart in a {width} x {height} m area "

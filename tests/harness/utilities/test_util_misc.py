@@ -146,3 +146,17 @@ def test_marker_and_font_size_from_the_axes_scale():
     headless = type("R", (), {"axes": None, "boundaries": [-1.6, -1, 3.2, 2]})()
     with pytest.raises(ConfigError, match="show_figure=True"):
         hm.determine_marker_size(headless, 0.1)
+
+
+def test_draws_without_rng_follow_numpy_global_seed_like_rps():
+    """Scripts written for rps seed np.random; without ``rng`` the draws must follow it."""
+    from harness.utilities.misc import generate_initial_conditions
+
+    np.random.seed(7)  # noqa: NPY002
+    a = generate_initial_conditions(5)
+    np.random.seed(7)  # noqa: NPY002
+    b = generate_initial_conditions(5)
+    np.random.seed(8)  # noqa: NPY002
+    c = generate_initial_conditions(5)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
