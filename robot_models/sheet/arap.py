@@ -18,9 +18,9 @@ areas, so ``sag`` [1/m] means the same on any mesh resolution), which turns the 
 the one above. Pure ARAP keeps coplanar handles flat; with the sag term the sheet droops between
 robots that come closer than its rest size. How deep is set mostly by geometry (the excess length
 has to go somewhere): e.g. the 0.6 × 0.75 m sheet with N = 6 and the grasp points at 80 % of their
-rest distances droops by ~0.1 m on average for any sag in [1e-4, 1e-2]. At rest the sheet only
-sags by the little bending resistance of the discrete ARAP energy allows, linear in ``sag``
-(~4 mm at the default 1e-3 on a 13 × 16 grid).
+rest distances droops by ~0.1 m on average for any sag in [1e-4, 1e-2]. At rest the sheet sags
+only as far as the small bending resistance of the discrete ARAP energy lets it, linearly in
+``sag`` (~3 mm at most at the default 1e-3 on a 13 × 16 grid).
 """
 
 from __future__ import annotations
@@ -165,11 +165,11 @@ def best_rotations(
         Proper rotations.
     """
     check_choice("method", method, _ROTATIONS)
-    s = np.asarray(s, dtype=float)
+    s = as_array("s", s, (None, 3, 3))
     if method == "svd":
         return _svd_rotations(s)
     k = len(s)
-    r = np.tile(np.eye(3), (k, 1, 1)) if r0 is None else np.array(r0, dtype=float)
+    r = np.tile(np.eye(3), (k, 1, 1)) if r0 is None else as_array("r0", r0, (k, 3, 3)).copy()
     a9 = np.ascontiguousarray(np.swapaxes(s, 1, 2).reshape(k, 9).T)
     r9, not_pd, step = _newton_rotations(a9, np.ascontiguousarray(r.reshape(k, 9).T), max_iter, tol)
     r = np.ascontiguousarray(r9.T).reshape(k, 3, 3)

@@ -188,7 +188,6 @@ class MassSpringSheet(_SheetBase):
         self._gvec = np.array([0.0, 0.0, -self.gravity])
         self._x = rest.copy()  # (M, 3) internal layout
         self._v = np.zeros_like(self._x)
-        self._grasp_force = np.zeros((3, self._n))
         self.time = 0.0
 
     # ------------------------------------------------------------------ public state
@@ -204,13 +203,13 @@ class MassSpringSheet(_SheetBase):
 
     @property
     def grasp_forces(self) -> np.ndarray:
-        """Force ``(3, N)`` [N] the sheet exerts on each robot's grasp point after the last update.
+        """Force ``(3, N)`` [N] the sheet exerts on each robot's grasp point, current state.
 
         The spring and damper forces on the grasped node plus its weight (quasi-static: the
         node's inertia is not included). At equilibrium the columns sum to the sheet's weight,
-        ``(0, 0, −M m g)``.
+        ``(0, 0, −M m g)``. Computed on demand (one force evaluation).
         """
-        return self._grasp_force.copy()
+        return self._forces(self._x, self._v)[self._grasp].T.copy()
 
     def reset(self, grasp_xy=None) -> np.ndarray:
         """Put the sheet back at rest, undeformed; placed at ``grasp_xy (2, N)`` if given.
@@ -365,6 +364,4 @@ class MassSpringSheet(_SheetBase):
                 f"MassSpringSheet diverged at t={self.time:.4g} s (dt={dt}, substeps={n_sub}, "
                 f"integrator={self.integrator!r}); use a smaller step or the implicit integrator"
             )
-        f = self._forces(x, v)
-        self._grasp_force = f[g].T.copy()
         return x.T.copy()

@@ -270,3 +270,12 @@ def test_polygon_sheet_rest_and_droop():
     droop = ArapSheet(m, 6)
     x = droop.settle(droop.rest_grasp_xy * 0.9)
     assert sag(m, x, reference_z=0.0)[1] > 0.05
+
+
+def test_best_rotations_bad_input():
+    with pytest.raises(ShapeError, match=r"s must have shape \(any, 3, 3\), got shape \(3, 3\)"):
+        best_rotations(np.eye(3))
+    with pytest.raises(ShapeError, match=r"r0 must have shape \(2, 3, 3\)"):
+        best_rotations(np.zeros((2, 3, 3)), np.zeros((3, 3, 3)), method="newton")
+    with pytest.raises(RangeError, match="method must be one of 'newton', 'svd'"):
+        best_rotations(np.zeros((2, 3, 3)), method="polar")
