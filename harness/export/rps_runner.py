@@ -15,6 +15,12 @@ centre distance ≤ 0.11 m), and the same checks under the current rules (centre
 
 Run each export in its own process: rps PyPI-2020 keeps its error counters in a mutable default
 argument, so they carry over between ``Robotarium`` instances of one process.
+
+The file depends only on the standard library, numpy, matplotlib and rps, so it can also be run
+*as a file* by another interpreter that has only the server's libraries (e.g. a Python 3.10 venv
+with numpy 2.2.6, scipy 1.15.3, cvxopt 1.3.2, matplotlib 3.10.8 and rps):
+``/path/to/python3.10 harness/export/rps_runner.py DIR``; the current-rule counts are then
+``null`` (they need this project's ``harness.checks``).
 """
 
 from __future__ import annotations
@@ -39,7 +45,10 @@ def run_export(export_dir: str | Path) -> dict:
     import numpy as np
     import rps.robotarium
 
-    from harness.checks import ErrorChecker
+    try:  # absent when the runner is run as a file by another interpreter (see module doc)
+        from harness.checks import ErrorChecker
+    except ImportError:
+        ErrorChecker = None
 
     export_dir = Path(export_dir).resolve()
     main_py = export_dir / "main.py"
@@ -85,13 +94,18 @@ def run_export(export_dir: str | Path) -> dict:
         raise RuntimeError(f"expected one Robotarium, the script made {len(instances)}")
     r = instances[0]
     rps_errors = {k: v for k, v in r._errors.items() if not k.endswith("_string")}
-    checker = ErrorChecker(r.number_of_robots, rules="master")
-    for poses, dxu in trace:
-        checker.check(poses, dxu)
+    master = None
+    if ErrorChecker is not None:
+        checker = ErrorChecker(r.number_of_robots, rules="master")
+        for poses, dxu in trace:
+            checker.check(poses, dxu)
+        master = checker.counts()
     return {
         "summary": summary,
         "rps_errors": rps_errors,
-        "master_counts": checker.counts(),
+        "master_counts": master,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
         "iterations": int(r._iterations),
         "final_poses": np.asarray(r.poses, dtype=float).tolist(),
         "wall_s": wall,

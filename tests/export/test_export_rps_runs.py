@@ -23,15 +23,17 @@ elsewhere still fails.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from experiments.registry import CONFIG_DIR
-from harness.export import export_experiment
+from harness.export import export_experiment, rps_runner
 from harness.export.commands import resolved_config
 
 # fig3's config is written by the experiments part; skip it only while it is not in the tree
@@ -124,3 +126,34 @@ def test_final_formation_errors_match_the_harness_run(runs, exp_id):
     for key in ("gamma", "e_s", "e_theta"):
         assert abs(got[key] - ref[key]) <= ATOL, (key, got[key], ref[key])
     np.testing.assert_allclose(got["e_g"], ref["e_g"], atol=ATOL, rtol=0)
+
+
+_PY310 = os.environ.get("ROBOTARIUM_SERVER_PYTHON")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not _PY310,
+    reason="set ROBOTARIUM_SERVER_PYTHON to a Python 3.10 with the server's numpy 2.2.6, "
+    "scipy 1.15.3, cvxopt 1.3.2, matplotlib 3.10.8 and rps (docs/export.md)",
+)
+def test_fig3_export_runs_on_the_servers_python_and_libraries(runs, tmp_path):
+    (result, _), _ = runs["fig3-obstacles-v1"]
+    out = tmp_path / "fig3"
+    export_experiment(resolved_config("fig3-obstacles-v1"), target="v1", out_dir=out)
+    js = tmp_path / "py310.json"
+    runner = Path(rps_runner.__file__)
+    proc = subprocess.run(
+        [_PY310, str(runner), str(out), "--json", str(js)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(js.read_text())
+    assert got["python"].startswith("3.10.") and got["numpy"] == "2.2.6"
+    assert "collision" not in got["rps_errors"] and "boundary" not in got["rps_errors"]
+    for key in ("gamma", "e_s", "e_theta"):
+        assert abs(got["summary"][key] - result["summary"][key]) <= ATOL
+    np.testing.assert_allclose(got["summary"]["e_g"], result["summary"]["e_g"], atol=ATOL, rtol=0)
