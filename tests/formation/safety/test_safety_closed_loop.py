@@ -70,7 +70,7 @@ def _barrier_values(P, V, links, d_max, obstacles):
     return np.concatenate(out)
 
 
-def _run(N: int, seed: int) -> tuple[float, SafetyFilter]:
+def _run(N: int, seed: int, steps: int = STEPS, **overrides) -> tuple[float, SafetyFilter]:
     rng = np.random.default_rng(seed)
     radius = 0.4 if N <= 6 else 0.8
     ang = np.linspace(0, 2 * np.pi, N, endpoint=False)
@@ -78,7 +78,7 @@ def _run(N: int, seed: int) -> tuple[float, SafetyFilter]:
     rest = np.hypot(*(P0 - np.roll(P0, -1, axis=1)))[0]
     links = np.stack([np.arange(N), np.roll(np.arange(N), -1)], axis=1)
     d_max = 1.3 * rest
-    f = SafetyFilter(
+    options = dict(
         d_min=D_MIN,
         d_max=d_max,
         accel_max=ACCEL,
@@ -93,14 +93,16 @@ def _run(N: int, seed: int) -> tuple[float, SafetyFilter]:
         sensing_radius=1.0,
         on_infeasible="raise",
     )
+    options.update(overrides)
+    f = SafetyFilter(**options)
     static = Obstacle((1.8, 0.0), (0.0, 0.0), R_OBS)
     moving_start, moving_vel = np.array([0.3, -6.0]), np.array([0.0, 0.15])
     P, V = P0.copy(), np.zeros((2, N))
     vmax, kv = 0.5, 4.0
     targets = None
     worst = np.inf
-    for s in range(STEPS):
-        phase = s * 5 // STEPS
+    for s in range(steps):
+        phase = s * 5 // steps
         if phase == 0:  # every robot straight at the antipodal one, through the centre
             T = -P0
         elif phase == 1:  # drag the sheet across the static obstacle
