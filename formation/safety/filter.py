@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,7 +85,7 @@ class SafetyResult:
     h : (m,) barrier value of every row.
     rows : per-row metadata (:class:`~formation.safety.problem.RowInfo`).
     build_time_s, solve_time_s : [s].
-    fallback : None, ``"brake"`` or ``"keep_last"``.
+    fallback : None, or the fallback applied (``"brake"`` or ``"keep_last"``).
     problem : the QP that was solved.
     """
 
@@ -513,7 +513,7 @@ class SafetyFilter:
                     x = np.clip(x, lb, ub)
                     status = "optimal"
             if x is None:
-                x, fallback = self._fallback(problem, status), self.on_infeasible
+                x, fallback = self._fallback(problem, status)
         self.counts[status if status in self.counts else "infeasible"] += fallback is None
         U = x.reshape(N, 2).T.copy()
         slack = problem.h - problem.lhs(U)
@@ -531,7 +531,8 @@ class SafetyFilter:
             problem=problem,
         )
 
-    def _fallback(self, problem: SafetyProblem, status: str) -> np.ndarray:
+    def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
+        """Apply ``on_infeasible``; returns the input and the fallback actually applied."""
         self.counts["infeasible"] += 1
         min_h = float(problem.barrier.min()) if problem.barrier.size else math.inf
         if self.on_infeasible == "raise":
@@ -563,7 +564,7 @@ class SafetyFilter:
                 "min_h": min_h,
             }
         )
-        return x
+        return x, applied
 
     def filter(
         self,
@@ -583,6 +584,3 @@ class SafetyFilter:
         self.events.clear()
         for key in self.counts:
             self.counts[key] = 0
-
-
-SolverLike = str | Callable[..., tuple[Any, str]]

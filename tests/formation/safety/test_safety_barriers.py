@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from formation.safety import (
@@ -224,8 +224,7 @@ def test_safety_sampled_wall_rows_are_exact_zoh_condition(x, v, dt):
     bar = ArenaBarrier((-10.0, x_max, -10.0, 10.0), margin, k, sample_time=dt)
     rows = bar.rows(P, V, np.array([A]), obstacle_set())
     h0 = _wall_h(x, v, A, margin)
-    if h0 < 0:
-        return
+    assume(h0 >= 0)
     # wall 1 (x <= x_max) has normal (1, 0): rows 1 (lower bound) and 5 (upper bound)
     for r in (1, 5):
         ux = rows.rhs[r] / rows.coef[0, r]  # the row at equality
@@ -246,6 +245,7 @@ def test_safety_sampled_rows_tend_to_continuous_condition(seed):
     d = np.linalg.norm(P[:, cont.a] - P[:, cont.b], axis=0)
     vperp = np.einsum("ik,ik->k", P[:, cont.a] - P[:, cont.b], V[:, cont.a] - V[:, cont.b]) / d
     approach = (vperp < -0.05) & (cont.h > 1e-3)
+    assume(approach.any())
     # continuous row v⊥ d (nᵀU) ≤ rhs with v⊥ < 0 is the lower bound -nᵀU ≤ -rhs/(v⊥ d)
     bound_cont = -cont.rhs / (vperp * d)
     bound_fine = fine.rhs[:k]

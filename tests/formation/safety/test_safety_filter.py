@@ -185,7 +185,7 @@ def test_safety_keep_last_fallback():
     assert f.counts["keep_last"] == 1
     f.reset()
     res = f.filter(*_infeasible_state())  # nothing to keep: brakes, and says so
-    assert f.events[-1]["applied"] == "brake"
+    assert f.events[-1]["applied"] == "brake" and res.fallback == "brake"
     np.testing.assert_array_equal(res.u, [[0.0, 0.0], [-0.5, -0.5]])
 
 
