@@ -304,3 +304,42 @@ def test_polygon_sheet_springs_and_rest_equilibrium():
     for _ in range(200):
         x = s.update(s.rest_grasp_xy, 0.01)
     np.testing.assert_allclose(x, s.rest_nodes, atol=1e-12)
+
+
+def _step_jacobian(s, p, dt):
+    """Finite-difference Jacobian of one update on the free nodes' state (x, v), grasp held."""
+    free = np.setdiff1d(np.arange(s.mesh.n_nodes), s.grasp_nodes)
+    x0, v0 = s._x.copy(), s._v.copy()
+
+    def step(z):
+        s._x, s._v = x0.copy(), v0.copy()
+        s._x[free] += z[: 3 * len(free)].reshape(-1, 3)
+        s._v[free] += z[3 * len(free) :].reshape(-1, 3)
+        s.update(p, dt)
+        return np.concatenate([s._x[free].ravel(), s._v[free].ravel()])
+
+    n = 6 * len(free)
+    base = step(np.zeros(n))
+    eps = 1e-7
+    jac = np.empty((n, n))
+    for k in range(n):
+        dz = np.zeros(n)
+        dz[k] = eps
+        jac[:, k] = (step(dz) - base) / eps
+    s._x, s._v = x0, v0
+    return jac
+
+
+@pytest.mark.parametrize("integrator", ["implicit", "symplectic"])
+@pytest.mark.parametrize("pull", [1.0, 1.1])
+def test_linear_stability_at_the_stiffest_setting(integrator, pull):
+    # spectral radius of the one-step map about an equilibrium (at rest, and pre-stretched)
+    m = rectangle_mesh(0.3, 0.3, 4, 4)
+    s = MassSpringSheet(m, 4, stiffness=MAX_STIFFNESS, gravity=0.0, integrator=integrator)
+    p = s.rest_grasp_xy * pull
+    s.update(s.rest_grasp_xy, 0.033)
+    for k in range(1, 21):
+        s.update(s.rest_grasp_xy * (1 + (pull - 1) * k / 20), 0.033)
+    s.settle(p, 0.033, speed_tol=1e-10)
+    radius = np.max(np.abs(np.linalg.eigvals(_step_jacobian(s, p, 0.033))))
+    assert radius <= 1.0 + 1e-6
