@@ -201,7 +201,7 @@ def animation(log: RunLog, path: str | Path, *, max_frames: int = 60, fps: int =
         for i, line in enumerate(paths):
             line.set_data(P[: k + 1, 0, i], P[: k + 1, 1, i])
         robots.set_data(P[k, 0], P[k, 1])
-        for c, circ in zip(circles, log["obstacle_centers"][k].T if circles else ()):
+        for circ, c in zip(circles, log["obstacle_centers"][k].T if circles else ()):
             circ.set_center(c)
         title.set_text(f"{log.experiment}  t = {ts[k]:.1f} s")
         return ()

@@ -35,7 +35,7 @@ def _fmt(x: Any, digits: int = 3) -> str:
     x = float(x)
     if x == 0:
         return "0"
-    if abs(x) < 1e-3 or abs(x) >= 1e4:
+    if abs(x) < 1e-2 or abs(x) >= 1e4:
         return f"{x:.{digits - 1}e}"
     return f"{x:.{digits}g}"
 

@@ -440,6 +440,12 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         parsed = yaml.safe_load(value) if value.strip() else None
     except yaml.YAMLError as exc:
         raise ConfigError(f"--set {text!r}: value is not valid YAML ({exc})") from None
+    if isinstance(parsed, str):
+        # YAML 1.1 reads "1e-3" (no dot) as a string; on the command line it means a number
+        try:
+            parsed = float(parsed) if parsed.strip().lower().lstrip("+-")[:1].isdigit() else parsed
+        except ValueError:
+            pass
     return path, parsed
 
 
@@ -452,14 +458,14 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
         for i, part in enumerate(path[:-1]):
             sofar = ".".join(path[: i + 1])
             if isinstance(node, list):
-                node = node[_list_index(text, sofar, part, node)]
+                node = node[_list_index(text, ".".join(path[:i]), part, node)]
                 continue
             if not isinstance(node, dict):
                 raise ConfigError(f"--set {text!r}: {sofar} is not a section")
             node = node.setdefault(part, {})
         last = path[-1]
         if isinstance(node, list):
-            node[_list_index(text, ".".join(path), last, node)] = value
+            node[_list_index(text, ".".join(path[:-1]), last, node)] = value
         elif isinstance(node, dict):
             node[last] = value
         else:
@@ -467,13 +473,15 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
     return out
 
 
-def _list_index(text: str, sofar: str, part: str, node: list) -> int:
+def _list_index(text: str, parent: str, part: str, node: list) -> int:
     try:
         index = int(part)
     except ValueError:
-        raise ConfigError(f"--set {text!r}: {sofar} needs a list index, got {part!r}") from None
+        raise ConfigError(
+            f"--set {text!r}: {parent} is a list and needs an index, got {part!r}"
+        ) from None
     if not 0 <= index < len(node):
-        raise ConfigError(f"--set {text!r}: {sofar}: index {index} outside [0, {len(node) - 1}]")
+        raise ConfigError(f"--set {text!r}: {parent}: index {index} outside [0, {len(node) - 1}]")
     return index
 
 

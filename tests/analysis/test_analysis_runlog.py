@@ -1,0 +1,133 @@
+import json
+
+import numpy as np
+import pytest
+
+from analysis.runlog import Recorder, RunLog, jsonable
+from formation.errors import ConfigError, ShapeError
+
+
+def _log() -> RunLog:
+    log = RunLog("demo-v1", {"id": "demo-v1", "gains": {"k1g": 0.2}}, 7, solver="piqp")
+    log.add("t", np.arange(4) * 0.5, time="t", unit="s")
+    log.add("P", np.arange(4 * 2 * 3, dtype=float).reshape(4, 2, 3), unit="m")
+    log.add("qp_status", np.array([0, 2, 2, 3], dtype=np.int64))
+    log.add("timing_cycle_s", np.array([1e-3, 2e-3, 1e-3, 4e-3]))
+    log.add("mesh_triangles", np.array([[0, 1, 2]]), time=None)
+    log.add_event(1.5, "qp_infeasible", "brake")
+    log.summary["robotarium_errors"] = {"collision": 0}
+    return log
+
+
+def test_save_load_roundtrip(tmp_path):
+    log = _log()
+    log.save(tmp_path / "run")
+    back = RunLog.load(tmp_path / "run")
+    assert back.experiment == "demo-v1" and back.seed == 7 and back.solver == "piqp"
+    assert back.config == {"id": "demo-v1", "gains": {"k1g": 0.2}}
+    assert back.names() == log.names()
+    for name in log.names():
+        assert back[name].dtype == log[name].dtype
+        np.testing.assert_array_equal(back[name], log[name])
+    assert back.time_bases["mesh_triangles"] is None
+    assert back.units["P"] == "m"
+    assert back.events == [{"t": 1.5, "kind": "qp_infeasible", "message": "brake"}]
+    assert back.summary["robotarium_errors"] == {"collision": 0}
+    assert back.identical(log) == []
+
+
+def test_run_json_has_versions_and_full_config(tmp_path):
+    _log().save(tmp_path)
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["config"]["gains"]["k1g"] == 0.2
+    assert info["seed"] == 7 and info["solver"] == "piqp"
+    assert {"numpy", "scipy", "python"} <= set(info["meta"]["versions"])
+    assert info["signals"]["P"]["shape"] == [4, 2, 3]
+
+
+def test_save_leaves_no_temporaries(tmp_path):
+    _log().save(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.json", "run.npz"]
+
+
+def test_half_written_run_never_looks_complete(tmp_path, monkeypatch):
+    log = _log()
+    log.save(tmp_path)
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez", broken)
+    with pytest.raises(OSError, match="disk full"):
+        log.save(tmp_path)
+    # the stale run.json is gone first, so the folder is not a complete run any more
+    with pytest.raises(ConfigError, match="not a complete run log"):
+        RunLog.load(tmp_path)
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_load_missing_npz(tmp_path):
+    _log().save(tmp_path)
+    (tmp_path / "run.npz").unlink()
+    with pytest.raises(ConfigError, match=r"run.npz missing"):
+        RunLog.load(tmp_path)
+
+
+def test_identical_reports_changed_signals_and_ignores_timing():
+    a, b = _log(), _log()
+    b.signals["timing_cycle_s"] = b["timing_cycle_s"] * 2
+    assert a.identical(b) == []
+    b.signals["P"] = b["P"].copy()
+    b.signals["P"][2, 1, 0] = np.nextafter(b["P"][2, 1, 0], np.inf)
+    assert a.identical(b) == ["P"]
+    b.add_event(2.0, "x")
+    assert a.identical(b) == ["P", "events"]
+
+
+def test_add_checks_length_and_names():
+    log = _log()
+    with pytest.raises(ShapeError, match=r"signal 'x' must have 4 samples .* got shape \(3,\)"):
+        log.add("x", np.zeros(3))
+    with pytest.raises(ConfigError, match="time base 'tt' is not a signal"):
+        log.add("x", np.zeros(3), time="tt")
+    with pytest.raises(ConfigError, match="identifier"):
+        log.add("bad name", np.zeros(4))
+    with pytest.raises(ShapeError, match="objects"):
+        log.add("o", np.array([{}, {}, {}, {}], dtype=object))
+    with pytest.raises(KeyError, match="has no signal 'nope'"):
+        log["nope"]
+
+
+def test_jsonable_converts_numpy_and_non_finite():
+    out = jsonable(
+        {
+            "a": np.float64(1.5),
+            "b": np.int32(3),
+            "c": np.array([1.0, np.nan]),
+            "d": (np.bool_(True), float("inf")),
+        }
+    )
+    assert out == {"a": 1.5, "b": 3, "c": [1.0, None], "d": [True, None]}
+    json.dumps(out, allow_nan=False)
+
+
+def test_recorder_stacks_and_rejects_missing_keys():
+    rec = Recorder()
+    rec.append(0.0, {"a": np.array([1.0, 2.0]), "b": 1})
+    rec.append(0.1, {"a": np.array([3.0, 4.0]), "b": 2})
+    log = RunLog("r", {}, 0)
+    rec.into(log, "t")
+    np.testing.assert_array_equal(log["a"], [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(log["t"], [0.0, 0.1])
+    with pytest.raises(ShapeError, match="signal 'b' missing at t = 0.2"):
+        rec.append(0.2, {"a": np.zeros(2)})
+
+
+def test_recorder_copies_values():
+    rec = Recorder()
+    x = np.zeros(2)
+    rec.append(0.0, {"x": x})
+    x[0] = 5.0
+    log = RunLog("r", {}, 0)
+    rec.into(log)
+    assert log["x"][0, 0] == 0.0

@@ -1,0 +1,122 @@
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from experiments.config import load_config
+from experiments.registry import EXPERIMENTS
+from experiments.resolve import desired_shape, resolve_config, rotation, single_variable_start
+from formation import variables
+
+# A hexagon-like layout (2, 6) [m]: the corners and side midpoints of a 1 x 1 square.
+SQUARE6 = np.array([[-0.5, 0.5, 0.5, 0.5, -0.5, -0.5], [-0.5, -0.5, 0.0, 0.5, 0.5, 0.0]])
+TARGET = {"g_d": [0.3, -0.2], "s_d": 1.2, "theta_d": 0.4}
+
+
+def _start(scenario, **kw):
+    initial = {
+        "scenario": scenario,
+        "delta_g": [0.0, 0.0],
+        "theta0_rad": 0.0,
+        "s0": 1.0,
+        "deformation": [[1.0, 0.0], [0.0, 1.0]],
+    }
+    initial.update(kw)
+    return single_variable_start(SQUARE6, TARGET, initial)
+
+
+def _vars(P):
+    return variables(P, np.zeros_like(P), SQUARE6)
+
+
+def test_rotation_start_changes_theta_only():
+    fv = _vars(_start("rotation", theta0_rad=2.9))
+    assert fv.theta == pytest.approx(0.4 + 2.9 - 2 * np.pi)  # wrapped into (-pi, pi]
+    assert fv.s == pytest.approx(1.2)
+    np.testing.assert_allclose(fv.g, TARGET["g_d"], atol=1e-15)
+    assert fv.gamma == pytest.approx(0.0, abs=1e-28)
+
+
+def test_scale_start_changes_s_only():
+    fv = _vars(_start("scale", s0=0.6))
+    assert fv.s == pytest.approx(0.6 * 1.2)
+    assert fv.theta == pytest.approx(0.4)
+    np.testing.assert_allclose(fv.g, TARGET["g_d"], atol=1e-15)
+    assert fv.gamma == pytest.approx(0.0, abs=1e-28)
+
+
+def test_translation_start_changes_g_only():
+    fv = _vars(_start("translation", delta_g=[-1.5, 1.0]))
+    np.testing.assert_allclose(fv.g, [0.3 - 1.5, -0.2 + 1.0], atol=1e-15)
+    assert (fv.s, fv.theta) == pytest.approx((1.2, 0.4))
+    assert fv.gamma == pytest.approx(0.0, abs=1e-28)
+
+
+@given(
+    a=st.floats(0.6, 1.6),
+    b=st.floats(0.6, 1.6),
+    shear=st.floats(-0.4, 0.4),
+)
+def test_shape_start_changes_gamma_only(a, b, shear):
+    D = [[a, shear], [0.0, b]]
+    fv = _vars(_start("shape", deformation=D))
+    assert fv.s == pytest.approx(1.2, rel=1e-12)
+    assert fv.theta == pytest.approx(0.4, abs=1e-12)
+    np.testing.assert_allclose(fv.g, TARGET["g_d"], atol=1e-14)
+    # gamma is the least-squares residual of the affine part that is not a similarity
+    Dm = np.array(D)
+    similar = abs(Dm[0, 1]) < 1e-9 and abs(a - b) < 1e-9
+    assert (fv.gamma > 0) or similar
+
+
+def test_shape_start_known_gamma():
+    # D = diag(1.25, 0.8) on the centred layout; H' = h1 I with h1 = tr(D Pb Pb^T) / tr(Pb Pb^T).
+    Pb = SQUARE6 - SQUARE6.mean(1, keepdims=True)
+    sxx, syy = np.sum(Pb[0] ** 2), np.sum(Pb[1] ** 2)
+    h1 = (1.25 * sxx + 0.8 * syy) / (sxx + syy)
+    # gamma = 1/2 || s_d R (D/h1 - I) Pb ||^2
+    #       = 1/2 s_d^2 [ (1.25/h1 - 1)^2 sxx + (0.8/h1 - 1)^2 syy ]
+    gamma = 0.5 * 1.2**2 * ((1.25 / h1 - 1) ** 2 * sxx + (0.8 / h1 - 1) ** 2 * syy)
+    fv = _vars(_start("shape", deformation=[[1.25, 0.0], [0.0, 0.8]]))
+    assert fv.gamma == pytest.approx(gamma, rel=1e-12)
+
+
+def test_desired_shape_taper_known_answer():
+    rect = np.array([[-0.2, 0.2, 0.2, -0.2], [-0.3, -0.3, 0.3, 0.3]])
+    Pd = desired_shape({"shape": None, "linear_map": [[1, 0], [0, 1]], "taper": 0.5}, rect)
+    # bottom keeps 0.4 m, top shrinks to 0.2 m; then the centroid is removed (y unchanged: 0)
+    raw = np.array([[-0.2, 0.2, 0.1, -0.1], [-0.3, -0.3, 0.3, 0.3]])
+    np.testing.assert_allclose(Pd, raw - raw.mean(1, keepdims=True), atol=1e-15)
+
+
+def test_desired_shape_linear_map_and_points():
+    pts = {
+        "shape": [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]],
+        "linear_map": [[0, -1], [1, 0]],
+        "taper": 0.0,
+    }
+    Pd = desired_shape(pts, np.zeros((2, 3)))
+    base = np.array([[1.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    base -= base.mean(1, keepdims=True)
+    np.testing.assert_allclose(Pd, rotation(np.pi / 2) @ base, atol=1e-15)
+
+
+@pytest.mark.parametrize("eid", ["fig2-transport-v1", "fig3-obstacles-v1"])
+def test_robotarium_poses_project_onto_the_start(eid):
+    cfg = resolve_config(load_config(EXPERIMENTS[eid].config).data)
+    x = np.array(cfg["initial"]["poses"])
+    ell = cfg["robotarium"]["projection_distance_m"]
+    proj = x[:2] + ell * np.vstack([np.cos(x[2]), np.sin(x[2])])
+    P0 = np.array(cfg["initial"]["positions"])
+    np.testing.assert_allclose(proj, P0, atol=1e-15)
+    np.testing.assert_allclose(P0.mean(1), cfg["initial"]["centroid"], atol=1e-15)
+
+
+def test_fig3_links_and_d_max_from_ratio():
+    cfg = resolve_config(load_config(EXPERIMENTS["fig3-obstacles-v1"].config).data)
+    opts = cfg["safety"]["options"]
+    assert opts["links"] == [[0, 1], [1, 2], [2, 3], [3, 0]]
+    P0 = np.array(cfg["initial"]["positions"])
+    rest = np.linalg.norm(P0[:, [1, 2, 3, 0]] - P0, axis=0)  # the start is the undeformed sheet
+    np.testing.assert_allclose(opts["d_max"], 1.15 * rest, rtol=1e-12)
+    assert sorted(np.round(rest, 12)) == [0.45, 0.45, 0.56, 0.56]

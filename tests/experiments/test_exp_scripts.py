@@ -1,0 +1,104 @@
+import ast
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.config import load_config
+from experiments.registry import EXPERIMENTS
+from experiments.resolve import resolve_config
+from experiments.runner import run_experiment
+from experiments.scripts import robotarium_transport
+from experiments.scripts.robotarium_transport import main, obstacle_states
+
+ALLOWED_TOP = {"numpy", "scipy", "formation"}
+ALLOWED_HARNESS = {
+    "harness.robotarium",
+    "harness.utilities.transformations",
+    "harness.utilities.barrier_certificates",
+    "harness.utilities.misc",
+}
+
+
+def test_testbed_script_imports_only_the_export_contract():
+    tree = ast.parse(Path(robotarium_transport.__file__).read_text())
+    for node in tree.body:  # module level only
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            names = [node.module]
+        else:
+            continue
+        for name in names:
+            top = name.split(".")[0]
+            ok = (
+                top in sys.stdlib_module_names
+                or top in ALLOWED_TOP
+                or name in ALLOWED_HARNESS
+                or name == "__future__"
+            )
+            assert ok, f"robotarium_transport imports {name!r}"
+
+
+def test_script_ends_with_call_at_scripts_end():
+    src = Path(robotarium_transport.__file__).read_text()
+    assert "r.call_at_scripts_end()" in src
+
+
+def test_obstacle_states_known_answers():
+    obs = [
+        {"times_s": [0.0], "points": [[0.1, 0.2]], "radius_m": 0.16},
+        {"times_s": [2.0, 4.0, 8.0], "points": [[0, 0], [1, 0], [1, 2]], "radius_m": 0.2},
+    ]
+    c, v, r = obstacle_states(obs, 3.0)
+    np.testing.assert_allclose(c, [[0.1, 0.5], [0.2, 0.0]])
+    np.testing.assert_allclose(v, [[0.0, 0.5], [0.0, 0.0]])
+    np.testing.assert_allclose(r, [0.16, 0.2])
+    c, v, _ = obstacle_states(obs, 6.0)
+    np.testing.assert_allclose(c[:, 1], [1.0, 1.0])
+    np.testing.assert_allclose(v[:, 1], [0.0, 0.5])
+    for t, where in ((0.0, [0, 0]), (9.0, [1, 2])):  # held before the first / after the last
+        c, v, _ = obstacle_states(obs, t)
+        np.testing.assert_allclose(c[:, 1], where)
+        np.testing.assert_allclose(v[:, 1], [0, 0])
+    # right-continuous at a waypoint: the velocity of the segment that starts there
+    _, v, _ = obstacle_states(obs, 4.0)
+    np.testing.assert_allclose(v[:, 1], [0.0, 0.5])
+
+
+def test_main_runs_without_hooks_like_on_the_testbed():
+    cfg = resolve_config(
+        load_config(EXPERIMENTS["fig2-transport-v1"].config, ["duration_s=0.165"]).data
+    )
+    out = main(cfg)
+    assert out["steps"] == 5
+    assert set(out) >= {"gamma", "e_g", "e_s", "e_theta", "qp_infeasible"}
+
+
+def test_harness_run_logs_obstacles_and_qp():
+    res = run_experiment("fig3-obstacles-v1", overrides=["duration_s=1.0"])
+    log = res.log
+    n = len(log["t"])
+    assert n == 31
+    assert log["x"].shape == (n, 3, 4) and log["dxu"].shape == (n, 2, 4)
+    assert log["qp_status"].shape == (n,)
+    c, _, _ = obstacle_states(log.config["obstacles"], float(log["t"][-1]))
+    np.testing.assert_allclose(log["obstacle_centers"][-1], c)
+    # the Robotarium drew/checked the same obstacles as the script computed
+    assert log.summary["robotarium_errors"]["obstacle"] == 0
+    assert len(log["sheet_obstacle_distance"]) == n  # the sheet is updated every step in fig3
+    # the logged min distance is the node-to-centre minimum of the logged frame
+    nodes = log["sheet_nodes"][0]
+    c0 = log["obstacle_centers"][0]
+    d = np.hypot(nodes[0][:, None] - c0[0], nodes[1][:, None] - c0[1]).min()
+    assert log["sheet_obstacle_distance"][0] == pytest.approx(d, abs=1e-15)
+
+
+def test_speed_saturation_keeps_commands_under_the_limit():
+    res = run_experiment(
+        "fig2-transport-v1", overrides=["duration_s=6", "robotarium.max_speed_mps=0.05"]
+    )
+    V = res.log["V"]
+    assert np.max(np.linalg.norm(V, axis=1)) <= 0.05 + 1e-12
+    assert np.max(np.linalg.norm(V, axis=1)) > 0.049  # the limit is reached (so it is active)
