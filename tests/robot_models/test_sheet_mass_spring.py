@@ -84,10 +84,15 @@ def test_rest_is_an_equilibrium_without_gravity(integrator):
     assert np.max(np.abs(s.velocities)) < 1e-12
 
 
-def test_rest_grasp_points_are_centred_and_on_the_grasp_nodes():
+@pytest.mark.parametrize("n_robots", [5, 6])
+def test_rest_grasp_points_are_centred_and_on_the_grasp_nodes(n_robots):
     m = rectangle_mesh(0.6, 0.75, 13, 16)
-    s = MassSpringSheet(m, 6, grasp_height=0.1)
+    s = MassSpringSheet(m, n_robots, grasp_height=0.1)
     np.testing.assert_allclose(s.rest_grasp_xy.mean(axis=1), 0.0, atol=1e-15)
+    shift = s.rest_nodes[:2] - m.nodes[:2]  # one rigid shift of the whole mesh
+    np.testing.assert_allclose(shift, np.broadcast_to(shift[:, :1], shift.shape), atol=1e-15)
+    if n_robots == 5:
+        assert np.linalg.norm(shift[:, 0]) > 1e-3  # the 5-point layout is not centred itself
     np.testing.assert_array_equal(s.rest_grasp_xy, s.rest_nodes[:2, s.grasp_nodes])
     np.testing.assert_array_equal(s.rest_nodes[2], 0.1)
     assert s.rest_nodes.shape == (3, m.n_nodes)
