@@ -53,9 +53,13 @@ def module_file(module: str) -> tuple[Path, bool] | None:
     return None
 
 
+_ROOT = Path(__file__).resolve().parents[2]  # the folder holding the harness package
+
+
 def _project_path(path: Path) -> str:
+    """``path`` relative to the project root (so manifests do not depend on the cwd)."""
     try:
-        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+        return path.resolve().relative_to(_ROOT).as_posix()
     except ValueError:
         return path.as_posix()
 

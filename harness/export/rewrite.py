@@ -172,7 +172,6 @@ class _Rewriter:
         modules: ModuleMap,
         package: str | None,
         v2: V2Renames | None,
-        on_import: Callable[[str, int], None] | None,
         notes: list[str] | None,
     ) -> None:
         self.notes = notes if notes is not None else []
@@ -182,7 +181,6 @@ class _Rewriter:
         self.modules = modules
         self.package = package
         self.v2 = v2
-        self.on_import = on_import
         self.edits: list[tuple[int, int, str]] = []
         # names bound by imports: local name -> (export module, original name or None)
         self.bound_modules: dict[str, str] = {}  # local name -> export module (aliased modules)
@@ -232,8 +230,6 @@ class _Rewriter:
             )
         if target is not None and module.split(".")[0] in self.modules.bundled_packages:
             self.modules.bundled.add(module)
-            if self.on_import is not None:
-                self.on_import(module, node.lineno)  # type: ignore[attr-defined]
         return target
 
     def _v2_name(self, module: str, name: str) -> str:
@@ -257,14 +253,21 @@ class _Rewriter:
             elif target.split(".")[0] == alias.name.split(".")[0] and "." not in target:
                 parts.append(target)
             else:
-                parts.append(target)
-                # code refers to the dotted module path: rename every prefix that is a module
+                # `import a.b.c` binds `a` and makes a.b, a.b.c reachable: the flat export
+                # imports each bundled prefix module and code using the dotted path is renamed
                 src_parts = alias.name.split(".")
                 for k in range(1, len(src_parts) + 1):
                     prefix = ".".join(src_parts[:k])
                     t = self.modules.target(prefix)
-                    if t is not None:
-                        self.bare_prefixes[prefix] = t
+                    if t is None:
+                        continue
+                    self.bare_prefixes[prefix] = t
+                    bundled = prefix.split(".")[0] in self.modules.bundled_packages
+                    if bundled and k < len(src_parts) and self.modules.is_module(prefix):
+                        self._map(node, prefix)
+                        if t not in parts:
+                            parts.append(t)
+                parts.append(target)
         if changed:
             self._edit(node, "import " + ", ".join(parts))
 
@@ -460,7 +463,6 @@ def rewrite(
     *,
     package: str | None = None,
     v2: V2Renames | None = None,
-    on_import: Callable[[str, int], None] | None = None,
     notes: list[str] | None = None,
 ) -> str:
     """Rewrite one file's imports (and, for V2, its V1 names) for the flat Robotarium export.
@@ -477,8 +479,6 @@ def rewrite(
         The package the file belongs to (for relative imports), e.g. ``"formation.safety"``.
     v2 : V2Renames, optional
         Apply the V2 renames (V2 target); ``None`` for V1.
-    on_import : callable, optional
-        Called as ``on_import(module, lineno)`` for each bundled module imported.
     notes : list, optional
         Receives one line per behaviour-relevant V2 change (e.g. a dropped keyword).
 
@@ -491,4 +491,4 @@ def rewrite(
         tree = ast.parse(source, filename=file)
     except SyntaxError as exc:
         raise ExportError(f"{file}:{exc.lineno}: cannot parse: {exc.msg}") from None
-    return _Rewriter(source, file, modules, package, v2, on_import, notes).run(tree)
+    return _Rewriter(source, file, modules, package, v2, notes).run(tree)

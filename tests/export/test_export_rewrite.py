@@ -45,7 +45,8 @@ def test_dotted_module_references_are_renamed():
     )
     out = rewrite(src, "main.py", _map())
     assert out == (
-        "import formation_safety\nimport rps.robotarium\nf = formation_safety.SafetyFilter\n"
+        "import formation, formation_safety\nimport rps.robotarium\n"
+        "f = formation_safety.SafetyFilter\n"
         "r = rps.robotarium.Robotarium(number_of_robots=1)\n"
     )
 

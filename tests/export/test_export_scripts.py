@@ -130,3 +130,31 @@ def test_cli_exports_a_script_and_rejects_overrides(tmp_path, capsys):
         ["export", str(script), "--target", "v1", "--out", str(tmp_path / "b"), "--set", "a=1"]
     )
     assert rc == 2 and "overrides apply to experiment configs" in capsys.readouterr().err
+
+
+def test_flat_bundle_runs_without_the_project(tmp_path):
+    # dotted imports, submodule imports and relative imports inside formation all resolve to the
+    # flat files; the export folder is first on sys.path, so they shadow the project's package
+    text = (
+        "import sys\n"
+        "import numpy as np\n"
+        "import formation.safety\n"
+        "from formation import safety as s2, Gains\n"
+        "f = formation.safety.SafetyFilter(solver='cvxopt', on_infeasible='brake')\n"
+        "assert s2.SafetyFilter is formation.safety.SafetyFilter\n"
+        "g = formation.Gains.paper_robotarium()\n"
+        "assert isinstance(g, Gains)\n"
+        "print(sorted(m for m in sys.modules if m.startswith('formation')))\n"
+    )
+    res = export_script(_write(tmp_path, text, "flat.py"), target="v1", out_dir=tmp_path / "o")
+    proc = subprocess.run(
+        [sys.executable, "-E", "-s", "main.py"],
+        cwd=res.out_dir,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    loaded = eval(proc.stdout.strip().splitlines()[-1])  # a printed list of str
+    assert "formation" in loaded and "formation_safety_filter" in loaded
+    assert "formation.safety" not in loaded  # the project package was not used

@@ -62,6 +62,7 @@ class CvxoptQP:
             merged[key] = value
         self.options = merged
         self.name = "cvxopt"
+        self.__name__ = "cvxopt_qp.CvxoptQP"  # how the safety filter names a callable solver
         self._eye_n = -1
         self._eye = np.zeros((0, 0))
 
