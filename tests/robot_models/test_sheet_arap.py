@@ -279,3 +279,22 @@ def test_best_rotations_bad_input():
         best_rotations(np.zeros((2, 3, 3)), np.zeros((3, 3, 3)), method="newton")
     with pytest.raises(RangeError, match="method must be one of 'newton', 'svd'"):
         best_rotations(np.zeros((2, 3, 3)), method="polar")
+
+
+_RIGID_MESH = rectangle_mesh(0.45, 0.56, 6, 7)
+
+
+@given(
+    th=st.floats(-np.pi, np.pi),
+    tx=st.floats(-1.5, 1.5),
+    ty=st.floats(-1.0, 1.0),
+    n=st.sampled_from([4, 6]),
+)
+def test_rigid_motion_property(th, tx, ty, n):
+    a = ArapSheet(_RIGID_MESH, n, sag=0.0)
+    p = a.rest_grasp_xy
+    a.update(p, 0.033)
+    t = np.array([[tx], [ty]])
+    x = a.update(_rot(th) @ p + t, 0.033)
+    np.testing.assert_allclose(x, _moved(a.rest_nodes, th, t), atol=1e-8)
+    assert max_stretch_ratio(_RIGID_MESH, x) == pytest.approx(1.0, abs=1e-9)
