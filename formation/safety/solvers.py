@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from formation.errors import SolverError
+from formation.errors import ConfigError, SolverError
+from formation.validation import did_you_mean
 
 __all__ = ["DEFAULT_OPTIONS", "SOLVERS", "QPSolver", "cvxopt_qp", "make_solver"]
 
@@ -120,6 +121,11 @@ class _Piqp:
             s = piqp.DenseSolver()
             s.settings.verbose = False
             for key, value in self._options.items():
+                if not hasattr(s.settings, key):
+                    names = [k for k in dir(s.settings) if not k.startswith("_")]
+                    raise ConfigError(
+                        f"solver_options: piqp has no setting {key!r}{did_you_mean(key, names)}"
+                    )
                 setattr(s.settings, key, value)
             s.setup(np.asfortranarray(P), q, None, None, Gf, None, h, lb, ub)
             self._solver, self._shape = s, shape

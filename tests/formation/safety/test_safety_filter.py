@@ -279,6 +279,31 @@ def test_safety_bad_config_errors(options, error, match):
         f.build(_ring(3), np.zeros((2, 3)), np.zeros((2, 3)))
 
 
+def test_safety_custom_links_contour_and_per_link_d_max():
+    P = np.array([[0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 1.0]])
+    V = np.zeros((2, 4))
+    f = SafetyFilter(
+        d_min=0.1,
+        d_max=[1.2, 1.5],
+        links=[[0, 2], [1, 3]],
+        contour=[0, 2, 1, 3],
+        accel_max=[0.1, 0.2, 0.3, 0.4],
+        virtual_agents_per_edge=1,
+    )
+    prob = f.build(P, V, V, [((5.0, 5.0), (0.0, 0.0), 0.1)])
+    rows = prob.rows
+    links = rows.of("overstretch")
+    np.testing.assert_array_equal(rows.robots[links], [[0, 2], [1, 3]])
+    # h' = 2(α_i + α_j)(D_max - d) at rest, diagonals d = √2
+    np.testing.assert_allclose(
+        prob.barrier[links], [2 * 0.4 * (1.2 - np.sqrt(2)), 2 * 0.6 * (1.5 - np.sqrt(2))]
+    )
+    sheet = rows.of("sheet_obstacle")
+    np.testing.assert_array_equal(rows.robots[sheet], [[0, 2], [2, 1], [1, 3], [3, 0]])
+    with pytest.raises(ConfigError, match=r"piqp has no setting 'eps_ab' \(did you mean 'eps_abs'"):
+        SafetyFilter(solver_options={"eps_ab": 1e-9}).filter(*_infeasible_state())
+
+
 def test_safety_bad_obstacle_and_input_errors():
     with pytest.raises(RangeError, match=r"Obstacle radius must be > 0.0, got -0.1"):
         Obstacle((0, 0), (0, 0), -0.1)
