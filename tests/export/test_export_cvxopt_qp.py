@@ -119,3 +119,43 @@ def test_default_tolerances_are_tighter_than_cvxopts_own():
     assert DEFAULT_OPTIONS["show_progress"] is False
     assert DEFAULT_OPTIONS["abstol"] <= 1e-7 and DEFAULT_OPTIONS["reltol"] <= 1e-6
     assert DEFAULT_OPTIONS["feastol"] <= 1e-7 and DEFAULT_OPTIONS["maxiters"] >= 100
+
+
+def _approaching_pair():
+    # two robots 0.3 m apart closing at 0.4 m/s, D_min = 0.2 m: the collision row binds
+    P = np.array([[0.0, 0.3], [0.0, 0.0]])
+    V = np.array([[0.2, -0.2], [0.0, 0.0]])
+    return P, V, np.zeros((2, 2))
+
+
+def test_safety_filter_with_the_adapter_matches_piqp():
+    from formation.safety import SafetyFilter
+
+    P, V, U = _approaching_pair()
+    ref = SafetyFilter(solver="piqp", d_min=0.2)(P, V, U)
+    got = SafetyFilter(solver=CvxoptQP(), d_min=0.2)(P, V, U)
+    assert ref.status == got.status == "optimal" and got.fallback is None
+    np.testing.assert_allclose(got.u, ref.u, atol=_ATOL)
+    assert np.abs(got.u).max() > 0.1  # the constraint acted (braking apart)
+
+
+@pytest.mark.parametrize("policy", ["brake", "keep_last"])
+def test_no_solution_goes_through_the_filters_infeasibility_policy(policy):
+    from formation.safety import SafetyFilter
+
+    P, V, U = _approaching_pair()
+    result = SafetyFilter(solver=CvxoptQP({"maxiters": 1}), on_infeasible=policy, d_min=0.2)(
+        P, V, U
+    )
+    assert result.status == "unknown"  # CVXOPT's status, reported by the adapter
+    assert result.fallback == "brake"  # keep_last has no previous command at the first call
+
+
+def test_no_solution_with_the_raise_policy_raises():
+    from formation.errors import InfeasibleSafetyQP
+    from formation.safety import SafetyFilter
+
+    P, V, U = _approaching_pair()
+    f = SafetyFilter(solver=CvxoptQP({"maxiters": 1}), on_infeasible="raise", d_min=0.2)
+    with pytest.raises(InfeasibleSafetyQP, match=r"solver 'cvxopt_qp\.CvxoptQP', status 'unknown'"):
+        f(P, V, U)

@@ -242,3 +242,10 @@ def test_v2_export_runs_on_the_harness_standing_in_for_v2_rps(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "No errors detected, your script will run on the Robotarium." in proc.stdout
+
+
+def test_export_is_deterministic(tmp_path):
+    config = resolved_config("fig2-transport-v1")
+    a = export_experiment(config, target="v1", out_dir=tmp_path / "a")
+    b = export_experiment(config, target="v1", out_dir=tmp_path / "b")
+    assert a.zip_path.read_bytes() == b.zip_path.read_bytes()
