@@ -37,6 +37,7 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "max_iter": 200000,
         "polishing": True,
         "verbose": False,
+        "raise_error": False,
     },
     "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10, "maxiters": 200},
 }

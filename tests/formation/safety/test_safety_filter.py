@@ -252,6 +252,25 @@ def test_safety_package_imports_no_solver():
     assert out.stdout.strip() == "[]"
 
 
+def test_safety_cvxopt_path_needs_no_piqp_or_qpsolvers():
+    """What an exported script on the Robotarium server has: numpy, scipy, cvxopt."""
+    code = (
+        "import sys\n"
+        "for m in ('piqp', 'qpsolvers', 'daqp', 'quadprog', 'osqp', 'proxsuite'):\n"
+        "    sys.modules[m] = None\n"
+        "import numpy as np\n"
+        "from formation.safety import SafetyFilter\n"
+        "f = SafetyFilter(solver='cvxopt', d_min=0.15, accel_max=0.5)\n"
+        "r = f.filter([[0.0, 0.3], [0.0, 0.0]], [[0.2, -0.2], [0.0, 0.0]], [[1.0, -1.0], [0, 0]])\n"
+        "print(r.status, round(float(r.u[0, 0] - r.u[0, 1]), 6))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    status, rel = out.stdout.split()
+    assert status == "optimal"
+    # the single row 0.12 (u_0x - u_1x) ≤ -0.057 binds: u_0x - u_1x = -0.475
+    assert float(rel) == pytest.approx(-0.475, abs=1e-5)
+
+
 # ---------------------------------------------------------------- bad configurations
 
 
