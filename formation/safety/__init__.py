@@ -5,7 +5,7 @@ Imports numpy only; QP solvers are imported when first used.
 
 from formation.safety.arena import ArenaBarrier
 from formation.safety.collision import RobotCollisionBarrier
-from formation.safety.filter import DEFAULTS, POLICIES, SafetyFilter, SafetyResult
+from formation.safety.filter import CBF_FORMS, DEFAULTS, POLICIES, SafetyFilter, SafetyResult
 from formation.safety.obstacle import Obstacle, ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
 from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
@@ -14,6 +14,7 @@ from formation.safety.solvers import SOLVERS, QPSolver, cvxopt_qp, make_solver
 from formation.safety.velocity import VelocityLimitBarrier
 
 __all__ = [
+    "CBF_FORMS",
     "DEFAULTS",
     "KINDS",
     "POLICIES",

@@ -34,7 +34,7 @@ from formation.safety.solvers import SOLVERS, QPSolver
 from formation.safety.velocity import VelocityLimitBarrier
 from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
 
-__all__ = ["SafetyFilter", "SafetyResult"]
+__all__ = ["CBF_FORMS", "DEFAULTS", "POLICIES", "SafetyFilter", "SafetyResult"]
 
 #: Keyword options of :class:`SafetyFilter` and their defaults.
 DEFAULTS: dict[str, Any] = {
@@ -165,8 +165,12 @@ class SafetyFilter:
     ``virtual_agents_per_edge`` (0 disables the sheet rows); ``arena`` (x_min, x_max, y_min,
     y_max) [m] or None; ``arena_margin`` [m] (default ``robot_radius``); ``collision_gain`` k
     of ε(h) = k·h [1/s] (collision, obstacle, sheet and arena rows); ``stretch_gain`` k' of
-    ε'(h') = k'·h' [1/s]; ``cbf_form`` ``"exact"`` | ``"paper_eq29"`` (the printed [22] eqs.
-    (29)/(34) without the tangential term); ``solver`` a name from
+    ε'(h') = k'·h' [1/s]; ``cbf_form`` ``"exact"`` (continuous-time condition ḣ ≥ -ε(h) with
+    the exact Lie derivative) | ``"paper_eq29"`` (the printed [22] eqs. (29)/(34), without the
+    tangential term) | ``"sampled"`` (the same barriers under the zero-order-hold condition
+    h(t + Δt) ≥ (1 - kΔt) h(t), two rows per pair; robots integrated with the exact ZOH);
+    ``sample_time`` Δt [s], the control step (required by, and only for, ``"sampled"``);
+    ``solver`` a name from
     :data:`~formation.safety.solvers.SOLVERS` or a callable ``solve(P, q, G, h, lb, ub) ->
     (x | None, status)``; ``solver_options`` dict passed to the named solver per call;
     ``on_infeasible`` ``"raise"`` | ``"brake"`` | ``"keep_last"``; ``sensing_radius`` [m]: with
@@ -176,7 +180,7 @@ class SafetyFilter:
 
     Attributes
     ----------
-    events : list of dicts, one per fallback (cycle, status, policy, min_h).
+    events : list of dicts, one per fallback (cycle, status, policy, applied, min_h).
     counts : dict of counters (cycles, optimal, nominal, box, infeasible, brake, keep_last).
     """
 

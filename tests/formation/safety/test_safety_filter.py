@@ -18,7 +18,14 @@ from formation.errors import (
     SolverError,
     UnknownOptionError,
 )
-from formation.safety import SOLVERS, Obstacle, SafetyFilter, SafetyProblem, cvxopt_qp
+from formation.safety import (
+    DEFAULTS,
+    SOLVERS,
+    Obstacle,
+    SafetyFilter,
+    SafetyProblem,
+    cvxopt_qp,
+)
 
 
 def _ring(n, radius=0.5):
@@ -241,6 +248,12 @@ def test_safety_options_round_trip_and_velocity_rows():
         P, V = P + V * dt + 0.5 * u * dt * dt, V + u * dt
     assert np.max(np.linalg.norm(V, axis=0)) <= 0.2 + 1e-9
     assert np.max(np.linalg.norm(V, axis=0)) > 0.18
+
+
+def test_safety_every_option_is_documented():
+    doc = SafetyFilter.__doc__
+    missing = [name for name in DEFAULTS if f"``{name}``" not in doc]
+    assert missing == []
 
 
 def test_safety_package_imports_no_solver():
