@@ -143,6 +143,19 @@ def _tail(config: Mapping[str, Any], target: str, options: Mapping[str, Any]) ->
     )
 
 
+def _adapter_defaults() -> dict[str, Any]:
+    """``DEFAULT_OPTIONS`` of the adapter template, read without importing it (or cvxopt)."""
+    tree = ast.parse(_ADAPTER_TEMPLATE.read_text(encoding="utf-8"))
+    for node in tree.body:
+        if (
+            isinstance(node, ast.Assign)
+            and isinstance(node.targets[0], ast.Name)
+            and node.targets[0].id == "DEFAULT_OPTIONS"
+        ):
+            return dict(ast.literal_eval(node.value))
+    raise ExportError(f"{_ADAPTER_TEMPLATE}: DEFAULT_OPTIONS not found")  # pragma: no cover
+
+
 def _prepare_out_dir(out_dir: Path) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise ExportError(f"out: {str(out_dir)!r} exists and is not a folder")
@@ -199,7 +212,7 @@ def export_experiment(
     experiment_id : str, optional
         Default ``config["id"]``.
     qp_options : mapping, optional
-        CVXOPT options for the adapter (default :data:`cvxopt_qp.DEFAULT_OPTIONS`).
+        CVXOPT options for the adapter (default: the template's ``DEFAULT_OPTIONS``).
 
     Returns
     -------
@@ -240,11 +253,13 @@ def export_experiment(
         )
     source = _strip_main_block(source, str(script_path))
 
-    from harness.export.templates import cvxopt_qp
-
-    options = dict(cvxopt_qp.DEFAULT_OPTIONS)
+    options = _adapter_defaults()
+    for key in qp_options or {}:
+        if key not in options:
+            raise ExportError(
+                f"qp_options: unknown CVXOPT option {key!r}; expected one of {sorted(options)}"
+            )
     options.update(qp_options or {})
-    cvxopt_qp.CvxoptQP(options)  # validates the option names
 
     v2 = load_v2_renames() if target == "v2" else None
     notes: list[str] = []

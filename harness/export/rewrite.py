@@ -182,8 +182,7 @@ class _Rewriter:
         self.package = package
         self.v2 = v2
         self.edits: list[tuple[int, int, str]] = []
-        # names bound by imports: local name -> (export module, original name or None)
-        self.bound_modules: dict[str, str] = {}  # local name -> export module (aliased modules)
+        self.bound_modules: dict[str, str] = {}  # local alias -> export module
         self.bare_prefixes: dict[str, str] = {}  # "harness.robotarium" -> "rps.robotarium"
         self.renamed_names: dict[str, str] = {}  # V2: local V1 name -> V2 name
         self.robotarium_vars: set[str] = set()

@@ -249,3 +249,16 @@ def test_export_is_deterministic(tmp_path):
     a = export_experiment(config, target="v1", out_dir=tmp_path / "a")
     b = export_experiment(config, target="v1", out_dir=tmp_path / "b")
     assert a.zip_path.read_bytes() == b.zip_path.read_bytes()
+
+
+def test_qp_options_are_embedded_and_validated(tmp_path):
+    from harness.export.templates.cvxopt_qp import DEFAULT_OPTIONS
+
+    config = resolved_config("fig3-obstacles-v1")
+    res = export_experiment(
+        config, target="v1", out_dir=tmp_path / "a", qp_options={"maxiters": 50}
+    )
+    assert res.manifest["qp_solver"]["options"] == {**DEFAULT_OPTIONS, "maxiters": 50}
+    assert "'maxiters': 50" in res.files["main.py"]
+    with pytest.raises(ExportError, match=r"qp_options: unknown CVXOPT option 'max_iter'"):
+        export_experiment(config, target="v1", out_dir=tmp_path / "b", qp_options={"max_iter": 5})
