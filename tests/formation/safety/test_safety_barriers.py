@@ -250,3 +250,26 @@ def test_safety_sampled_rows_tend_to_continuous_condition(seed):
     bound_cont = -cont.rhs / (vperp * d)
     bound_fine = fine.rhs[:k]
     np.testing.assert_allclose(bound_fine[approach], bound_cont[approach], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["collision", "obstacle", "sheet", "overstretch", "arena"])
+@given(seed=st.integers(0, 2**31 - 1), dt=st.sampled_from([0.01, 0.033]))
+def test_safety_sampled_rows_guarantee_the_zoh_decrease(kind, seed, dt):
+    """Any box input meeting a pair's two sampled rows gives h(t+dt) ≥ (1 - k dt) h(t) under the
+    exact zero-order hold (h recomputed from the integrated state)."""
+    P, V, _, obs = _state(seed)
+    rng = np.random.default_rng(seed + 1)
+    rows = _make(kind, dt=dt).rows(P, V, ALPHA, obs, box=ALPHA)
+    k = rows.size // 2
+    h0 = _ref_values(kind, P, V, obs)
+    lhs_tol = 0.0
+    hits = 0
+    for _ in range(20):
+        U = rng.uniform(-1.0, 1.0, (2, N)) * ALPHA
+        ok = _row_values(rows, U) <= rows.rhs + lhs_tol
+        meets = ok[:k] & ok[k:] & (h0 >= 0)
+        h1 = _ref_values(kind, *_advance(P, V, U, obs, dt))
+        bad = meets & (h1 < (1 - GAIN[kind] * dt) * h0 - 1e-9)
+        assert not bad.any(), (h1[bad], ((1 - GAIN[kind] * dt) * h0)[bad])
+        hits += int(meets.sum())
+    assume(hits > 0)
