@@ -131,7 +131,15 @@ def claims(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str
             f"γ {_fmt(_m(fig3, 'gamma_final'))} m², ‖e_g‖ {_fmt(_m(fig3, 'e_g_final_m'))} m, "
             f"e_s {_fmt(_m(fig3, 'e_s_final'))}, e_θ {_fmt(_m(fig3, 'e_theta_final_rad'))} rad"
         )
-        rows.append(("Fig. 3: errors settle near zero", "stationary near-zero values", finals, ""))
+        eg = _m(fig3, "e_g_final_m")
+        verdict = (
+            "matches; ‖e_g‖ is the slowest mode (k1g = 0.01: pole −0.038 1/s, τ ≈ 26 s)"
+            if eg is not None and eg < 0.05
+            else "differs"
+        )
+        rows.append(
+            ("Fig. 3: errors settle near zero", "stationary near-zero values", finals, verdict)
+        )
         dmin = _m(fig3, "min_obstacle_distance_m")
         rows.append(
             (

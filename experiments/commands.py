@@ -115,12 +115,35 @@ def _print_metrics(doc: dict[str, Any]) -> None:
         print(f"  control cycle [ms]         median {cyc['median']:.3f}, p95 {cyc['p95']:.3f}")
 
 
+def _merge_trailing_options(args: argparse.Namespace) -> argparse.Namespace:
+    """Parse run options given after ID_OR_PATH (the CLI collects them in ``script_args``)."""
+    rest = list(getattr(args, "script_args", None) or [])
+    if not rest:
+        return args
+    parser = argparse.ArgumentParser(prog=f"harness run {args.target}", add_help=False)
+    parser.add_argument("--out")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    for flag in ("--show", "--physics", "--noise", "--coupled", "--as-rps"):
+        parser.add_argument(flag, action="store_true")
+    extra, unknown = parser.parse_known_args(rest)
+    if unknown:
+        raise ConfigError(f"harness run {args.target}: unexpected arguments {unknown}")
+    merged = argparse.Namespace(**vars(args))
+    merged.script_args = []
+    for key, value in vars(extra).items():
+        if key == "overrides":
+            merged.overrides = list(args.overrides or []) + value
+        elif value not in (None, False):
+            setattr(merged, key, value)
+    return merged
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``harness run ID_OR_PATH``: one experiment; run log, metrics.json and figures in --out."""
     from experiments.registry import resolve_target
 
-    if args.script_args:
-        raise ConfigError(f"harness run {args.target}: unexpected arguments {args.script_args}")
+    args = _merge_trailing_options(args)
     resolve_target(args.target)  # unknown id / missing file: clear error before any work
     name = Path(args.target).stem if str(args.target).endswith((".yaml", ".yml")) else args.target
     out = Path(args.out) if args.out else Path("results") / name
@@ -215,6 +238,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
     ids = list(args.only) if args.only else list(EXPERIMENTS)
     for eid in ids:
         get(eid)
+    ids.sort(key=lambda e: not e.startswith(("fig3", "fig2")))  # longest first: better packing
     jobs = [{"target": eid, "overrides": [], "out": None, "label": eid} for eid in ids]
     results = run_jobs(jobs, args.jobs, _progress)
     failed = 0
