@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
 
     p = sub.add_parser("export", help="write a submit-ready Robotarium folder and zip")
-    p.add_argument("target", metavar="ID_OR_PATH", help="experiment id or YAML config")
+    p.add_argument("target", metavar="ID_OR_PATH", help="experiment id, YAML config or .py script")
     p.add_argument("--target", dest="api", choices=["v1", "v2"], required=True)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
