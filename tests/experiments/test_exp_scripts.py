@@ -102,3 +102,31 @@ def test_speed_saturation_keeps_commands_under_the_limit():
     V = res.log["V"]
     assert np.max(np.linalg.norm(V, axis=1)) <= 0.05 + 1e-12
     assert np.max(np.linalg.norm(V, axis=1)) > 0.049  # the limit is reached (so it is active)
+
+
+def test_noise_is_seeded():
+    over = ["duration_s=2", "robotarium.noise=true"]
+    a = run_experiment("fig2-transport-v1", seed=3, overrides=over).log
+    b = run_experiment("fig2-transport-v1", seed=3, overrides=over).log
+    c = run_experiment("fig2-transport-v1", seed=4, overrides=over).log
+    assert a.identical(b) == []
+    assert "x" in a.identical(c)
+
+
+def test_hooks_solver_slot_takes_a_callable():
+    import qpsolvers
+
+    calls = []
+
+    def solve(P, q, G, h, lb, ub):
+        calls.append(G.shape)
+        x = qpsolvers.solve_qp(P, q, G, h, lb=lb, ub=ub, solver="piqp")
+        return x, "optimal" if x is not None else "infeasible"
+
+    over = ["duration_s=14"]
+    mine = run_experiment("fig3-obstacles-v1", overrides=over, solver=solve).log
+    named = run_experiment("fig3-obstacles-v1", overrides=over).log
+    assert calls, "the QP was never solved: the test would not exercise the slot"
+    assert mine.solver == "solve" and named.solver == "piqp"
+    # same QP, same solver; only its settings (tolerances) may differ from the named adapter
+    np.testing.assert_allclose(mine["P"], named["P"], atol=1e-4)
