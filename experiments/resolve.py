@@ -12,11 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from formation.errors import ConfigError, HarnessError
+from formation.errors import ConfigError, HarnessError, UnknownOptionError
 
 __all__ = [
     "DEFAULT_SCRIPTS",
     "build_sheet",
+    "check_safety_options",
     "desired_shape",
     "resolve_config",
     "rotation",
@@ -49,19 +50,42 @@ def build_sheet(config: dict[str, Any]):
     ConfigError
         If the sheet model rejects ``sheet.options`` (the message names the config key).
     """
-    from robot_models.sheet.mesh import rectangle_mesh
+    from robot_models.sheet import ArapSheet, MassSpringSheet, rectangle_mesh
 
     sheet = config["sheet"]
     where = config.get("_source", config["id"])
-    if sheet["model"] == "mass_spring":
-        from robot_models.sheet.mass_spring import MassSpringSheet as cls
-    else:
-        from robot_models.sheet.arap import ArapSheet as cls
+    cls = MassSpringSheet if sheet["model"] == "mass_spring" else ArapSheet
     try:
         mesh = rectangle_mesh(sheet["width_m"], sheet["height_m"], sheet["nx"], sheet["ny"])
-        return cls(mesh, config["n_robots"], **sheet["options"])
     except HarnessError as exc:
         raise ConfigError(f"{where}: sheet: {exc}") from None
+    try:
+        return cls(mesh, config["n_robots"], **sheet["options"])
+    except UnknownOptionError as exc:
+        raise UnknownOptionError(f"{where}: sheet.options: {exc}") from None
+    except HarnessError as exc:
+        raise ConfigError(f"{where}: sheet.options: {exc}") from None
+
+
+def check_safety_options(config: dict[str, Any]) -> None:
+    """Build the safety filter once so a bad ``safety.options`` fails here, naming the file.
+
+    Raises
+    ------
+    ConfigError
+        Wrapping the filter's own message (unknown option with a hint, bad value).
+    """
+    if config.get("kind") != "robotarium" or not config["safety"]["enabled"]:
+        return
+    from formation.safety import SafetyFilter
+
+    where = config.get("_source", config["id"])
+    try:
+        SafetyFilter(**config["safety"]["options"])
+    except UnknownOptionError as exc:
+        raise UnknownOptionError(f"{where}: safety.options: {exc}") from None
+    except HarnessError as exc:
+        raise ConfigError(f"{where}: safety.options: {exc}") from None
 
 
 def desired_shape(target: dict[str, Any], rest_grasp_xy: np.ndarray) -> np.ndarray:
@@ -160,6 +184,7 @@ def resolve_config(config: dict[str, Any], sheet=None) -> dict[str, Any]:
             # explicit links, so each D_max is paired with its link whatever the filter's default
             out["safety"]["options"]["links"] = [[i, (i + 1) % n] for i in range(n)]
             out["safety"]["options"]["d_max"] = (ratio * _link_rest_lengths(rest)).tolist()
+        check_safety_options(out)
     return out
 
 

@@ -7,6 +7,7 @@ from experiments.config import load_config
 from experiments.registry import EXPERIMENTS
 from experiments.resolve import desired_shape, resolve_config, rotation, single_variable_start
 from formation import variables
+from formation.errors import ConfigError
 
 # A hexagon-like layout (2, 6) [m]: the corners and side midpoints of a 1 x 1 square.
 SQUARE6 = np.array([[-0.5, 0.5, 0.5, 0.5, -0.5, -0.5], [-0.5, -0.5, 0.0, 0.5, 0.5, 0.0]])
@@ -120,3 +121,27 @@ def test_fig3_links_and_d_max_from_ratio():
     rest = np.linalg.norm(P0[:, [1, 2, 3, 0]] - P0, axis=0)  # the start is the undeformed sheet
     np.testing.assert_allclose(opts["d_max"], 1.15 * rest, rtol=1e-12)
     assert sorted(np.round(rest, 12)) == [0.45, 0.45, 0.56, 0.56]
+
+
+def test_bad_sheet_option_names_file_and_key():
+    from formation.errors import UnknownOptionError
+
+    path = EXPERIMENTS["fig1-scale-v1"].config
+    data = load_config(path, ["sheet.options.stiffnes=3"]).data
+    data["_source"] = str(path)
+    with pytest.raises(
+        UnknownOptionError,
+        match=r"fig1-scale-v1\.yaml: sheet\.options: .*"
+        r"'stiffnes' \(did you mean 'stiffness'\?\)",
+    ):
+        resolve_config(data)
+    data = load_config(path, ["sheet.options.stiffness=-3"]).data
+    with pytest.raises(ConfigError, match=r"sheet\.options: stiffness must be > 0"):
+        resolve_config(data)
+
+
+def test_bad_safety_option_names_the_key():
+    path = EXPERIMENTS["fig3-obstacles-v1"].config
+    data = load_config(path, ["safety.options.accel_mx=0.3"]).data
+    with pytest.raises(TypeError, match=r"safety\.options: .*accel_mx.*did you mean 'accel_max'"):
+        resolve_config(data)
