@@ -6,7 +6,8 @@ The script follows the Robotarium control loop of design.md §2 with the paper's
 2. ``u_nom = controller(P, v_si)`` (eq. 21);
 3. ``u = SafetyFilter(P, v_si, u_nom, obstacles).u`` when CBFs are on (method-notes §A);
 4. ``v_si += u dt`` (the double-integrator command), then ``|v_si| <= max_speed_mps`` per robot;
-5. ``dxu = si_to_uni(v_si, x)`` (the diffeomorphism), ``r.set_velocities``; ``r.step()``.
+5. ``dxu = si_to_uni(v_si, x)`` (the diffeomorphism), optionally the Robotarium's unicycle
+   barrier certificate (``robotarium.unicycle_barrier``), ``r.set_velocities``; ``r.step()``.
 
 It imports only numpy, the ``formation`` package and Robotarium names through the ``rps``
 module layout (``harness`` in place of ``rps``), so the exporter can rewrite the imports and run
@@ -25,6 +26,7 @@ import numpy as np
 import harness.robotarium as robotarium
 from formation import FormationController, Gains
 from formation.safety import Obstacle, SafetyFilter
+from harness.utilities.barrier_certificates import create_unicycle_barrier_certificate_with_boundary
 from harness.utilities.transformations import create_si_to_uni_mapping
 
 __all__ = ["main", "obstacle_states"]
@@ -111,6 +113,9 @@ def main(config: dict, hooks=None) -> dict:
         projection_distance=float(rcfg["projection_distance_m"]),
         angular_velocity_limit=float(rcfg["angular_velocity_limit"]),
     )
+    uni_barrier = (
+        create_unicycle_barrier_certificate_with_boundary() if rcfg["unicycle_barrier"] else None
+    )
     ids = np.arange(n)
     v_si = np.zeros((2, n))
     infeasible = 0
@@ -154,6 +159,8 @@ def main(config: dict, hooks=None) -> dict:
             break
         v_si = _saturate(v_si + u * dt, v_max)
         dxu = si_to_uni(v_si, x)
+        if uni_barrier is not None:  # the Robotarium's own certificate, off in the paper's runs
+            dxu = uni_barrier(dxu, x)
         data["dxu"] = dxu
         if on_step is not None:
             on_step(k, t, data)

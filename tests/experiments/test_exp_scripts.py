@@ -131,3 +131,22 @@ def test_hooks_solver_slot_takes_a_callable():
     # same QP, same solver; its settings (tolerances) differ from the named adapter, and the
     # ~1e-6 differences per solve accumulate over the active steps: 1 mm
     np.testing.assert_allclose(mine["P"], named["P"], atol=1e-3)
+
+
+def test_unicycle_barrier_option_filters_the_commands(monkeypatch):
+    seen = []
+
+    def fake_certificate():
+        def certificate(dxu, x):
+            seen.append(dxu.shape)
+            return np.zeros_like(dxu)
+
+        return certificate
+
+    monkeypatch.setattr(
+        robotarium_transport, "create_unicycle_barrier_certificate_with_boundary", fake_certificate
+    )
+    over = ["duration_s=1", "robotarium.unicycle_barrier=true"]
+    log = run_experiment("fig2-transport-v1", overrides=over).log
+    assert seen and seen[0] == (2, 6)
+    np.testing.assert_array_equal(log["x"][-1], log["x"][0])  # zero commands: nobody moved
