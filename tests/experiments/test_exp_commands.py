@@ -108,3 +108,25 @@ def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "fig3-obstacles-v1" / "obstacle_distance.png").is_file()
     err = capsys.readouterr().err
     assert "[3/3]" in err
+
+
+def test_metrics_recomputed_from_the_saved_log_match(tmp_path):
+    from analysis.metrics import compute_metrics
+    from analysis.runlog import RunLog
+
+    out = tmp_path / "r"
+    assert main(["run", "fig3-obstacles-v1", "--out", str(out), "--set", "duration_s=2"]) == 0
+    saved = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert compute_metrics(RunLog.load(out)) == saved
+
+
+def test_run_jobs_in_processes_keeps_job_order():
+    msgs = []
+    jobs = [
+        {"target": eid, "overrides": ["duration_s=0.3"], "out": None, "label": eid}
+        for eid in ("fig1-scale-v1", "fig1-shape-v1", "fig1-rotation-v1")
+    ]
+    res = commands.run_jobs(jobs, 2, msgs.append)
+    assert [r["doc"]["experiment"] for r in res] == [j["target"] for j in jobs]
+    assert msgs[0] == "running 3 run(s) in 2 process(es) ..."
+    assert sorted(m.split("]")[0] for m in msgs[1:]) == ["[1/3", "[2/3", "[3/3"]
