@@ -2,8 +2,9 @@
 
 Definitions (all from logged signals; ``None`` where a metric does not apply):
 
-- ``gamma_final`` [m²], ``e_g_final_m`` (‖e_g‖ at the last sample), ``e_s_final`` (signed),
-  ``e_theta_final_rad`` (signed): the formation errors of eqs. (3), (13), (15), (17) at the end.
+- ``gamma_final`` [m²] (eq. 3), ``e_g_final_m`` (‖e_g‖ of eq. 16 at the last sample),
+  ``e_s_final`` (e_s = s − s_d of eqs. 15/18, signed), ``e_theta_final_rad`` (e_θ of eqs. 17/19,
+  signed): the formation errors at the end.
 - ``max_drift_<v>``: for each formation variable that the scenario does not command (Fig. 1 only:
   config ``initial.scenario``), the largest deviation from its initial value,
   ``max_t |v(t) − v(0)|`` (‖·‖ for e_g). Robotarium runs command every variable: ``None``.
