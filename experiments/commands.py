@@ -218,14 +218,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     results = run_jobs(jobs, args.jobs, _progress)
     wall = time.perf_counter() - t0
-    main = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
+    primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
     coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
     n_procs = max(1, min(args.jobs or os.cpu_count() or 1, len(jobs)))
-    text = build_report(main, coupled, wall_s=wall, jobs=n_procs)
+    text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
     (out / "report.md").write_text(text, encoding="utf-8")
-    summary = {eid: doc["metrics"] for eid, doc in main.items()}
+    summary = {eid: doc["metrics"] for eid, doc in primary.items()}
     (out / "metrics.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
-    print(f"reproduced {len(main)} experiments (+{len(coupled)} coupled) in {wall:.1f} s")
+    print(f"reproduced {len(primary)} experiments (+{len(coupled)} coupled) in {wall:.1f} s")
     print(f"wrote {out / 'report.md'}")
     return 0
 
