@@ -20,6 +20,10 @@ Definitions (all from logged signals; ``None`` where a metric does not apply):
 - ``qp_infeasible_count``: steps where the safety QP failed and the fallback acted (``None``
   without CBFs); ``qp_active_steps``: steps where the QP changed the nominal input.
 - ``max_speed_mps``: max ‖v_si‖ commanded; ``max_abs_omega_rad_s``: max |ω| sent (Robotarium).
+- ``settling_time_s``: the first logged time after which every settled error stays within
+  :data:`SETTLE_FRACTION` (2 %) of its initial magnitude; the errors are the commanded one in
+  Fig. 1, all four (γ, ‖e_g‖, |e_s|, |e_θ|, those with an initial magnitude > 1e-9) otherwise.
+  ``None`` if some error is still outside at the end.
 
 Timing (wall clock, never compared by ``regress``): median and 95th percentile of the control
 cycle (controller + safety filter) in ms.
@@ -33,7 +37,18 @@ import numpy as np
 
 from analysis.runlog import RunLog
 
-__all__ = ["COMMANDED", "METRIC_NAMES", "compute_metrics", "metrics_document", "timing"]
+__all__ = [
+    "COMMANDED",
+    "METRIC_NAMES",
+    "SETTLE_FRACTION",
+    "compute_metrics",
+    "metrics_document",
+    "settling_time",
+    "timing",
+]
+
+#: Band (fraction of the initial magnitude) that defines ``settling_time_s``.
+SETTLE_FRACTION = 0.02
 
 #: The formation variable each Fig. 1 scenario commands (the others must not move).
 COMMANDED = {"shape": "gamma", "translation": "e_g", "rotation": "e_theta", "scale": "e_s"}
@@ -60,6 +75,7 @@ METRIC_NAMES = (
     "qp_active_steps",
     "max_speed_mps",
     "max_abs_omega_rad_s",
+    "settling_time_s",
 )
 
 _DRIFT_NAMES = {
@@ -83,6 +99,27 @@ def _min_pair_distance(points: np.ndarray) -> float:
     i, j = np.triu_indices(n, k=1)
     d = points[:, :, i] - points[:, :, j]  # (T, 2, pairs)
     return float(np.sqrt(np.min(np.sum(d * d, axis=1))))
+
+
+def _magnitude(log: RunLog, name: str) -> np.ndarray:
+    x = np.asarray(log[name], dtype=float)
+    return np.linalg.norm(x, axis=1) if x.ndim == 2 else np.abs(x)
+
+
+def settling_time(t: np.ndarray, magnitude: np.ndarray, fraction: float = SETTLE_FRACTION):
+    """First time [s] after which ``magnitude`` (T,) stays <= ``fraction`` of its initial value.
+
+    Returns 0 for a signal that starts inside its band and stays there, ``None`` if the last
+    sample is outside the band.
+    """
+    band = fraction * magnitude[0]
+    outside = np.flatnonzero(magnitude > band)
+    if outside.size == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last == len(t) - 1:
+        return None
+    return float(t[last + 1])
 
 
 def compute_metrics(log: RunLog) -> dict[str, Any]:
@@ -119,6 +156,14 @@ def compute_metrics(log: RunLog) -> dict[str, Any]:
         out["qp_infeasible_count"] = int(np.count_nonzero(status == 3))
         out["qp_active_steps"] = int(np.count_nonzero((status == 1) | (status == 2)))
     out["max_speed_mps"] = float(np.max(np.linalg.norm(log["V"], axis=1)))
+    names = [COMMANDED[scenario]] if scenario in COMMANDED else list(_DRIFT_NAMES)
+    times = []
+    for name in names:
+        mag = _magnitude(log, name)
+        if mag[0] > 1e-9:
+            times.append(settling_time(t, mag))
+    if times:
+        out["settling_time_s"] = None if None in times else max(times)
     if "dxu" in log:
         out["max_abs_omega_rad_s"] = float(np.max(np.abs(log["dxu"][:, 1, :])))
     return out

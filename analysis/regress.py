@@ -70,6 +70,7 @@ TOLERANCES: dict[str, Tolerance] = {
     "qp_active_steps": Tolerance(2.0, 0.02, "steps; activity is decided at a 1e-6 tolerance"),
     "max_speed_mps": Tolerance(1e-5, 0.0, "m/s"),
     "max_abs_omega_rad_s": Tolerance(1e-4, 0.0, "rad/s"),
+    "settling_time_s": Tolerance(0.1, 0.0, "s; about 3 Robotarium steps"),
 }
 _DEFAULT = Tolerance(1e-9, 1e-6, "metric without a documented tolerance: near-exact")
 

@@ -110,3 +110,22 @@ def test_metrics_document_layout():
     doc = metrics_document(_di_log())
     assert set(doc) == {"experiment", "seed", "solver", "config", "metrics", "timing"}
     assert doc["seed"] == 3 and doc["experiment"] == "demo"
+
+
+def test_settling_time_known_answers():
+    from analysis.metrics import settling_time
+
+    t = np.arange(6.0)
+    assert settling_time(t, np.array([1.0, 0.5, 0.03, 0.01, 0.02, 0.0])) == 3.0
+    assert settling_time(t, np.array([1.0, 0.5, 0.01, 0.01, 0.01, 0.03])) is None
+    assert settling_time(t, np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])) == 1.0
+    assert settling_time(t, np.zeros(6)) == 0.0
+
+
+def test_settling_time_metric_uses_the_commanded_variable():
+    # rotation: e_theta goes linearly 1 -> 0.1 in the synthetic log, never within 2 %
+    assert compute_metrics(_di_log("rotation"))["settling_time_s"] is None
+    log = _di_log("shape")  # gamma constant 0.25: never settles
+    assert compute_metrics(log)["settling_time_s"] is None
+    log.signals["gamma"] = np.array([0.25, 0.1, 0.006, 0.0, 0, 0, 0, 0, 0, 0, 0])  # band 0.005
+    assert compute_metrics(log)["settling_time_s"] == 3.0

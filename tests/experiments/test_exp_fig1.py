@@ -62,3 +62,37 @@ def test_zoh_drift_is_much_smaller():
         return np.max(np.abs(run_experiment("fig1-rotation-v1", overrides=over).log["e_s"]))
 
     assert peak("zoh") < 0.2 * peak("semi_implicit")
+
+
+def test_continuous_time_rotation_has_no_e_s_drift():
+    """The e_s drift is the discretisation's: an accurate ODE solution of the same start keeps
+    e_s at zero (method-notes E.1), and the coupled law drifts even in continuous time."""
+    from scipy.integrate import solve_ivp
+
+    from experiments.config import load_config
+    from experiments.registry import EXPERIMENTS
+    from experiments.resolve import resolve_config
+    from formation import FormationController, Gains
+
+    cfg = resolve_config(load_config(EXPERIMENTS["fig1-rotation-v1"].config).data)
+    P0 = np.array(cfg["initial"]["positions"])
+    n = P0.shape[1]
+
+    def peak_e_s(coupled):
+        ctrl = FormationController(
+            np.array(cfg["target"]["points"]), Gains.from_dict(cfg["gains"]), coupled=coupled
+        )
+
+        def rhs(_t, y):
+            P, V = y[: 2 * n].reshape(2, n), y[2 * n :].reshape(2, n)
+            return np.concatenate([V.ravel(), ctrl(P, V).ravel()])
+
+        y0 = np.concatenate([P0.ravel(), np.zeros(2 * n)])
+        sol = solve_ivp(
+            rhs, (0, 5), y0, method="DOP853", rtol=1e-11, atol=1e-12, t_eval=np.linspace(0, 5, 51)
+        )
+        e_s = [ctrl.errors(y[: 2 * n].reshape(2, n), y[2 * n :].reshape(2, n)).e_s for y in sol.y.T]
+        return np.max(np.abs(e_s))
+
+    assert peak_e_s(False) < 1e-8
+    assert peak_e_s(True) > 1e-2
