@@ -11,7 +11,7 @@ from typing import Any
 
 from analysis.metrics import COMMANDED
 
-__all__ = ["FIG1_IDS", "build_report", "claims"]
+__all__ = ["FIG1_IDS", "PAPER_SETUP", "build_report", "claims", "setup_rows"]
 
 FIG1_IDS = ("fig1-shape-v1", "fig1-translation-v1", "fig1-rotation-v1", "fig1-scale-v1")
 _DRIFT_KEYS = {
@@ -174,6 +174,82 @@ def claims(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str
     return rows
 
 
+#: The paper's setup values (Sect. V; method-notes "Quantitative claims").
+PAPER_SIM_GAINS = {
+    "k1H": 0.2, "k2H": 0.5, "k1G": 0.2, "k2G": 0.5, "alphaH": 1.0, "alphaG": 10.0,
+    "k1s": 2.0, "k2s": 4.0, "k1g": 0.2, "k2g": 1.0, "k1theta": 2.0, "k2theta": 4.0,
+}  # fmt: skip
+PAPER_ROBOTARIUM_GAINS = {
+    "k1H": 0.1, "k2H": 0.65, "k1G": 0.1, "k2G": 0.65, "alphaH": 4.0, "alphaG": 2.0,
+    "k1s": 0.1, "k2s": 0.3, "k1g": 0.02, "k2g": 0.3, "k1theta": 0.1, "k2theta": 0.3,
+}  # fmt: skip
+PAPER_SETUP = {
+    "fig1": {"n_robots": 6, "dt_s": 0.01, "gains": PAPER_SIM_GAINS, "target": (None, 1.0, 0.0),
+             "sheet": ("mass_spring", None, None), "mass": 0.025, "damping": 0.5},
+    "fig2-transport-v1": {"n_robots": 6, "dt_s": 0.033, "gains": PAPER_ROBOTARIUM_GAINS,
+                          "target": ([-0.75, 0.15], 1.0, 0.0), "sheet": ("arap", 0.6, 0.75),
+                          "duration_s": 165.0, "safety": False},
+    "fig3-obstacles-v1": {"n_robots": 4, "dt_s": 0.033,
+                          "gains": {**PAPER_ROBOTARIUM_GAINS, "k1g": 0.01},
+                          "target": ([-0.8, 0.25], 1.0, 0.0), "sheet": ("arap", 0.45, 0.56),
+                          "duration_s": 165.0, "safety": True, "obstacle_radius": 0.16,
+                          "n_obstacles": 2},
+}  # fmt: skip
+
+
+def _check(label: str, paper: Any, config: Any) -> tuple[str, str, str, str]:
+    ok = paper == config
+    return (label, _fmt_any(paper), _fmt_any(config), "same" if ok else "DIFFERENT")
+
+
+def _fmt_any(x: Any) -> str:
+    if isinstance(x, dict):
+        return ", ".join(f"{k} {v:g}" for k, v in x.items())
+    return str(x)
+
+
+def setup_rows(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str, str]]:
+    """Rows ``(item, paper, config, same?)`` comparing each run's config with the paper's setup."""
+    rows = []
+    for eid, doc in results.items():
+        spec = PAPER_SETUP.get("fig1" if eid.startswith("fig1") else eid)
+        if spec is None:
+            continue
+        cfg = doc["config"]
+        rows.append(_check(f"{eid}: N", spec["n_robots"], cfg["n_robots"]))
+        rows.append(_check(f"{eid}: control step [s]", spec["dt_s"], cfg["dt_s"]))
+        rows.append(_check(f"{eid}: gains", spec["gains"], cfg["gains"]))
+        g_d, s_d, th_d = spec["target"]
+        tgt = cfg["target"]
+        if g_d is not None:
+            rows.append(_check(f"{eid}: g_d [m]", g_d, tgt["g_d"]))
+        rows.append(_check(f"{eid}: s_d, θ_d", (s_d, th_d), (tgt["s_d"], tgt["theta_d"])))
+        model, w, h = spec["sheet"]
+        sheet = cfg["sheet"]
+        rows.append(_check(f"{eid}: sheet model", model, sheet["model"]))
+        if w is not None:
+            rows.append(_check(f"{eid}: sheet size [m]", (w, h),
+                               (sheet["width_m"], sheet["height_m"])))  # fmt: skip
+        else:
+            rows.append(_check(f"{eid}: square sheet", True,
+                               sheet["width_m"] == sheet["height_m"]))  # fmt: skip
+        if "mass" in spec:
+            opts = sheet["options"]
+            rows.append(_check(f"{eid}: nodal mass [kg], damping [N·s/m]",
+                               (spec["mass"], spec["damping"]),
+                               (opts.get("mass"), opts.get("damping"))))  # fmt: skip
+        if "duration_s" in spec:
+            rows.append(_check(f"{eid}: duration [s]", spec["duration_s"], cfg["duration_s"]))
+        if "safety" in spec:
+            rows.append(_check(f"{eid}: CBFs", spec["safety"], cfg["safety"]["enabled"]))
+        if "obstacle_radius" in spec:
+            radii = sorted({ob["radius_m"] for ob in cfg["obstacles"]})
+            rows.append(_check(f"{eid}: obstacles (count, radius [m])",
+                               (spec["n_obstacles"], [spec["obstacle_radius"]]),
+                               (len(cfg["obstacles"]), radii)))  # fmt: skip
+    return rows
+
+
 def _coupled_table(
     results: Mapping[str, Mapping[str, Any]], coupled: Mapping[str, Mapping[str, Any]]
 ) -> list[str]:
@@ -221,6 +297,11 @@ def build_report(
     ]
     for claim, paper, measured, verdict in claims(results):
         lines.append(f"| {claim} | {paper} | {measured} | {verdict} |")
+    setup = setup_rows(results)
+    if setup:
+        lines += ["", "## Setup: the paper's values beside the configs", ""]
+        lines += ["| item | paper | config | |", "|---|---|---|---|"]
+        lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in setup]
     if coupled:
         lines += ["", "## Coupled vs uncoupled (Fig. 1)", ""]
         lines.append(

@@ -86,3 +86,30 @@ def test_coupled_table_has_both_columns():
     text = build_report(res, cpl, wall_s=12.34, jobs=2)
     assert "Wall time of this reproduction: 12.3 s (2 process(es))" in text
     assert "| fig1-rotation-v1 | e_θ | e_s | 2.30e-03 | 0.021 |" in text
+
+
+def test_registered_configs_use_the_papers_setup():
+    from analysis.report import setup_rows
+    from experiments.config import load_config
+    from experiments.registry import EXPERIMENTS
+
+    res = {eid: {"config": load_config(e.config).data} for eid, e in EXPERIMENTS.items()}
+    rows = setup_rows(res)
+    assert len(rows) >= 6 * 7
+    assert [r for r in rows if r[3] != "same"] == []
+
+
+def test_setup_row_flags_a_changed_gain():
+    from analysis.report import PAPER_SETUP, setup_rows
+
+    cfg = {
+        "n_robots": 6,
+        "dt_s": 0.033,
+        "duration_s": 165.0,
+        "gains": {**PAPER_SETUP["fig2-transport-v1"]["gains"], "k1g": 0.03},
+        "target": {"g_d": [-0.75, 0.15], "s_d": 1.0, "theta_d": 0.0},
+        "sheet": {"model": "arap", "width_m": 0.6, "height_m": 0.75, "options": {}},
+        "safety": {"enabled": False},
+    }
+    rows = setup_rows({"fig2-transport-v1": {"config": cfg}})
+    assert [r[0] for r in rows if r[3] != "same"] == ["fig2-transport-v1: gains"]
