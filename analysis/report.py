@@ -213,9 +213,9 @@ def setup_rows(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str,
     rows = []
     for eid, doc in results.items():
         spec = PAPER_SETUP.get("fig1" if eid.startswith("fig1") else eid)
-        if spec is None:
-            continue
         cfg = doc["config"]
+        if spec is None or "n_robots" not in cfg:  # not a paper experiment's full config
+            continue
         rows.append(_check(f"{eid}: N", spec["n_robots"], cfg["n_robots"]))
         rows.append(_check(f"{eid}: control step [s]", spec["dt_s"], cfg["dt_s"]))
         rows.append(_check(f"{eid}: gains", spec["gains"], cfg["gains"]))
