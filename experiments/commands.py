@@ -88,6 +88,16 @@ def run_jobs(
     return [r for r in results if r is not None]
 
 
+def _jobs(args: argparse.Namespace) -> int | None:
+    """``--jobs`` validated (None: one process per core)."""
+    jobs = getattr(args, "jobs", None)
+    if jobs is None:
+        return None
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"--jobs must be a positive integer, got {jobs!r}")
+    return jobs
+
+
 def _progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -216,11 +226,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     jobs = reproduce_jobs(out, gif=not args.no_gif, coupled=not args.no_coupled)
     t0 = time.perf_counter()
-    results = run_jobs(jobs, args.jobs, _progress)
+    results = run_jobs(jobs, _jobs(args), _progress)
     wall = time.perf_counter() - t0
     primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
     coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
-    n_procs = max(1, min(args.jobs or os.cpu_count() or 1, len(jobs)))
+    n_procs = max(1, min(_jobs(args) or os.cpu_count() or 1, len(jobs)))
     text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
     (out / "report.md").write_text(text, encoding="utf-8")
     summary = {eid: doc["metrics"] for eid, doc in primary.items()}
@@ -240,7 +250,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
         get(eid)
     ids.sort(key=lambda e: not e.startswith(("fig3", "fig2")))  # longest first: better packing
     jobs = [{"target": eid, "overrides": [], "out": None, "label": eid} for eid in ids]
-    results = run_jobs(jobs, args.jobs, _progress)
+    results = run_jobs(jobs, _jobs(args), _progress)
     failed = 0
     for res in results:
         doc = res["doc"]

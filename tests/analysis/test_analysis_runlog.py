@@ -131,3 +131,32 @@ def test_recorder_copies_values():
     log = RunLog("r", {}, 0)
     rec.into(log)
     assert log["x"][0, 0] == 0.0
+
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra import numpy as hnp  # noqa: E402
+
+
+@given(
+    arrays=st.lists(
+        hnp.arrays(
+            dtype=st.sampled_from([np.float64, np.float32, np.int64, np.bool_]),
+            shape=hnp.array_shapes(min_dims=1, max_dims=3, min_side=3, max_side=3),
+        ),
+        min_size=1,
+        max_size=4,
+    )
+)
+def test_roundtrip_property(tmp_path_factory, arrays):
+    log = RunLog("p", {"k": 1}, 0)
+    log.add("t", np.arange(3.0), time="t")
+    for i, arr in enumerate(arrays):
+        log.add(f"s{i}", arr)
+    out = tmp_path_factory.mktemp("rt")
+    log.save(out)
+    back = RunLog.load(out)
+    assert back.identical(log) == []
+    for i, arr in enumerate(arrays):
+        assert back[f"s{i}"].dtype == arr.dtype
+        np.testing.assert_array_equal(back[f"s{i}"], arr)

@@ -130,3 +130,10 @@ def test_run_jobs_in_processes_keeps_job_order():
     assert [r["doc"]["experiment"] for r in res] == [j["target"] for j in jobs]
     assert msgs[0] == "running 3 run(s) in 2 process(es) ..."
     assert sorted(m.split("]")[0] for m in msgs[1:]) == ["[1/3", "[2/3", "[3/3"]
+
+
+@pytest.mark.parametrize("command", ["reproduce", "regress"])
+def test_jobs_must_be_positive(command, tmp_path, capsys):
+    args = [command, "--jobs", "0"] + (["--out", str(tmp_path)] if command == "reproduce" else [])
+    assert main(args) == 2
+    assert "--jobs must be a positive integer, got 0" in capsys.readouterr().err
