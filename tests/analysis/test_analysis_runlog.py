@@ -2,6 +2,9 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from analysis.runlog import Recorder, RunLog, jsonable
 from formation.errors import ConfigError, ShapeError
@@ -131,11 +134,6 @@ def test_recorder_copies_values():
     log = RunLog("r", {}, 0)
     rec.into(log)
     assert log["x"][0, 0] == 0.0
-
-
-from hypothesis import given  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-from hypothesis.extra import numpy as hnp  # noqa: E402
 
 
 @given(
