@@ -125,35 +125,10 @@ def _print_metrics(doc: dict[str, Any]) -> None:
         print(f"  control cycle [ms]         median {cyc['median']:.3f}, p95 {cyc['p95']:.3f}")
 
 
-def _merge_trailing_options(args: argparse.Namespace) -> argparse.Namespace:
-    """Parse run options given after ID_OR_PATH (the CLI collects them in ``script_args``)."""
-    rest = list(getattr(args, "script_args", None) or [])
-    if not rest:
-        return args
-    parser = argparse.ArgumentParser(prog=f"harness run {args.target}", add_help=False)
-    parser.add_argument("--out")
-    parser.add_argument("--seed", type=int)
-    parser.add_argument("--set", dest="overrides", action="append", default=[])
-    for flag in ("--show", "--physics", "--noise", "--coupled", "--as-rps"):
-        parser.add_argument(flag, action="store_true")
-    extra, unknown = parser.parse_known_args(rest)
-    if unknown:
-        raise ConfigError(f"harness run {args.target}: unexpected arguments {unknown}")
-    merged = argparse.Namespace(**vars(args))
-    merged.script_args = []
-    for key, value in vars(extra).items():
-        if key == "overrides":
-            merged.overrides = list(args.overrides or []) + value
-        elif value not in (None, False):
-            setattr(merged, key, value)
-    return merged
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     """``harness run ID_OR_PATH``: one experiment; run log, metrics.json and figures in --out."""
     from experiments.registry import resolve_target
 
-    args = _merge_trailing_options(args)
     resolve_target(args.target)  # unknown id / missing file: clear error before any work
     name = Path(args.target).stem if str(args.target).endswith((".yaml", ".yml")) else args.target
     out = Path(args.out) if args.out else Path("results") / name

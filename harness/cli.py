@@ -61,7 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics", action="store_true", help="pymunk contacts between robots")
     p.add_argument("--noise", action="store_true", help="seeded pose and actuation noise")
     p.add_argument("--coupled", action="store_true", help="drop U_u (the coupled controller)")
-    p.add_argument("script_args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    p.epilog = (
+        "A .py script gets the arguments the harness does not know, and all after `--`: "
+        "harness run s.py --physics -- -n 5"
+    )
 
     sub.add_parser("list", help="list the registered experiments")
 
@@ -97,10 +100,21 @@ def _handler(name: str):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # everything after the first `--` belongs to a script run by `harness run SCRIPT.py`
+    script_args: list[str] = []
+    if "--" in argv:
+        cut = argv.index("--")
+        argv, script_args = argv[:cut], argv[cut + 1 :]
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
     command = args.command
     if command == "run" and (args.target.endswith(".py") or args.as_rps):
         command = "run-script"
+        script_args = extra + script_args  # `harness run s.py a b` passes a, b to the script
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.script_args = script_args
     try:
         return int(_handler(command)(args) or 0)
     except HarnessError as exc:

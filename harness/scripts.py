@@ -182,8 +182,6 @@ def cmd_run_script(args: argparse.Namespace) -> int:
     if getattr(args, "coupled", False):
         raise ConfigError("--coupled applies to experiments, not to scripts")
     argv = list(getattr(args, "script_args", []) or [])
-    if argv[:1] == ["--"]:
-        argv = argv[1:]
     out = getattr(args, "out", None)
     cwd = os.getcwd()
     target = os.path.abspath(args.target)
