@@ -152,13 +152,16 @@ class SafetyFilter:
     Keyword options (units SI; unknown names raise :class:`UnknownOptionError`):
 
     ``d_min`` [m] robot–robot D_min (None: no robot–robot rows); ``d_max`` [m] overstretch D_max,
-    scalar or one per link (None: no overstretch rows; must exceed ``d_min``); ``accel_max``
+    scalar or one per link, ``d_max[k]`` for ``links[k]`` (None: no overstretch rows; must
+    exceed ``d_min``); ``accel_max``
     [m/s²] α, scalar or one per robot: the box ``|u_ix|, |u_iy| ≤ α_i``; ``brake_accel``
     [m/s²] the braking bound α_i inside the barriers (scalar or per robot, ≤ ``accel_max``;
     default ``accel_max`` as in [22]; smaller values leave authority to meet several barriers
     at once);
-    ``links`` (L, 2) robot pairs held under ``d_max`` (default: contour neighbours
-    ``(c_k, c_{k+1 mod N})``); ``contour`` robot order around the object (default 0..N-1);
+    ``links`` (L, 2) robot pairs held under ``d_max``, kept in the order given (default: the
+    contour neighbours ``(c_k, c_{k+1 mod N})`` in contour order, k = 0..N-1, so a per-link
+    ``d_max`` lists the contour sides in order); ``contour`` robot order around the object
+    (default 0..N-1);
     ``obstacle_d_min`` [m] fixed robot–obstacle D_min (default the §A.5 rule
     ``r + robot_radius + obstacle_margin``); ``sheet_d_min`` [m] fixed virtual-agent–obstacle D_min
     (default ``r + obstacle_margin``); ``robot_radius`` [m]; ``obstacle_margin`` δ [m];
@@ -369,11 +372,13 @@ class SafetyFilter:
                 )
             )
         if self.d_max is not None:
+            # Row k of the overstretch barrier is link k and pairs with d_max[k]: the default
+            # links are the contour edges in contour order (c_k, c_{k+1 mod N}), user links keep
+            # the order given.  Never sort or deduplicate them, or a per-link d_max given in
+            # that order would silently be applied to other links.
             links = edges if self.links is None else self.links
             if links.size and links.max() >= N:
                 raise RobotIdError(f"links has robot index {int(links.max())} but N = {N}")
-            if self.links is None and N >= 2:
-                links = np.unique(np.sort(links, axis=1), axis=0)
             d_max = self.d_max
             if isinstance(d_max, np.ndarray) and d_max.shape[0] != links.shape[0]:
                 raise ShapeError(

@@ -212,8 +212,9 @@ def test_safety_rows_metadata_and_result_fields():
     assert rows.of("obstacle").size == N
     assert rows.of("sheet_obstacle").size == 4 * 3
     assert rows.of("arena").size == 4 * N
+    # default links: the contour sides in contour order (c_k, c_{k+1 mod N})
     np.testing.assert_array_equal(
-        rows.robots[rows.of("overstretch")], [[0, 1], [0, 3], [1, 2], [2, 3]]
+        rows.robots[rows.of("overstretch")], [[0, 1], [1, 2], [2, 3], [3, 0]]
     )
     sheet = rows.of("sheet_obstacle")
     np.testing.assert_allclose(rows.nu[sheet][:3], [0.25, 0.5, 0.75])
@@ -334,6 +335,47 @@ def test_safety_custom_links_contour_and_per_link_d_max():
     np.testing.assert_array_equal(rows.robots[sheet], [[0, 2], [2, 1], [1, 3], [3, 0]])
     with pytest.raises(ConfigError, match=r"piqp has no setting 'eps_ab' \(did you mean 'eps_abs'"):
         SafetyFilter(solver_options={"eps_ab": 1e-9}).filter(*_infeasible_state())
+
+
+def _stretch_h(P, V, i, j, A, d_max):
+    """h' = 2A (D_max - d) - v⊥² for one link, written out (method-notes §A.3)."""
+    p, v = P[:, i] - P[:, j], V[:, i] - V[:, j]
+    d = float(np.hypot(*p))
+    return 2 * A * (d_max - d) - (float(p @ v) / d) ** 2
+
+
+@pytest.mark.parametrize("contour", [None, [0, 2, 1, 3], [3, 1, 0, 2]])
+def test_safety_per_link_d_max_follows_the_contour_order(contour):
+    """A per-link d_max without links pairs d_max[k] with the side (c_k, c_{k+1 mod N})."""
+    rng = np.random.default_rng(11)
+    P = np.array([[0.0, 1.0, 1.2, -0.1], [0.0, 0.1, 1.0, 0.9]]) + 0.05 * rng.normal(size=(2, 4))
+    V = 0.1 * rng.normal(size=(2, 4))
+    alpha = np.array([0.1, 0.2, 0.3, 0.4])
+    d_max = [1.6, 1.7, 1.8, 1.9]  # distinct, all above every side and diagonal length
+    f = SafetyFilter(
+        d_min=0.1, d_max=d_max, contour=contour, accel_max=alpha, virtual_agents_per_edge=0
+    )
+    prob = f.build(P, V, np.zeros((2, 4)))
+    rows = prob.rows
+    c = np.arange(4) if contour is None else np.array(contour)
+    sides = np.stack([c, np.roll(c, -1)], axis=1)
+    links = rows.of("overstretch")
+    np.testing.assert_array_equal(rows.robots[links], sides)
+    want = [_stretch_h(P, V, i, j, alpha[i] + alpha[j], D) for (i, j), D in zip(sides, d_max)]
+    np.testing.assert_allclose(prob.barrier[links], want, rtol=1e-12)
+
+
+def test_safety_user_links_keep_their_order():
+    P = np.array([[0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 1.0]])
+    V = np.zeros((2, 4))
+    links = [[3, 1], [2, 0], [1, 0]]  # unsorted pairs, unsorted list
+    d_max = [2.0, 2.5, 3.0]
+    f = SafetyFilter(d_min=0.1, d_max=d_max, links=links, accel_max=0.5)
+    prob = f.build(P, V, V)
+    rows = prob.rows.of("overstretch")
+    np.testing.assert_array_equal(prob.rows.robots[rows], links)
+    want = [_stretch_h(P, V, i, j, 1.0, D) for (i, j), D in zip(links, d_max)]
+    np.testing.assert_allclose(prob.barrier[rows], want, rtol=1e-12)
 
 
 def test_safety_bad_obstacle_and_input_errors():
