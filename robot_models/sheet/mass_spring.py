@@ -37,6 +37,8 @@ MAX_STIFFNESS = 1.0e4
 SPRING_TYPES = ("structural", "shear", "bend")
 _INTEGRATORS = ("implicit", "symplectic")
 _DIVERGED_M = 1.0e3  # a node farther than this from the origin [m] means the step blew up
+#: A spring shorter than this fraction of its rest length counts as zero-length (no direction).
+ZERO_LENGTH = 1.0e-9
 
 
 def sheet_springs(mesh: SheetMesh) -> tuple[np.ndarray, np.ndarray]:
@@ -174,7 +176,9 @@ class MassSpringSheet(_SheetBase):
         self._B = _incidence(pairs, m)  # (S, M)
         self._Bt = self._B.T.tocsr()  # (M, S)
         rest = self._rest.T
-        self._l0 = np.linalg.norm(self._B @ rest, axis=1)  # (S,)
+        rest_d = self._B @ rest
+        self._l0 = np.linalg.norm(rest_d, axis=1)  # (S,)
+        self._e0 = rest_d / self._l0[:, None]  # rest directions, used for zero-length springs
         lap_k = (self._Bt @ sp.diags(self._k) @ self._B).tocsc()
         lap_1 = (self._Bt @ self._B).tocsc()
         f = self._free
@@ -280,11 +284,25 @@ class MassSpringSheet(_SheetBase):
     def _forces(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Nodal forces ``(M, 3)`` [N]: element springs and dampers (§C.1), gravity, air damping.
 
-        ``f_a = [k (ℓ − ℓ₀) + c (v_b − v_a)·ê] ê`` on node a of spring (a, b), ``f_b = −f_a``.
+        ``f_a = [k (ℓ − ℓ₀) + c (v_b − v_a)·ê] ê`` on node a of spring (a, b), ``f_b = −f_a``,
+        with ``ê = (x_b − x_a)/ℓ``.
+
+        A spring of zero length (``ℓ ≤ ZERO_LENGTH·ℓ₀``, e.g. a grasp point dragged onto a free
+        node) has no direction: every unit vector is a limit of ``ê`` as ``ℓ → 0``. Its ``ê`` is
+        then taken as the spring's rest direction ``ê₀ = (x̄_b − x̄_a)/ℓ₀`` (the mesh frame), so
+        the fully compressed spring pushes its two nodes apart with ``k ℓ₀`` along ``ê₀`` and its
+        damper acts along ``ê₀``: the force stays finite and bounded, equals the one-sided limit
+        ``ℓ → 0`` along ``ê₀``, and separates the nodes, so the next evaluation is regular again.
         """
         d = self._B @ x  # (S, 3) = x_b − x_a
         ell = np.sqrt(np.einsum("ij,ij->i", d, d))
-        e = d / ell[:, None]
+        short = ell <= ZERO_LENGTH * self._l0
+        if short.any():
+            e = self._e0.copy()
+            ok = ~short
+            e[ok] = d[ok] / ell[ok, None]
+        else:
+            e = d / ell[:, None]
         dv = self._B @ v
         mag = self._k * (ell - self._l0) + self.damping * np.einsum("ij,ij->i", dv, e)
         f = self._Bt @ (mag[:, None] * e)  # B has −1 at a: minus sign folded into the sign below
@@ -360,8 +378,11 @@ class MassSpringSheet(_SheetBase):
         self._last_grasp = p.copy()
         self.time += dt
         if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > _DIVERGED_M:
+            hint = "a smaller step" + (
+                "" if self.integrator == "implicit" else " or integrator='implicit'"
+            )
             raise DivergenceError(
                 f"MassSpringSheet diverged at t={self.time:.4g} s (dt={dt}, substeps={n_sub}, "
-                f"integrator={self.integrator!r}); use a smaller step or the implicit integrator"
+                f"integrator={self.integrator!r}); use {hint}"
             )
         return x.T.copy()

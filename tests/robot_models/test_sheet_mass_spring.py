@@ -1,6 +1,7 @@
 """MassSpringSheet: springs, forces, equilibrium, rigid motions, damping, stability, bad input."""
 
 import inspect
+import warnings
 
 import numpy as np
 import pytest
@@ -49,6 +50,46 @@ def test_damper_force_known_answer():
     # shear 1-2 along (-1, 1)/sqrt2: (v2 - v1).e = 1/sqrt2 -> node 1 gets c/2 (-1, 1).
     expected = np.array([[c, 0, 0], [-1.5 * c, 0.5 * c, 0], [0.5 * c, -0.5 * c, 0], [0, 0, 0]])
     np.testing.assert_allclose(f, expected, atol=1e-14)
+
+
+def test_zero_length_spring_pushes_apart_along_its_rest_direction():
+    # unit square; node 1 put exactly on node 0: spring 0-1 has length 0 and no direction
+    m = rectangle_mesh(1.0, 1.0, 2, 2)
+    k, c = 40.0, 0.5
+    s = MassSpringSheet(m, 2, gravity=0.0, damping=c, stiffness=k)
+    x = s.rest_nodes.T.copy()
+    x[1] = x[0]
+    v = np.zeros_like(x)
+    v[1] = [0.3, 0.2, 0.1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 0/0 RuntimeWarning
+        f = s._forces(x, v)
+    assert np.all(np.isfinite(f))
+    # node 0: springs 0-2 and 0-3 are at rest length and their dampers see no relative speed
+    # along them; spring 0-1 takes its rest direction e0 = (1, 0, 0): [k (0 - 1) + c 0.3] e0
+    np.testing.assert_allclose(f[0], [-k + c * 0.3, 0.0, 0.0], atol=1e-12)
+    assert np.allclose(f.sum(axis=0), 0.0, atol=1e-12)  # internal forces only
+    # the rule is the one-sided limit l -> 0 along e0
+    x_eps = x.copy()
+    x_eps[1, 0] += 1e-9
+    np.testing.assert_allclose(s._forces(x_eps, v), f, atol=1e-6)
+
+
+def test_grasp_point_dragged_onto_a_free_node_stays_finite():
+    m = rectangle_mesh(0.5, 0.5, 3, 3)  # corners grasped, node 4 (the centre) free
+    s = MassSpringSheet(m, 4, gravity=0.0)  # implicit, one step: forces at the coincidence
+    p = s.rest_grasp_xy
+    s.update(p, 0.01)
+    q = p.copy()
+    q[:, 0] = s.nodes[:2, 4]  # robot 0 ends the step exactly on the free centre node
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(300):
+            x = s.update(q, 0.01)
+    assert np.all(np.isfinite(x))
+    # the compressed diagonal pushed the centre node off the grasp point, and it came to rest
+    assert np.linalg.norm(x[:, 4] - x[:, s.grasp_nodes[0]]) > 0.02
+    assert np.max(np.abs(s.velocities)) < 1e-6
 
 
 def test_elastic_forces_are_minus_the_energy_gradient():
