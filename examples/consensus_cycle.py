@@ -3,7 +3,8 @@
 Each robot moves towards the sum of its neighbours' relative positions on a cycle graph
 (ẋ_i = Σ_j (x_j − x_i)), so all robots rendezvous; the single-integrator barrier certificate
 keeps them apart while they gather, and the diffeomorphism turns the velocities into unicycle
-commands.
+commands.  Plain Robotarium API only (seeded through ``np.random.seed``: rps's
+``generate_initial_conditions`` takes no generator), so it exports and runs on the reference rps.
 
     harness run examples/consensus_cycle.py --iterations 600
 """
@@ -25,8 +26,8 @@ parser.add_argument("--seed", type=int, default=1)
 args = parser.parse_args()
 
 N = args.robots
-rng = np.random.default_rng(args.seed)
-initial_conditions = generate_initial_conditions(N, spacing=0.3, width=2.8, height=1.6, rng=rng)
+np.random.seed(args.seed)  # noqa: NPY002 - rps draws from numpy's global generator
+initial_conditions = generate_initial_conditions(N, spacing=0.3, width=2.8, height=1.6)
 r = Robotarium(
     number_of_robots=N,
     show_figure=True,

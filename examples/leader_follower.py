@@ -2,7 +2,8 @@
 
 Robot 0 visits four waypoints; the others follow in a chain, each keeping a desired distance
 to its predecessor (a distance-based formation law on the path graph), with the unicycle
-barrier certificate with boundary for safety.
+barrier certificate with boundary for safety.  Plain Robotarium API only (the waypoint test is
+written out: rps 2020's ``at_position`` raises ``NameError``), so it exports and runs on rps.
 
     harness run examples/leader_follower.py --iterations 1500
 """
@@ -17,7 +18,6 @@ from harness.utilities.barrier_certificates import (
 )
 from harness.utilities.controllers import create_si_position_controller
 from harness.utilities.graph import lineGL, topological_neighbors
-from harness.utilities.misc import at_position
 from harness.utilities.transformations import create_si_to_uni_mapping
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,7 +59,7 @@ for _ in range(args.iterations):
     dxi[:, fast] *= 0.15 / norms[fast]
     goal = waypoints[:, [state]]
     dxi[:, [0]] = leader_controller(x_si[:, [0]], goal)
-    if np.size(at_position(np.vstack((x_si[:, [0]], x[2, [0]])), goal, position_error=0.05)):
+    if np.linalg.norm(x_si[:, 0] - goal[:, 0]) <= 0.05:  # the leader is within 5 cm
         state = (state + 1) % waypoints.shape[1]
         laps += state == 0
     dxu = uni_barrier_cert(si_to_uni_dyn(dxi, x), x)

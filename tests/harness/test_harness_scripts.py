@@ -162,7 +162,9 @@ def test_bad_script_arguments(tmp_path, capsys):
     ("name", "argv", "check"),
     [
         ("go_to_goal_barrier.py", ["--iterations", "600", "--robots", "6"], "goals_reached"),
-        ("consensus_cycle.py", ["--iterations", "500"], "spread"),
+        # robots start up to ~1.6 m from the centroid and move at <= 0.08 m/s: gathering takes
+        # more than 600 steps (20 s), so run the example's default 1000
+        ("consensus_cycle.py", ["--iterations", "1000"], "spread"),
         ("leader_follower.py", ["--iterations", "500"], "gaps"),
     ],
 )
