@@ -9,6 +9,8 @@ The paper rotates its top views by 90°; these are drawn unrotated, in arena coo
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from analysis.atomic import atomic_write
 from analysis.runlog import RunLog
 
 __all__ = [
@@ -42,12 +45,16 @@ def _figure(w: float, h: float, layout: str | None = "constrained") -> Figure:
 
 
 def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
-    """Save ``fig`` as ``name.png`` and ``name.pdf`` in ``directory``; return both paths."""
+    """Save ``fig`` as ``name.png`` and ``name.pdf`` in ``directory`` atomically; return both.
+
+    Each file is rendered into a temporary beside it and moved into place, so an interrupted
+    save leaves the previous file (or none), never a truncated one.
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     paths = [directory / f"{name}.png", directory / f"{name}.pdf"]
-    fig.savefig(paths[0], dpi=130)
-    fig.savefig(paths[1])
+    atomic_write(paths[0], lambda fh: fig.savefig(fh, format="png", dpi=130))
+    atomic_write(paths[1], lambda fh: fig.savefig(fh, format="pdf"))
     return paths
 
 
@@ -208,11 +215,20 @@ def animation(log: RunLog, path: str | Path, *, max_frames: int = 60, fps: int =
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = PillowWriter(fps=fps)
-    with writer.saving(fig, str(path), dpi=60):  # one draw per frame (grab_frame)
-        for f in frames:
-            draw(int(f))
-            writer.grab_frame()
+    # Pillow writes the file in one go at the end, to a hidden temporary (its ".gif" suffix
+    # selects the format) that replaces ``path`` only once complete.
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.gif")
+    os.close(fd)
+    try:
+        writer = PillowWriter(fps=fps)
+        with writer.saving(fig, tmp, dpi=60):  # one draw per frame (grab_frame)
+            for f in frames:
+                draw(int(f))
+                writer.grab_frame()
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path
 
 

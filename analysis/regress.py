@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from analysis.atomic import write_text
 from analysis.runlog import jsonable, package_versions
 from formation.errors import ConfigError
 
@@ -162,9 +161,5 @@ def write_golden(
         "versions": package_versions(),
         "metrics": jsonable(dict(metrics)),
     }
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=1, allow_nan=False)
-        fh.write("\n")
-    os.replace(tmp, path)
+    write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     return path

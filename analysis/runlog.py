@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import platform
-import tempfile
 from collections.abc import Iterable, Mapping
 from importlib import metadata
 from pathlib import Path
@@ -22,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.atomic import atomic_write
 from formation.errors import ConfigError, ShapeError
 
 __all__ = ["FORMAT_VERSION", "Recorder", "RunLog", "jsonable", "package_versions"]
@@ -205,9 +204,9 @@ class RunLog:
         directory.mkdir(parents=True, exist_ok=True)
         # A stale run.json beside a new run.npz would make a half-written run look complete.
         (directory / _JSON).unlink(missing_ok=True)
-        _atomic_write(directory / _NPZ, lambda fh: np.savez(fh, **self.signals))
+        atomic_write(directory / _NPZ, lambda fh: np.savez(fh, **self.signals))
         text = json.dumps(self.to_json(), indent=1, allow_nan=False, sort_keys=False)
-        _atomic_write(directory / _JSON, lambda fh: fh.write(text.encode("utf-8")))
+        atomic_write(directory / _JSON, lambda fh: fh.write(text.encode("utf-8")))
         return directory
 
     @classmethod
@@ -251,19 +250,6 @@ class RunLog:
         log.events = list(info.get("events", []))
         log.summary = dict(info.get("summary", {}))
         return log
-
-
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class Recorder:

@@ -12,6 +12,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from analysis.atomic import write_text
 from formation.errors import ConfigError
 
 __all__ = [
@@ -46,11 +47,16 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     doc = metrics_document(result.log)
     out = job.get("out")
     if out is not None:
+        # metrics.json is written last, as the mark of a complete output folder: a stale one is
+        # removed first, so a run interrupted while saving never sits beside an older run's
+        # metrics (the run log itself is written atomically, run.json last; see RunLog.save).
         out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").unlink(missing_ok=True)
         result.log.save(out)
-        (out / "metrics.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
         if job.get("figures", True):
             make_figures(result.log, out, gif=job.get("gif", False))
+        write_text(out / "metrics.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
     doc["timing"]["job_wall_s"] = time.perf_counter() - t0
     return {"label": job.get("label", str(job["target"])), "job": job, "doc": doc}
 
@@ -207,9 +213,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
     n_procs = max(1, min(_jobs(args) or os.cpu_count() or 1, len(jobs)))
     text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
-    (out / "report.md").write_text(text, encoding="utf-8")
+    write_text(out / "report.md", text)
     summary = {eid: doc["metrics"] for eid, doc in primary.items()}
-    (out / "metrics.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    write_text(out / "metrics.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
     print(f"reproduced {len(primary)} experiments (+{len(coupled)} coupled) in {wall:.1f} s")
     print(f"wrote {out / 'report.md'}")
     return 0

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
-from analysis.figures import make_figures
+from analysis.figures import make_figures, save
 from analysis.runlog import RunLog
 
 
@@ -54,3 +55,23 @@ def test_figures_need_only_the_saved_log(tmp_path):
     _log("robotarium").save(tmp_path / "run")
     paths = make_figures(RunLog.load(tmp_path / "run"), tmp_path / "figs")
     assert len(paths) == 8
+
+
+def test_interrupted_figure_save_keeps_the_previous_file(tmp_path, monkeypatch):
+    fig = Figure()
+    fig.subplots().plot([0, 1], [0, 1])
+    save(fig, tmp_path, "errors")
+    before = (tmp_path / "errors.png").read_bytes()
+    real = Figure.savefig
+
+    def crash_after_a_few_bytes(self, fname, **kw):
+        if kw.get("format") == "png":
+            fname.write(b"\x89PNG")  # a truncated file, as a killed render would leave
+            raise KeyboardInterrupt
+        return real(self, fname, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", crash_after_a_few_bytes)
+    with pytest.raises(KeyboardInterrupt):
+        save(fig, tmp_path, "errors")
+    assert (tmp_path / "errors.png").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["errors.pdf", "errors.png"]

@@ -137,3 +137,25 @@ def test_jobs_must_be_positive(command, tmp_path, capsys):
     args = [command, "--jobs", "0"] + (["--out", str(tmp_path)] if command == "reproduce" else [])
     assert main(args) == 2
     assert "--jobs must be a positive integer, got 0" in capsys.readouterr().err
+
+
+def test_run_interrupted_while_saving_leaves_no_metrics_json(tmp_path, monkeypatch):
+    # a complete earlier run in the folder, then a rerun that dies while drawing its figures:
+    # the folder must not keep the old metrics.json beside the new run log
+    import analysis.figures
+
+    out = tmp_path / "r"
+    job = {"target": "fig1-scale-v1", "overrides": ["duration_s=0.2"], "seed": 1, "out": str(out)}
+    commands.run_job(job)
+    assert json.loads((out / "metrics.json").read_text())["seed"] == 1
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(analysis.figures, "make_figures", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        commands.run_job({**job, "seed": 2})
+    names = {p.name for p in out.iterdir()}
+    assert "metrics.json" not in names
+    assert not [n for n in names if n.endswith(".tmp")]
+    assert json.loads((out / "run.json").read_text())["seed"] == 2  # the new log, complete
