@@ -171,7 +171,8 @@ class SafetyFilter:
     ε'(h') = k'·h' [1/s]; ``cbf_form`` ``"exact"`` (continuous-time condition ḣ ≥ -ε(h) with
     the exact Lie derivative) | ``"paper_eq29"`` (the printed [22] eqs. (29)/(34), without the
     tangential term) | ``"sampled"`` (the same barriers under the zero-order-hold condition
-    h(t + Δt) ≥ (1 - kΔt) h(t), two rows per pair; robots integrated with the exact ZOH);
+    h(t + Δt) ≥ (1 - kΔt) h(t), two rows per pair; robots integrated with the exact ZOH;
+    see *Outside the safe set* below);
     ``sample_time`` Δt [s], the control step (required by, and only for, ``"sampled"``);
     ``solver`` a name from
     :data:`~formation.safety.solvers.SOLVERS` or a callable ``solve(P, q, G, h, lb, ub) ->
@@ -181,9 +182,29 @@ class SafetyFilter:
     (None: all pairs); ``velocity_limit`` [m/s] adds speed-limit rows (off by default);
     ``velocity_gain`` [1/s] of those rows.
 
+    Outside the safe set (h < 0, e.g. a robot resting on its barrier pushed across it by
+    measurement noise): the continuous forms (``"exact"``, ``"paper_eq29"``) ask for
+    ḣ ≥ -ε(h) > 0, but the input coefficient of a braking-barrier row is ``v⊥ P_ijᵀ``, so at
+    ``v⊥ = 0`` every input gives ḣ = 0 (and for small ``|v⊥|`` the row needs more than the box
+    allows): the row reads ``0 ≤ (d/2) ε(h) < 0`` and the QP is infeasible although pushing the
+    pair apart would raise h over the next instants (its second derivative, not ḣ, carries the
+    input there).  No continuous-time row can express that, so these forms keep the paper's
+    condition and report it: the :class:`~formation.errors.InfeasibleSafetyQP` message (and
+    the fallback's event) names the rows that no input in the box can satisfy.  The
+    ``"sampled"`` form handles it: for a pair coordinate with rate ``w`` its interval
+    ``lo ≤ b ≤ hi`` never empties; when ``(1 - kΔt) h`` is out of reach it shrinks to the
+    ``b = A/2 - w/Δt`` that maximizes ``h(t + Δt)``, which raises h by ``(AΔt + 2w)²/4`` per
+    step (``A²Δt²/4`` at rest, within the box since ``brake_accel ≤ accel_max``), so a pair at
+    rest slightly inside its barrier is steered back (several such rows on one robot can still
+    conflict).  While the nominal input keeps pushing inwards, the per-step QP then rides the
+    boundary h ≈ 0 in a period-2 cycle (``v⊥`` and the radial input flip sign every step, with
+    the nominal input's magnitude); h stays ≥ 0 on it.
+
     Attributes
     ----------
-    events : list of dicts, one per fallback (cycle, status, policy, applied, min_h).
+    events : list of dicts, one per fallback (cycle, status, policy, applied, min_h, rows: the
+        indices of the rows no input in the box satisfies on its own, often empty: the rows
+        then conflict only jointly).
     counts : dict of counters (cycles, optimal, nominal, box, infeasible, brake, keep_last).
     """
 
@@ -540,15 +561,45 @@ class SafetyFilter:
             problem=problem,
         )
 
+    @staticmethod
+    def _unsatisfiable_rows(problem: SafetyProblem) -> np.ndarray:
+        """Rows that no input in the box satisfies on their own (``min_box Gx > h``)."""
+        a, b, ca, cb, alpha = problem._a, problem._b, problem._ca, problem._cb, problem.alpha
+        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (np.abs(cb[0]) + np.abs(cb[1])) * (
+            alpha[b]
+        )
+        return np.flatnonzero(-reach > problem.h + _FEAS_TOL * (1.0 + np.abs(problem.h)))
+
+    def _describe_rows(self, problem: SafetyProblem, idx: np.ndarray, limit: int = 3) -> str:
+        rows = problem.rows
+        parts = []
+        for r in idx[:limit]:
+            a, b = rows.robots[r]
+            who = f"robot {a}" if b < 0 else f"robots {a}, {b}"
+            if rows.other[r] >= 0:
+                who += f", {'wall' if rows.kind[r] == 'arena' else 'obstacle'} {rows.other[r]}"
+            parts.append(f"row {r} ({rows.kind[r]}: {who}, h = {problem.barrier[r]:.3g})")
+        more = f" and {idx.size - limit} more" if idx.size > limit else ""
+        hint = (
+            " (h < 0: the row needs ḣ ≥ -ε(h) > 0, but its input coefficient v⊥ P_ijᵀ vanishes "
+            "as the approach speed v⊥ → 0; cbf_form='sampled' steers a pair at rest back)"
+            if self.cbf_form != "sampled"
+            and np.any((problem.barrier[idx] < 0) & (rows.kind[idx] != "velocity"))
+            else ""
+        )
+        return "; no input in the box satisfies " + ", ".join(parts) + more + hint
+
     def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
         """Apply ``on_infeasible``; returns the input and the fallback actually applied."""
         self.counts["infeasible"] += 1
         min_h = float(problem.barrier.min()) if problem.barrier.size else math.inf
         if self.on_infeasible == "raise":
+            bad = self._unsatisfiable_rows(problem)
+            why = self._describe_rows(problem, bad) if bad.size else ""
             raise InfeasibleSafetyQP(
                 f"SafetyFilter: the safety QP has no solution (solver {self.solver_name!r}, "
-                f"status {status!r}, {problem.h.shape[0]} rows, min barrier h = {min_h:.3g}); "
-                "choose on_infeasible='brake' or 'keep_last' to fall back instead",
+                f"status {status!r}, {problem.h.shape[0]} rows, min barrier h = {min_h:.3g})"
+                f"{why}; choose on_infeasible='brake' or 'keep_last' to fall back instead",
                 problem,
             )
         policy = self.on_infeasible
@@ -571,6 +622,7 @@ class SafetyFilter:
                 "policy": policy,
                 "applied": applied,
                 "min_h": min_h,
+                "rows": self._unsatisfiable_rows(problem).tolist(),
             }
         )
         return x, applied

@@ -178,8 +178,83 @@ def test_safety_brake_fallback_logged_and_counted():
             "policy": "brake",
             "applied": "brake",
             "min_h": pytest.approx(2 * 1.0 * (0.1 - 0.15)),
+            "rows": [0],  # 0·u ≤ (d/2)·3h < 0
         }
     ]
+
+
+# ---------------------------------------------------------------- outside the safe set at rest
+
+D_OBS = 0.16 + 0.055 + 0.03  # default robot–obstacle D_min for a 0.16 m obstacle
+
+
+def _resting_inside(case, depth=1e-3):
+    """At rest, a little inside one barrier (what pose noise does to a robot resting on it).
+
+    Returns P, V, obstacles, the robots (i, j or None) and the limit distance D [m].
+    """
+    if case == "obstacle":
+        P = np.array([[D_OBS - depth, 1.0], [0.0, 0.5]])
+        return P, np.zeros((2, 2)), [Obstacle((0.0, 0.0), (0.0, 0.0), 0.16)], (0, None), D_OBS
+    P = np.array([[0.0, 0.15 - depth], [0.0, 0.0]])  # robots closer than d_min = 0.15
+    return P, np.zeros((2, 2)), [], (0, 1), 0.15
+
+
+def _h_pair(P, V, robots, obstacles, D, A):
+    """h = 2A(d - D) - v⊥² from scratch (method-notes §A.2)."""
+    i, j = robots
+    q = obstacles[0].center if j is None else P[:, j]
+    w = obstacles[0].velocity if j is None else V[:, j]
+    p, v = P[:, i] - q, V[:, i] - w
+    d = float(np.hypot(*p))
+    return 2 * A * (d - D) - (float(p @ v) / d) ** 2
+
+
+@pytest.mark.parametrize("case", ["obstacle", "pair"])
+@pytest.mark.parametrize("form", ["exact", "paper_eq29"])
+def test_safety_continuous_forms_name_the_row_no_input_can_satisfy(form, case):
+    """h < 0 at v⊥ = 0: the row is 0·u ≤ (d/2)·3h < 0; the error says which row and why."""
+    P, V, obs, _robots, _D = _resting_inside(case)
+    f = SafetyFilter(d_min=0.15, accel_max=0.3, cbf_form=form)
+    who = (
+        r"obstacle: robot 0, obstacle 0, h = -0\.0006"
+        if case == "obstacle"
+        else (r"collision: robots 0, 1, h = -0\.0012")
+    )
+    row = 1 if case == "obstacle" else 0
+    with pytest.raises(InfeasibleSafetyQP, match=rf"row {row} \({who}\).*cbf_form='sampled'"):
+        f.filter(P, V, np.zeros((2, 2)), obs)
+    g = SafetyFilter(d_min=0.15, accel_max=0.3, cbf_form=form, on_infeasible="brake")
+    g.filter(P, V, np.zeros((2, 2)), obs)
+    assert g.events[-1]["rows"] == [row]
+
+
+@pytest.mark.parametrize("case", ["obstacle", "pair"])
+def test_safety_sampled_form_steers_a_resting_pair_back_out_of_its_barrier(case):
+    """The sampled rows stay feasible at h < 0 and raise h by (AΔt)²/4 at rest, then recover."""
+    P, V, obs, robots, D = _resting_inside(case)
+    dt, alpha = 0.033, 0.3
+    A = alpha if robots[1] is None else 2 * alpha
+    f = SafetyFilter(d_min=0.15, accel_max=alpha, cbf_form="sampled", sample_time=dt)
+    push = np.array([[-0.3, 0.3], [0.0, 0.0]])  # the nominal input drives the pair together
+    h0 = _h_pair(P, V, robots, obs, D, A)
+    assert h0 < 0
+    res = f.filter(P, V, push, obs)
+    assert res.status == "optimal" and res.fallback is None
+    P, V = P + V * dt + 0.5 * res.u * dt * dt, V + res.u * dt
+    # out of reach of (1 - kΔt) h0, the rows pin the maximizer of h(t + Δt)
+    assert _h_pair(P, V, robots, obs, D, A) == pytest.approx(h0 + (A * dt) ** 2 / 4, rel=1e-6)
+    history = []
+    for _ in range(400):
+        res = f.filter(P, V, push, obs)
+        P, V = P + V * dt + 0.5 * res.u * dt * dt, V + res.u * dt
+        history.append(_h_pair(P, V, robots, obs, D, A))
+    history = np.array(history)
+    assert f.counts["infeasible"] == 0
+    back = int(np.argmax(history >= -1e-9))
+    assert 0 < back < 300  # back in the safe set within 10 s, although pushed inwards
+    assert np.all(np.diff(history[: back + 1]) > 0)  # h rises at every step while negative
+    assert history[back:].min() >= -1e-9  # and stays in the safe set
 
 
 def test_safety_keep_last_fallback():
