@@ -29,6 +29,7 @@ __all__ = [
     "make_figures",
     "obstacle_distance_figure",
     "save",
+    "snapshot_samples",
     "top_view_figure",
     "velocities_figure",
 ]
@@ -67,11 +68,19 @@ def _snapshot_times(log: RunLog) -> list[float]:
     return snaps or [float(log["t"][-1])]
 
 
-def _draw_scene(ax, log: RunLog, t: float, *, paths: bool = True) -> None:
-    """Mesh, robots, paths up to ``t`` and obstacles at ``t`` on ``ax`` (top view, xy)."""
+def snapshot_samples(log: RunLog, t: float) -> tuple[int, int]:
+    """Indices ``(k, f)`` of the robot sample nearest to ``t`` [s] and of the sheet frame
+    nearest to that sample's time (the same time in logs written by the harness, which logs a
+    sheet frame at every snapshot step)."""
     ts, tf = log["t"], log["t_sheet"]
     k = _nearest(ts, t)
-    f = _nearest(tf, t)
+    return k, _nearest(tf, float(ts[k]))
+
+
+def _draw_scene(ax, log: RunLog, t: float, *, paths: bool = True) -> None:
+    """Mesh, robots, paths up to ``t`` and obstacles at ``t`` on ``ax`` (top view, xy)."""
+    ts = log["t"]
+    k, f = snapshot_samples(log, t)
     nodes = log["sheet_nodes"][f]
     ax.triplot(nodes[0], nodes[1], log["mesh_triangles"], color=_MESH, lw=0.4, alpha=0.8)
     P = log["P"]

@@ -88,6 +88,13 @@ class HarnessHooks:
         self._sheet_every = config["sheet"]["update_every"]
         self._frame_every = config["sheet"]["log_every"]
         self._dt = float(config["dt_s"])
+        # The steps the top views show (the samples nearest to snapshots_s, and the last one):
+        # the sheet is brought up to date and logged there whatever the logging periods, so a
+        # snapshot never shows a mesh from another time than its robots.
+        n_steps = round(float(config["duration_s"]) / self._dt)
+        self._snapshot_steps = {
+            min(n_steps, round(float(s) / self._dt)) for s in config.get("snapshots_s", [])
+        } | {0, n_steps}
         self._obstacles = list(config.get("obstacles", []))
         self._obs_fn = [_obstacle_functions(ob) for ob in self._obstacles]
         self._radii = np.array([ob["radius_m"] for ob in self._obstacles], dtype=float)
@@ -149,11 +156,12 @@ class HarnessHooks:
     def on_step(self, k: int, t: float, data: dict[str, Any]) -> None:
         """Record step ``k`` (time ``t`` [s]) and update the sheet from the controlled points."""
         P = data["P"]
-        if k % self._sheet_every == 0:
+        snapshot = k in self._snapshot_steps
+        if k % self._sheet_every == 0 or snapshot:
             self._update_sheet(k, t, P)
-        if k % self._frame_every == 0:
+        if k % self._frame_every == 0 or snapshot:
             self.sheet_frames.append(t, {"sheet_nodes": self._nodes})
-        if k % self._log_every != 0:
+        if k % self._log_every != 0 and not snapshot:
             return
         row = {name: data[name] for name in ("P", "V", "u_nom", "u", "gamma", "e_s", "e_theta")}
         row["e_g"] = data["e_g"]
