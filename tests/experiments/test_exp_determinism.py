@@ -1,10 +1,15 @@
 """Every registered experiment run twice with one seed gives identical logs (bit for bit).
 
-The two runs execute in separate processes, so no state carried inside one interpreter (caches,
-solver warm starts, global random state) can make them agree by accident.
+The two runs of an experiment execute in different processes (one process pool per round, so a
+worker never runs the same experiment twice): no state carried inside one interpreter (caches,
+solver warm starts, global random state) can make them agree by accident.  What is compared is
+the log as saved and loaded back (``run.npz`` + ``run.json``): every signal's dtype, shape and
+bytes, the events and the summary (wall-clock ``timing_*`` entries excepted).
 """
 
 import hashlib
+import os
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 
 import pytest
@@ -13,35 +18,47 @@ from experiments.registry import ids
 
 
 def _fingerprint(eid: str) -> dict:
+    from analysis.runlog import RunLog
     from experiments.runner import run_experiment
 
-    log = run_experiment(eid, seed=11).log
+    with tempfile.TemporaryDirectory() as tmp:
+        run_experiment(eid, seed=11).log.save(tmp)
+        log = RunLog.load(tmp)
     sig = {
         name: (arr.dtype.str, arr.shape, hashlib.sha256(arr.tobytes()).hexdigest())
         for name, arr in log.signals.items()
         if not name.startswith("timing_")
     }
     summary = {k: v for k, v in log.summary.items() if not k.startswith("timing")}
-    return {"signals": sig, "events": log.events, "summary": summary, "seed": log.seed}
+    return {
+        "signals": sig,
+        "events": log.events,
+        "summary": summary,
+        "seed": log.seed,
+        "pid": os.getpid(),
+    }
+
+
+def _round() -> list[dict]:
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        return list(pool.map(_fingerprint, ids()))
 
 
 @pytest.fixture(scope="module")
 def fingerprints():
-    jobs = ids() * 2
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(_fingerprint, jobs))
-    n = len(ids())
-    return dict(zip(ids(), zip(results[:n], results[n:])))
+    first, second = _round(), _round()
+    return dict(zip(ids(), zip(first, second)))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("eid", ids())
 def test_same_seed_same_log(fingerprints, eid):
     first, second = fingerprints[eid]
-    assert first["seed"] == 11
+    assert first["pid"] != second["pid"]  # two interpreters
+    assert first["seed"] == second["seed"] == 11
     assert len(first["signals"]) > 10
+    assert first["signals"].keys() == second["signals"].keys()
     differing = sorted(k for k in first["signals"] if first["signals"][k] != second["signals"][k])
     assert differing == []
-    assert first["signals"].keys() == second["signals"].keys()
     assert first["events"] == second["events"]
     assert first["summary"] == second["summary"]
