@@ -11,7 +11,7 @@ from typing import Any
 
 from analysis.metrics import COMMANDED
 
-__all__ = ["FIG1_IDS", "PAPER_SETUP", "build_report", "claims", "setup_rows"]
+__all__ = ["FIG1_IDS", "NEAR_ZERO", "PAPER_SETUP", "build_report", "claims", "setup_rows"]
 
 FIG1_IDS = ("fig1-shape-v1", "fig1-translation-v1", "fig1-rotation-v1", "fig1-scale-v1")
 _DRIFT_KEYS = {
@@ -56,6 +56,26 @@ def _max_drift(doc: Mapping[str, Any]) -> tuple[str | None, float | None]:
         if v is not None and (best[1] is None or v > best[1]):
             best = (var, v)
     return best
+
+
+#: "Near-zero" final errors for the Fig. 2/3 claims: (metric, bound, label) with the bounds in the
+#: metrics' units; γ [m²]: 1e-4 m² is a 1 cm rms shape error over the robots.  The centroid
+#: bound is per figure (``e_g_bound``): Fig. 3's k1g = 0.01 leaves its slowest mode at ~1 cm.
+NEAR_ZERO = (
+    ("gamma_final", 1e-4, "γ"),
+    ("e_s_final", 0.01, "e_s"),
+    ("e_theta_final_rad", 0.01, "e_θ"),
+)
+
+
+def _not_near_zero(doc: Mapping[str, Any], e_g_bound: float) -> list[str]:
+    """Final errors of ``doc`` missing or outside :data:`NEAR_ZERO` (and ‖e_g‖ < e_g_bound [m])."""
+    out = []
+    for key, bound, label in (*NEAR_ZERO, ("e_g_final_m", e_g_bound, "‖e_g‖")):
+        v = _m(doc, key)
+        if v is None or not abs(v) < bound:
+            out.append(f"{label} {_fmt(v)} (bound {bound:g})")
+    return out
 
 
 def claims(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str, str]]:
@@ -107,13 +127,13 @@ def claims(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str
             f"γ {_fmt(_m(fig2, 'gamma_final'))} m², ‖e_g‖ {_fmt(_m(fig2, 'e_g_final_m'))} m, "
             f"e_s {_fmt(_m(fig2, 'e_s_final'))}, e_θ {_fmt(_m(fig2, 'e_theta_final_rad'))} rad"
         )
-        ok = abs(_m(fig2, "e_g_final_m")) < 0.01 and abs(_m(fig2, "e_s_final")) < 0.01
+        bad = _not_near_zero(fig2, e_g_bound=0.01)
         rows.append(
             (
                 "Fig. 2: P_T reached at 165 s",
                 "near-zero errors",
                 finals,
-                "matches (simulated: no real-setup noise)" if ok else "differs",
+                "differs: " + ", ".join(bad) if bad else "matches (simulated: no real-setup noise)",
             )
         )
         errs = [_m(fig2, k) for k in ("collisions", "boundary_violations", "actuator_violations")]
@@ -131,11 +151,11 @@ def claims(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str
             f"γ {_fmt(_m(fig3, 'gamma_final'))} m², ‖e_g‖ {_fmt(_m(fig3, 'e_g_final_m'))} m, "
             f"e_s {_fmt(_m(fig3, 'e_s_final'))}, e_θ {_fmt(_m(fig3, 'e_theta_final_rad'))} rad"
         )
-        eg = _m(fig3, "e_g_final_m")
+        bad = _not_near_zero(fig3, e_g_bound=0.05)
         verdict = (
-            "matches; ‖e_g‖ is the slowest mode (k1g = 0.01: pole −0.038 1/s, τ ≈ 26 s)"
-            if eg is not None and eg < 0.05
-            else "differs"
+            "differs: " + ", ".join(bad)
+            if bad
+            else "matches; ‖e_g‖ is the slowest mode (k1g = 0.01: pole −0.038 1/s, τ ≈ 26 s)"
         )
         rows.append(
             ("Fig. 3: errors settle near zero", "stationary near-zero values", finals, verdict)

@@ -1,4 +1,6 @@
-from analysis.report import build_report, claims
+import pytest
+
+from analysis.report import _fmt, build_report, claims
 
 
 def _doc(eid, scenario=None, **metrics):
@@ -113,3 +115,32 @@ def test_setup_row_flags_a_changed_gain():
     }
     rows = setup_rows({"fig2-transport-v1": {"config": cfg}})
     assert [r[0] for r in rows if r[3] != "same"] == ["fig2-transport-v1: gains"]
+
+
+_CONVERGED = {
+    "gamma_final": 1e-12,
+    "e_g_final_m": 0.005,
+    "e_s_final": 1e-7,
+    "e_theta_final_rad": 1e-7,
+    "collisions": 0,
+    "boundary_violations": 0,
+    "actuator_violations": 0,
+}
+
+
+@pytest.mark.parametrize(
+    ("eid", "claim"),
+    [("fig2-transport-v1", "P_T reached"), ("fig3-obstacles-v1", "errors settle")],
+)
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("gamma_final", 0.02), ("e_g_final_m", 0.3), ("e_s_final", -0.1), ("e_theta_final_rad", 0.4)],
+)
+def test_near_zero_verdict_checks_every_error(eid, claim, key, value):
+    def verdict(metrics):
+        doc = _doc(eid, **metrics)
+        return next(r for r in claims({eid: doc}) if claim in r[0])[3]
+
+    assert verdict(_CONVERGED).startswith("matches")
+    bad = verdict({**_CONVERGED, key: value})
+    assert bad.startswith("differs: ") and f"{_fmt(value)} (bound" in bad
