@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation.errors import RangeError
 from formation.safety._braking import sampled_bounds
 from formation.safety.obstacle import ObstacleSet
 from formation.safety.problem import BarrierRows
+from formation.validation import as_array, check_scalar
 
 __all__ = ["ArenaBarrier"]
 
@@ -38,12 +40,21 @@ class ArenaBarrier:
     def __init__(
         self, bounds, margin: float = 0.055, gain: float = 3.0, sample_time: float | None = None
     ) -> None:
-        self.sample_time = None if sample_time is None else float(sample_time)
+        self.sample_time = (
+            None
+            if sample_time is None
+            else check_scalar("ArenaBarrier sample_time", sample_time, low=0.0, low_open=True)
+        )
         self._n: int | None = None
-        x0, x1, y0, y1 = (float(b) for b in bounds)
+        x0, x1, y0, y1 = as_array("ArenaBarrier bounds", bounds, (4,))
+        if not (x0 < x1 and y0 < y1):
+            raise RangeError(
+                "ArenaBarrier bounds must be (x_min, x_max, y_min, y_max) with x_min < x_max and "
+                f"y_min < y_max, got {(float(x0), float(x1), float(y0), float(y1))}"
+            )
         self.offsets = np.array([-x0, x1, -y0, y1])
-        self.margin = float(margin)
-        self.gain = float(gain)
+        self.margin = check_scalar("ArenaBarrier margin", margin, low=0.0)
+        self.gain = check_scalar("ArenaBarrier gain", gain, low=0.0, low_open=True)
 
     def _terms(self, P, V, alpha):
         N = P.shape[1]

@@ -8,6 +8,7 @@ from formation.safety._braking import pair_hdot
 from formation.safety._pairs import PairSpec, evaluate
 from formation.safety.obstacle import ObstacleSet
 from formation.safety.problem import KINDS, BarrierRows
+from formation.validation import check_int, check_scalar
 
 __all__ = ["RobotCollisionBarrier"]
 
@@ -49,12 +50,24 @@ class RobotCollisionBarrier:
         sensing_from: int = 20,
         sample_time: float | None = None,
     ) -> None:
-        self.d_min = float(d_min)
-        self.gain = float(gain)
+        self.d_min = check_scalar("RobotCollisionBarrier d_min", d_min, low=0.0, low_open=True)
+        self.gain = check_scalar("RobotCollisionBarrier gain", gain, low=0.0, low_open=True)
         self.exact = bool(exact)
-        self.sensing_radius = None if sensing_radius is None else float(sensing_radius)
-        self.sensing_from = int(sensing_from)
-        self.sample_time = None if sample_time is None else float(sample_time)
+        self.sensing_radius = (
+            None
+            if sensing_radius is None
+            else check_scalar(
+                "RobotCollisionBarrier sensing_radius", sensing_radius, low=0.0, low_open=True
+            )
+        )
+        self.sensing_from = check_int("RobotCollisionBarrier sensing_from", sensing_from, low=2)
+        self.sample_time = (
+            None
+            if sample_time is None
+            else check_scalar(
+                "RobotCollisionBarrier sample_time", sample_time, low=0.0, low_open=True
+            )
+        )
 
     def pairs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Robot pairs ``(i, j)``, ``i < j``, that get rows at positions ``P`` (2, N)."""

@@ -134,8 +134,8 @@ def _index_pairs(name: str, value: Any) -> np.ndarray:
         return np.zeros((0, 2), dtype=np.intp)
     if arr.ndim != 2 or arr.shape[1] != 2 or not np.issubdtype(arr.dtype, np.integer):
         raise ShapeError(
-            f"{name} must be an (L, 2) integer array of robot index pairs, got "
-            f"{'dtype ' + str(arr.dtype) if arr.ndim == 2 else 'shape ' + str(arr.shape)}"
+            f"{name} must be an (L, 2) integer array of robot index pairs, got an array of "
+            f"shape {arr.shape} and dtype {arr.dtype}"
         )
     same = arr[:, 0] == arr[:, 1]
     if same.any():
@@ -328,7 +328,10 @@ class SafetyFilter:
         dt = self.sample_time
         contour = np.arange(N, dtype=np.intp) if self.contour is None else self.contour
         if contour.size and (contour.max() >= N or contour.min() < 0):
-            raise RobotIdError(f"contour has robot index {int(contour.max())} but N = {N}")
+            bad = int(contour.max()) if contour.max() >= N else int(contour.min())
+            raise RobotIdError(
+                f"contour has robot index {bad}; expected indices 0..{N - 1} (N = {N})"
+            )
         if self.contour is not None and contour.shape[0] != N:
             raise ShapeError(f"contour must list all {N} robots once, got {contour.shape[0]}")
         alpha = self.accel_max

@@ -126,12 +126,20 @@ class ObstacleBarrier:
         exact: bool = True,
         sample_time: float | None = None,
     ) -> None:
-        self.sample_time = None if sample_time is None else float(sample_time)
+        self.sample_time = (
+            None
+            if sample_time is None
+            else check_scalar("ObstacleBarrier sample_time", sample_time, low=0.0, low_open=True)
+        )
         self._key: tuple[int, int] | None = None
-        self.robot_radius = float(robot_radius)
-        self.margin = float(margin)
-        self.d_min = None if d_min is None else float(d_min)
-        self.gain = float(gain)
+        self.robot_radius = check_scalar("ObstacleBarrier robot_radius", robot_radius, low=0.0)
+        self.margin = check_scalar("ObstacleBarrier margin", margin, low=0.0)
+        self.d_min = (
+            None
+            if d_min is None
+            else check_scalar("ObstacleBarrier d_min", d_min, low=0.0, low_open=True)
+        )
+        self.gain = check_scalar("ObstacleBarrier gain", gain, low=0.0, low_open=True)
         self.exact = bool(exact)
 
     def distances(self, obs: ObstacleSet) -> np.ndarray:

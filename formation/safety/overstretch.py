@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation.errors import RangeError, ShapeError
 from formation.safety._braking import pair_hdot
 from formation.safety._pairs import PairSpec, evaluate
 from formation.safety.obstacle import ObstacleSet
 from formation.safety.problem import KINDS, BarrierRows
+from formation.validation import as_array, check_scalar
 
 __all__ = ["OverstretchBarrier"]
 
@@ -34,13 +36,33 @@ class OverstretchBarrier:
         exact: bool = True,
         sample_time: float | None = None,
     ):
-        links = np.asarray(links, dtype=np.intp).reshape(-1, 2)
-        self.i = links[:, 0].copy()
-        self.j = links[:, 1].copy()
-        self.d_max = np.broadcast_to(np.asarray(d_max, dtype=float), (links.shape[0],)).copy()
-        self.gain = float(gain)
+        arr = np.asarray(links)
+        if arr.size == 0:
+            arr = np.zeros((0, 2), dtype=np.intp)
+        if arr.ndim != 2 or arr.shape[1] != 2 or not np.issubdtype(arr.dtype, np.integer):
+            raise ShapeError(
+                f"OverstretchBarrier links must be an (L, 2) integer array of robot pairs, got an "
+                f"array of shape {arr.shape} and dtype {arr.dtype}"
+            )
+        L = arr.shape[0]
+        dm = as_array("OverstretchBarrier d_max", d_max)
+        if dm.ndim > 1 or (dm.ndim == 1 and dm.shape[0] != L):
+            raise ShapeError(
+                f"OverstretchBarrier d_max must be a scalar or have one entry per link ({L}), "
+                f"got shape {dm.shape}"
+            )
+        if np.any(dm <= 0.0):
+            raise RangeError(f"OverstretchBarrier d_max must be > 0 [m], got {dm}")
+        self.i = arr[:, 0].astype(np.intp)
+        self.j = arr[:, 1].astype(np.intp)
+        self.d_max = np.broadcast_to(dm, (L,)).copy()
+        self.gain = check_scalar("OverstretchBarrier gain", gain, low=0.0, low_open=True)
         self.exact = bool(exact)
-        self.sample_time = None if sample_time is None else float(sample_time)
+        self.sample_time = (
+            None
+            if sample_time is None
+            else check_scalar("OverstretchBarrier sample_time", sample_time, low=0.0, low_open=True)
+        )
 
     def spec(self, n_robots: int, n_obstacles: int = 0) -> PairSpec:
         """One pair per link, ``D = D_max`` and sign -1 (keep ``d ≤ D``)."""

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation.errors import ShapeError
 from formation.safety._braking import pair_hdot
 from formation.safety._pairs import PairSpec, evaluate
 from formation.safety.obstacle import ObstacleSet
 from formation.safety.problem import KINDS, BarrierRows
+from formation.validation import check_int, check_scalar
 
 __all__ = ["SheetObstacleBarrier", "contour_edges"]
 
@@ -55,17 +57,36 @@ class SheetObstacleBarrier:
         exact: bool = True,
         sample_time: float | None = None,
     ) -> None:
-        self.sample_time = None if sample_time is None else float(sample_time)
+        self.sample_time = (
+            None
+            if sample_time is None
+            else check_scalar(
+                "SheetObstacleBarrier sample_time", sample_time, low=0.0, low_open=True
+            )
+        )
         self._m: int | None = None
-        edges = np.asarray(edges, dtype=np.intp).reshape(-1, 2)
+        per_edge = check_int("SheetObstacleBarrier per_edge", per_edge, low=1)
+        arr = np.asarray(edges)
+        if arr.size == 0:
+            arr = np.zeros((0, 2), dtype=np.intp)
+        if arr.ndim != 2 or arr.shape[1] != 2 or not np.issubdtype(arr.dtype, np.integer):
+            raise ShapeError(
+                f"SheetObstacleBarrier edges must be an (E, 2) integer array of robot pairs, got "
+                f"an array of shape {arr.shape} and dtype {arr.dtype}"
+            )
+        edges = arr.astype(np.intp)
         nu = np.arange(1, per_edge + 1) / (per_edge + 1.0)
         # virtual agents in edge-major order
         self.a = np.repeat(edges[:, 0], per_edge)
         self.b = np.repeat(edges[:, 1], per_edge)
         self.nu = np.tile(nu, edges.shape[0])
-        self.margin = float(margin)
-        self.d_min = None if d_min is None else float(d_min)
-        self.gain = float(gain)
+        self.margin = check_scalar("SheetObstacleBarrier margin", margin, low=0.0)
+        self.d_min = (
+            None
+            if d_min is None
+            else check_scalar("SheetObstacleBarrier d_min", d_min, low=0.0, low_open=True)
+        )
+        self.gain = check_scalar("SheetObstacleBarrier gain", gain, low=0.0, low_open=True)
         self.exact = bool(exact)
 
     def positions(self, P: np.ndarray) -> np.ndarray:

@@ -6,6 +6,7 @@ import numpy as np
 
 from formation.safety.obstacle import ObstacleSet
 from formation.safety.problem import BarrierRows
+from formation.validation import check_scalar
 
 __all__ = ["VelocityLimitBarrier"]
 
@@ -27,8 +28,9 @@ class VelocityLimitBarrier:
     def __init__(self, v_max: float, gain: float = 10.0) -> None:
         ang = np.arange(8) * (np.pi / 4.0)
         self.normals = np.stack([np.cos(ang), np.sin(ang)])
-        self.v_face = float(v_max) * np.cos(np.pi / 8.0)
-        self.gain = float(gain)
+        v_max = check_scalar("VelocityLimitBarrier v_max", v_max, low=0.0, low_open=True)
+        self.v_face = v_max * np.cos(np.pi / 8.0)
+        self.gain = check_scalar("VelocityLimitBarrier gain", gain, low=0.0, low_open=True)
 
     def _terms(self, V):
         N = V.shape[1]

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from formation.errors import NonFiniteError, RangeError, ShapeError
 from formation.safety import (
     ArenaBarrier,
     ObstacleBarrier,
@@ -273,3 +274,32 @@ def test_safety_sampled_rows_guarantee_the_zoh_decrease(kind, seed, dt):
         assert not bad.any(), (h1[bad], ((1 - GAIN[kind] * dt) * h0)[bad])
         hits += int(meets.sum())
     assume(hits > 0)
+
+
+@pytest.mark.parametrize(
+    ("make", "error", "match"),
+    [
+        (lambda: RobotCollisionBarrier("0.3"), RangeError, r"RobotCollisionBarrier d_min must be"),
+        (lambda: RobotCollisionBarrier(0.3, -3.0), RangeError, r"gain must be > 0.0, got -3.0"),
+        (lambda: RobotCollisionBarrier(0.3, sensing_from=1), RangeError, r"sensing_from must"),
+        (
+            lambda: OverstretchBarrier(LINKS, [1.0, 2.0]),
+            ShapeError,
+            r"d_max must be a scalar or have one entry per link \(3\), got shape \(2,\)",
+        ),
+        (lambda: OverstretchBarrier([[0, 1, 2]], 1.0), ShapeError, r"links must be an \(L, 2\)"),
+        (lambda: OverstretchBarrier([[0.0, 1.0]], 1.0), ShapeError, r"dtype float64"),
+        (lambda: OverstretchBarrier(LINKS, [1.0, -2.0, 3.0]), RangeError, r"d_max must be > 0"),
+        (lambda: OverstretchBarrier(LINKS, np.nan), NonFiniteError, r"d_max must be finite"),
+        (lambda: ObstacleBarrier(margin=-0.1), RangeError, r"ObstacleBarrier margin must be >= 0"),
+        (lambda: ObstacleBarrier(sample_time=0.0), RangeError, r"sample_time must be > 0.0"),
+        (lambda: SheetObstacleBarrier(EDGES, 0), RangeError, r"per_edge must be an integer"),
+        (lambda: SheetObstacleBarrier([0, 1], 2), ShapeError, r"edges must be an \(E, 2\)"),
+        (lambda: ArenaBarrier((1.0, 0.0, -1.0, 1.0)), RangeError, r"x_min < x_max"),
+        (lambda: ArenaBarrier((1.0, 0.0)), ShapeError, r"bounds must have shape \(4\)"),
+        (lambda: VelocityLimitBarrier(0.0), RangeError, r"v_max must be > 0.0, got 0.0"),
+    ],
+)
+def test_safety_barrier_construction_errors_are_named(make, error, match):
+    with pytest.raises(error, match=match):
+        make()

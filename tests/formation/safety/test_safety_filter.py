@@ -379,6 +379,9 @@ def test_safety_cvxopt_path_needs_no_piqp_or_qpsolvers():
         ({"links": [[0, 0]]}, RobotIdError, r"links\[0\] links robot 0 to itself"),
         ({"arena": (1, 0, -1, 1)}, RangeError, r"arena must be"),
         ({"brake_accel": 1.0, "accel_max": 0.5}, RangeError, r"brake_accel must not exceed"),
+        ({"contour": [0, -1, 2]}, RobotIdError, r"robot index -1; expected indices 0\.\.2"),
+        ({"contour": [0, 1, 3]}, RobotIdError, r"robot index 3; expected indices 0\.\.2"),
+        ({"links": [[0, 1, 2]]}, ShapeError, r"links must be an \(L, 2\).*shape \(1, 3\)"),
     ],
 )
 def test_safety_bad_config_errors(options, error, match):
