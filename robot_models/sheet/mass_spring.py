@@ -37,8 +37,7 @@ MAX_STIFFNESS = 1.0e4
 SPRING_TYPES = ("structural", "shear", "bend")
 _INTEGRATORS = ("implicit", "symplectic")
 _DIVERGED_M = 1.0e3  # a node farther than this from the origin [m] means the step blew up
-#: A spring shorter than this fraction of its rest length counts as zero-length (no direction).
-ZERO_LENGTH = 1.0e-9
+_ZERO_LENGTH = 1.0e-9  # a spring shorter than this fraction of ℓ₀ has no direction
 
 
 def sheet_springs(mesh: SheetMesh) -> tuple[np.ndarray, np.ndarray]:
@@ -287,7 +286,7 @@ class MassSpringSheet(_SheetBase):
         ``f_a = [k (ℓ − ℓ₀) + c (v_b − v_a)·ê] ê`` on node a of spring (a, b), ``f_b = −f_a``,
         with ``ê = (x_b − x_a)/ℓ``.
 
-        A spring of zero length (``ℓ ≤ ZERO_LENGTH·ℓ₀``, e.g. a grasp point dragged onto a free
+        A spring of zero length (``ℓ ≤ 10⁻⁹ ℓ₀``, e.g. a grasp point dragged onto a free
         node) has no direction: every unit vector is a limit of ``ê`` as ``ℓ → 0``. Its ``ê`` is
         then taken as the spring's rest direction ``ê₀ = (x̄_b − x̄_a)/ℓ₀`` (the mesh frame), so
         the fully compressed spring pushes its two nodes apart with ``k ℓ₀`` along ``ê₀`` and its
@@ -296,7 +295,7 @@ class MassSpringSheet(_SheetBase):
         """
         d = self._B @ x  # (S, 3) = x_b − x_a
         ell = np.sqrt(np.einsum("ij,ij->i", d, d))
-        short = ell <= ZERO_LENGTH * self._l0
+        short = ell <= _ZERO_LENGTH * self._l0
         if short.any():
             e = self._e0.copy()
             ok = ~short

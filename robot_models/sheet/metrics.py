@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation.errors import RangeError, ShapeError
-from formation.validation import as_array
+from formation.validation import as_array, check_scalar
 
 from .mesh import SheetMesh
 
@@ -68,7 +68,7 @@ def sag(mesh: SheetMesh, nodes, reference_z: float | None = None) -> tuple[float
         ``mean_k(z_ref − z_k)`` and ``max_k(z_ref − z_k)`` [m].
     """
     x = _nodes(mesh, nodes)
-    z_ref = float(np.max(x[2])) if reference_z is None else float(reference_z)
+    z_ref = float(np.max(x[2])) if reference_z is None else check_scalar("reference_z", reference_z)
     depth = z_ref - x[2]
     return float(np.mean(depth)), float(np.max(depth))
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from formation.errors import RangeError, ShapeError
+from formation.errors import NonFiniteError, RangeError, ShapeError
 from robot_models.sheet import SheetMesh, polygon_mesh, rectangle_mesh
 
 
@@ -132,7 +132,7 @@ def test_grasp_errors():
         ((1.0, -1.0, 3, 3), RangeError, "height must be > 0.0"),
         ((1.0, 1.0, 1, 3), RangeError, r"nx must be an integer in \[2, inf\], got 1"),
         ((1.0, 1.0, 3, 2.5), RangeError, "ny must be an integer, got 2.5"),
-        ((float("nan"), 1.0, 3, 3), Exception, "width must be finite"),
+        ((float("nan"), 1.0, 3, 3), NonFiniteError, "width must be finite"),
     ],
 )
 def test_rectangle_bad_input(args, err, match):
@@ -163,7 +163,14 @@ def test_polygon_mesh_l_shape(orientation):
     seg = np.linalg.norm(np.roll(xy, -1, axis=1) - xy, axis=0)
     assert seg.max() <= 0.05 + 1e-12
     assert m.grid_shape is None
-    # every edge belongs to one or two triangles (a manifold sheet)
+    # every edge belongs to one or two triangles (a manifold sheet), one exactly on the contour
+    tri_edges = np.sort(
+        np.concatenate([m.triangles[:, [0, 1]], m.triangles[:, [1, 2]], m.triangles[:, [2, 0]]]),
+        axis=1,
+    )
+    _, uses = np.unique(tri_edges, axis=0, return_counts=True)
+    assert set(uses.tolist()) <= {1, 2}
+    assert int(np.sum(uses == 1)) == len(m.contour)
     g = m.grasp_nodes(6)
     assert np.array_equal(g, m.corners)
 
@@ -175,7 +182,7 @@ def test_polygon_mesh_l_shape(orientation):
         ([[0, 1, 0, 1], [0, 1, 1, 0]], 0.1, ShapeError, "simple polygon"),
         ([[0, 1, 2], [0, 0, 0]], 0.1, ShapeError, "non-zero area"),
         ([[0, 1, 1], [0, 0, 1]], 2.0, RangeError, "spacing must be < the shortest side"),
-        ([[0, 1, 1], [0, 0, float("nan")]], 0.1, Exception, "vertices must be finite"),
+        ([[0, 1, 1], [0, 0, float("nan")]], 0.1, NonFiniteError, "vertices must be finite"),
         ([[0, 1, 1]], 0.1, ShapeError, r"vertices must have shape \(2, any\)"),
         ([[0, 0, 1, 1], [0, 0, 0, 1]], 0.1, ShapeError, "length 0"),
     ],

@@ -88,3 +88,7 @@ def test_bad_input():
         min_distance_to_circles(m.nodes, np.zeros((2, 1)), -0.1)
     with pytest.raises(ShapeError, match="at least 2 columns"):
         formation_polygon(np.zeros((2, 1)))
+    with pytest.raises(NonFiniteError, match="reference_z must be finite, got nan"):
+        sag(m, m.nodes, reference_z=float("nan"))
+    with pytest.raises(RangeError, match="reference_z must be a real number, got 'top'"):
+        sag(m, m.nodes, reference_z="top")
