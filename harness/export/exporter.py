@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 import pprint
 import re
+import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -181,7 +183,8 @@ def _prepare_out_dir(out_dir: Path) -> None:
             f"out: folder {str(out_dir)!r} holds files that are not from an export: "
             f"{', '.join(foreign)}"
         )
-    for name in present:
+    manifest.unlink()  # first: a half-cleared folder must not look like a complete export
+    for name in present - {_MANIFEST}:
         (out_dir / name).unlink()
 
 
@@ -465,13 +468,35 @@ def _finish(
     _prepare_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     all_files = {**files, _MANIFEST: manifest_text}
-    for name, text in all_files.items():
-        (out / name).write_text(text, encoding="utf-8")
+    # Every file goes through a temporary and os.replace; MANIFEST.json comes last, after the
+    # zip, so an interrupted export never leaves a folder that looks complete (the manifest
+    # names the zip and the files) beside a truncated zip or script.
+    for name, text in files.items():
+        _write_atomic(out / name, lambda fh, text=text: fh.write(text.encode("utf-8")))
     zip_path = out / zip_name
-    with zipfile.ZipFile(zip_path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(all_files):
-            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, all_files[name])
+
+    def write_zip(fh) -> None:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(all_files):
+                info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, all_files[name])
+
+    _write_atomic(zip_path, write_zip)
+    _write_atomic(out / _MANIFEST, lambda fh: fh.write(manifest_text.encode("utf-8")))
     return ExportResult(out_dir=out, zip_path=zip_path, files=all_files, manifest=manifest)
+
+
+def _write_atomic(path: Path, write) -> None:
+    """``write(fh)`` into a hidden temporary beside ``path``, fsync, then ``os.replace`` it."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
