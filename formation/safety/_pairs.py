@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formation.safety._braking import pair_terms, sampled_pair_rows
-from formation.safety.problem import BarrierRows
+from formation.errors import FormationError
+from formation.safety._braking import _TINY, pair_terms, sampled_pair_rows
+from formation.safety.problem import KINDS, BarrierRows
 
 if TYPE_CHECKING:
     from formation.safety.obstacle import ObstacleSet
@@ -76,6 +77,25 @@ class PairSpec:
         return PairSpec(**{n: np.concatenate([getattr(s, n) for s in specs]) for n in names})
 
 
+def _coincident(spec: PairSpec, k: int, n_robots: int, what: str) -> str:
+    """Message for pair ``k`` of ``spec`` at zero distance, naming its kind and bodies."""
+    kind = KINDS[int(spec.kind[k])]
+    a, b, c = int(spec.a[k]), int(spec.b[k]), int(spec.c[k])
+    if kind in ("collision", "overstretch"):
+        bodies = f"robots {a} and {b}"
+    elif kind == "obstacle":
+        bodies = f"robot {a} and obstacle {c - n_robots}"
+    else:
+        bodies = (
+            f"the virtual agent at ν = {spec.nu[k]:.3g} on edge {a} → {b} and obstacle "
+            f"{c - n_robots}"
+        )
+    return (
+        f"{what}: {kind} barrier: {bodies} are at the same position (distance 0 m); the CBF "
+        "needs a nonzero distance"
+    )
+
+
 def evaluate(
     spec: PairSpec,
     P: np.ndarray,
@@ -108,6 +128,9 @@ def evaluate(
         spec = PairSpec(**{n: getattr(spec, n)[keep] for n in PairSpec.__dataclass_fields__})
         a, b, c, wa, wb = spec.a, spec.b, spec.c, spec.wa, spec.wb
         Pr = Pr[:, keep]
+    d2 = (Pr * Pr).sum(axis=0)
+    if d2.size and d2.min() < _TINY * _TINY:
+        raise FormationError(_coincident(spec, int(np.argmin(d2)), N, what))
     Vr = XV[:, a] * wa + XV[:, b] * wb - XV[:, c]
     awa, awb = np.abs(wa), np.abs(wb)
     A = awa * brake[a] + awb * brake[b]

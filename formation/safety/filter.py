@@ -461,7 +461,7 @@ class SafetyFilter:
                     exact,
                     self.sample_time,
                     R,
-                    "robot/obstacle pair",
+                    "SafetyFilter",
                 )
             )
         blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)

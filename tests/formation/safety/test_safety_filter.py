@@ -10,6 +10,7 @@ import pytest
 
 from formation.errors import (
     ConfigError,
+    FormationError,
     InfeasibleSafetyQP,
     NonFiniteError,
     RangeError,
@@ -454,6 +455,26 @@ def test_safety_user_links_keep_their_order():
     np.testing.assert_array_equal(prob.rows.robots[rows], links)
     want = [_stretch_h(P, V, i, j, 1.0, D) for (i, j), D in zip(links, d_max)]
     np.testing.assert_allclose(prob.barrier[rows], want, rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("P", "obstacle", "match"),
+    [
+        ([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], None, r"collision barrier: robots 0 and 1 are at"),
+        ([[0.0, 1.0, 1.0], [0.0, 0.0, 1.0]], (1.0, 1.0), r"obstacle barrier: robot 2 and obst"),
+        (
+            [[0.0, 1.0, 1.0], [0.0, 0.0, 1.0]],
+            (0.5, 0.0),
+            r"sheet_obstacle barrier: the virtual agent at ν = 0.5 on edge 0 → 1 and obstacle 0",
+        ),
+    ],
+)
+def test_safety_coincident_bodies_are_named(P, obstacle, match):
+    obs = [] if obstacle is None else [Obstacle(obstacle, (0.0, 0.0), 0.1)]
+    f = SafetyFilter(virtual_agents_per_edge=1)
+    Z = np.zeros((2, 3))
+    with pytest.raises(FormationError, match=match):
+        f.filter(P, Z, Z, obs)
 
 
 def test_safety_bad_obstacle_and_input_errors():
