@@ -104,6 +104,7 @@ def run_export(export_dir: str | Path) -> dict:
         "summary": summary,
         "rps_errors": rps_errors,
         "master_counts": master,
+        "rps_file": rps.robotarium.__file__,
         "python": sys.version.split()[0],
         "numpy": np.__version__,
         "iterations": int(r._iterations),

@@ -108,6 +108,8 @@ def test_export_runs_on_rps_to_the_end_without_collisions_or_boundary_violations
     (result, stdout), _ = runs[exp_id]
     config = resolved_config(exp_id)
     n_steps = round(config["duration_s"] / config["dt_s"])
+    # the PyPI package's simulator, not the harness standing in for it
+    assert "site-packages" in result["rps_file"] and "harness" not in result["rps_file"]
     assert result["summary"]["steps"] == n_steps
     assert result["iterations"] == n_steps  # one step() per control step, to the end
     assert "##### DEBUG OUTPUT #####" in stdout  # call_at_scripts_end() ran
