@@ -99,7 +99,8 @@ def test_time_iterations_and_obstacle_states():
     assert r.iterations == 10
     assert r.time == pytest.approx(0.33)
     (c0, v0, r0), (c1, v1, r1) = r.obstacle_states()
-    np.testing.assert_array_equal(c0, [1.0, -0.5]) and np.testing.assert_array_equal(v0, [0, 0])
+    np.testing.assert_array_equal(c0, [1.0, -0.5])
+    np.testing.assert_array_equal(v0, [0.0, 0.0])  # (was after `and`: never evaluated)
     assert r0 == 0.2 and r1 == 0.1
     np.testing.assert_allclose(c1, [0.5 * 0.33, 0.5], atol=1e-12)
     np.testing.assert_allclose(v1, [0.5, 0.0])
