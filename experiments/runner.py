@@ -144,6 +144,8 @@ class HarnessHooks:
             nodes = self.sheet.update(P, steps * self._dt)
         self._last_sheet_k = k
         self._nodes = nodes
+        if self.show and self.robotarium is not None:  # the live figure shows the sheet too
+            self.robotarium.draw_sheet(nodes, self.sheet.mesh.triangles)
         ell = np.linalg.norm(nodes[:, self._edge_j] - nodes[:, self._edge_i], axis=0)
         metrics = {"sheet_max_stretch": np.max(ell / self._rest_len)}
         if self._radii.size:

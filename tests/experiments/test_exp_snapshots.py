@@ -45,3 +45,26 @@ def test_the_final_frame_is_the_sheet_at_the_final_positions(log):
     grasp = log["grasp_nodes"]
     nodes = log["sheet_nodes"][-1]
     np.testing.assert_allclose(nodes[:2, grasp], log["P"][-1], atol=1e-9)
+
+
+def test_show_draws_the_sheet_on_the_live_figure(monkeypatch):
+    import matplotlib.pyplot as plt
+
+    import experiments.runner as runner
+
+    made = []
+    real = runner.HarnessHooks.make_robotarium
+
+    def keep(self, **kw):
+        made.append(real(self, **kw))
+        return made[-1]
+
+    monkeypatch.setattr(runner.HarnessHooks, "make_robotarium", keep)
+    log = run_experiment("fig3-obstacles-v1", overrides=["duration_s=0.1"], show=True).log
+    renderer = made[0]._renderer
+    try:
+        assert renderer is not None and renderer.show
+        # every triangle of the mesh is drawn on the live figure
+        assert len(renderer._sheet.get_paths()) == len(log["mesh_triangles"])
+    finally:
+        plt.close(renderer.figure)
