@@ -104,6 +104,23 @@ def _jobs(args: argparse.Namespace) -> int | None:
     return jobs
 
 
+def _out_dir(text: str | os.PathLike) -> Path:
+    """``--out`` checked before any work: a folder, or a path where one can be created.
+
+    Raises
+    ------
+    ConfigError
+        If the path (or one of its parents) exists and is not a folder.
+    """
+    path = Path(text)
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise ConfigError(f"--out {str(text)!r}: {str(p)!r} exists and is not a folder")
+            break
+    return path
+
+
 def _progress(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -137,7 +154,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     resolve_target(args.target)  # unknown id / missing file: clear error before any work
     name = Path(args.target).stem if str(args.target).endswith((".yaml", ".yml")) else args.target
-    out = Path(args.out) if args.out else Path("results") / name
+    out = _out_dir(args.out) if args.out else _out_dir(Path("results") / name)
     job = {
         "target": args.target,
         "overrides": _flag_overrides(args),
@@ -203,7 +220,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     """``harness reproduce``: every experiment, every figure, ``report.md``."""
     from analysis.report import build_report
 
-    out = Path(args.out)
+    out = _out_dir(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = reproduce_jobs(out, gif=not args.no_gif, coupled=not args.no_coupled)
     t0 = time.perf_counter()

@@ -159,3 +159,20 @@ def test_run_interrupted_while_saving_leaves_no_metrics_json(tmp_path, monkeypat
     assert "metrics.json" not in names
     assert not [n for n in names if n.endswith(".tmp")]
     assert json.loads((out / "run.json").read_text())["seed"] == 2  # the new log, complete
+
+
+@pytest.mark.parametrize("command", ["run", "reproduce"])
+def test_out_that_is_a_file_is_refused_before_any_run(command, tmp_path, capsys, monkeypatch):
+    def no_run(*args, **kwargs):
+        raise AssertionError("ran an experiment although --out is unusable")
+
+    monkeypatch.setattr(commands, "run_job", no_run)
+    monkeypatch.setattr(commands, "run_jobs", no_run)
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    target = ["fig1-scale-v1"] if command == "run" else []
+    for out in (afile, afile / "sub"):
+        assert main([command, *target, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"--out {str(out)!r}: {str(afile)!r} exists and is not a folder" in err
+    assert afile.read_text() == "mine"
