@@ -186,7 +186,12 @@ def cmd_run_script(args: argparse.Namespace) -> int:
     cwd = os.getcwd()
     target = os.path.abspath(args.target)
     if out:
-        Path(out).mkdir(parents=True, exist_ok=True)
+        if Path(out).exists() and not Path(out).is_dir():
+            raise ConfigError(f"--out {out!r}: exists and is not a folder")
+        try:
+            Path(out).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--out {out!r}: cannot create the folder ({exc.strerror})") from None
         os.chdir(out)
     try:
         run_script(

@@ -156,6 +156,9 @@ def test_bad_script_arguments(tmp_path, capsys):
     script.write_text("raise SystemExit(3)\n")
     assert main(["run", str(script)]) == 3
     assert main(["run", "--coupled", str(script)]) == 2
+    for out in (script, script / "sub"):  # an --out that is (under) a file: named error
+        assert main(["run", str(script), "--out", str(out)]) == 2
+        assert f"--out {str(out)!r}: " in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
