@@ -68,20 +68,24 @@ _session: dict[str, Any] = {"options": {}, "headless": False}
 
 
 def _grid_initial_conditions(
-    n: int, rng: np.random.Generator, spacing=0.2, width=2.5, height=1.5
+    n: int, rng: np.random.Generator | None, spacing=0.2, width=2.5, height=1.5
 ) -> np.ndarray:
     """V1's default start poses: N distinct cells of a grid, heading uniform in [−π, π).
 
     Grid of floor(w/s) × floor(h/s) cells anchored at (−w/2, −h/2), cell index offset by one (the
-    reference's layout), as a (3, N) array [m, m, rad].
+    reference's layout), as a (3, N) array [m, m, rad].  The draws come from ``rng``; without
+    one, from numpy's global generator in the reference's order (cells, then headings), so a
+    script that calls ``np.random.seed`` gets the poses rps would give it.
     """
+    gen = np.random.random_sample.__self__ if rng is None else rng  # the global RandomState
     nx, ny = int(np.floor(width / spacing)), int(np.floor(height / spacing))
-    cells = rng.choice(nx * ny, n, replace=False) + 1
+    cells = gen.choice(nx * ny, n, replace=False) + 1
     ix, iy = np.divmod(cells, ny)
     poses = np.empty((3, n))
     poses[0] = ix * spacing - width / 2
     poses[1] = iy * spacing - height / 2
-    poses[2] = rng.random(n) * 2 * np.pi - np.pi
+    u = gen.random_sample(n) if rng is None else gen.random(n)
+    poses[2] = u * 2 * np.pi - np.pi
     return poses
 
 
@@ -183,7 +187,7 @@ class RobotariumABC:
         if ic.size > 0:
             ic = as_array("initial_conditions", ic, (3, n)).copy()
         else:
-            ic = _grid_initial_conditions(n, rng if rng is not None else np.random.default_rng())
+            ic = _grid_initial_conditions(n, rng)
         self.initial_conditions = ic.copy()
         self._poses = ic
         self.velocities = np.zeros((2, n))

@@ -167,3 +167,17 @@ def test_constants_equal_rps_attributes():
         "number_of_robots",
     ):
         assert getattr(ours, name) == getattr(ref, name), name
+
+
+@pytest.mark.parametrize("n", [1, 6, 20])
+def test_default_poses_follow_np_random_seed_like_rps(n):
+    # a V1 script that seeds numpy's global generator and lets the Robotarium place the robots
+    state = np.random.get_state()  # noqa: NPY002
+    try:
+        np.random.seed(42)  # noqa: NPY002
+        ours = Robotarium(n, False, False).get_poses()
+        np.random.seed(42)  # noqa: NPY002
+        ref = rps_robotarium.Robotarium(n, False, False).get_poses().copy()
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+    np.testing.assert_array_equal(ours, ref)
