@@ -56,3 +56,13 @@ def test_dockerfile_runs_reproduce_headless_into_the_mounted_folder():
     assert cmd[3] in volume
     env = " ".join(rest for word, rest in ins if word == "ENV")
     assert "MPLBACKEND=Agg" in env
+
+
+def test_build_context_leaves_out_results_caches_and_history():
+    # BuildKit applies docker/Dockerfile.dockerignore to `docker build -f docker/Dockerfile .`
+    lines = (ROOT / "docker" / "Dockerfile.dockerignore").read_text().splitlines()
+    patterns = {line.strip() for line in lines if line.strip() and not line.startswith("#")}
+    assert {".git", "results", "*.egg-info", "**/__pycache__", ".hypothesis"} <= patterns
+    # and nothing the install needs is excluded
+    needed = {"pyproject.toml", "README.md", "harness", "formation", "robot_models"}
+    assert not needed & patterns
