@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from formation.errors import CallOrderError, ConfigError, RobotIdError, ShapeError
+from formation.errors import CallOrderError, ConfigError, RangeError, RobotIdError, ShapeError
 from formation.validation import as_array, check_choice, check_int, reject_unknown
 from harness.checks import CHECK_RULES, ErrorChecker
 from harness.noise import NoiseModel
@@ -119,10 +119,23 @@ class RobotariumABC:
     ) -> None:
         reject_unknown("Robotarium", options, _DEFAULTS)
         opts = {**_DEFAULTS, **_session["options"], **options}
+        # The V1 constructor asserts these exact types (robotarium-api.md §1.2): accepting more
+        # would let a script run here and fail its assertions on the testbed.
+        if isinstance(number_of_robots, np.integer):
+            raise RangeError(
+                "number_of_robots must be a Python int (the Robotarium asserts "
+                f"isinstance(number_of_robots, int)), got {type(number_of_robots).__name__} "
+                f"{number_of_robots}; pass int(...)"
+            )
         n = check_int("number_of_robots", number_of_robots, low=0, high=50)
         for name, value in (("show_figure", show_figure), ("sim_in_real_time", sim_in_real_time)):
-            if not isinstance(value, (bool, np.bool_)):
+            if not isinstance(value, bool):
                 raise ConfigError(f"{name} must be a bool, got {value!r}")
+        if not isinstance(initial_conditions, np.ndarray):
+            raise ConfigError(
+                "initial_conditions must be a numpy.ndarray (the Robotarium asserts it), got "
+                f"{type(initial_conditions).__name__} {initial_conditions!r:.60}"
+            )
         for name in (*_V2_FLAGS, "physics", "walls"):
             if not isinstance(opts[name], (bool, np.bool_)):
                 raise ConfigError(f"{name} must be a bool, got {opts[name]!r}")

@@ -143,7 +143,10 @@ def test_number_of_robots_must_be_an_integer():
         Robotarium(2.5, False, False)
     with pytest.raises(RangeError, match="number_of_robots must be an integer, got True"):
         Robotarium(True, False, False)
-    assert Robotarium(np.int64(2), False, False).number_of_robots == 2
+    # the Robotarium asserts isinstance(number_of_robots, int): numpy integers fail there
+    with pytest.raises(RangeError, match=r"must be a Python int .* got int64 2; pass int"):
+        Robotarium(np.int64(2), False, False)
+    assert Robotarium(int(np.int64(2)), False, False).number_of_robots == 2
 
 
 def test_bool_flags_and_initial_conditions_shape():
@@ -284,8 +287,16 @@ def test_importing_harness_creates_no_figure_and_needs_no_pyplot():
 
 
 def test_non_numeric_initial_conditions_and_non_bool_physics():
-    with pytest.raises(ShapeError, match="initial_conditions must be a numeric array, got 'abc'"):
-        Robotarium(1, False, False, "abc")
+    # the Robotarium asserts isinstance(initial_conditions, np.ndarray) (robotarium-api.md §1.2)
+    for bad, kind in (("abc", "str"), ([], "list"), ([[0.0], [0.0], [0.0]], "list")):
+        with pytest.raises(
+            ConfigError, match=rf"initial_conditions must be a numpy\.ndarray .*, got {kind}"
+        ):
+            Robotarium(1, False, False, bad)
+    with pytest.raises(ShapeError, match="initial_conditions must be a numeric array"):
+        Robotarium(1, False, False, np.array(["abc"] * 3).reshape(3, 1))
     with pytest.raises(ConfigError, match="physics must be a bool, got 'yes'"):
         Robotarium(1, False, False, physics="yes")
-    assert Robotarium(1, False, False, []).get_poses().shape == (3, 1)
+    with pytest.raises(ConfigError, match="show_figure must be a bool, got np.True_"):
+        Robotarium(1, np.bool_(True), False)
+    assert Robotarium(1, False, False, np.array([])).get_poses().shape == (3, 1)
