@@ -567,11 +567,13 @@ class SafetyFilter:
     @staticmethod
     def _unsatisfiable_rows(problem: SafetyProblem) -> np.ndarray:
         """Rows that no input in the box satisfies on their own (``min_box Gx > h``)."""
-        a, b, ca, cb, alpha = problem._a, problem._b, problem._ca, problem._cb, problem.alpha
-        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (np.abs(cb[0]) + np.abs(cb[1])) * (
-            alpha[b]
-        )
-        return np.flatnonzero(-reach > problem.h + _FEAS_TOL * (1.0 + np.abs(problem.h)))
+        lb, ub = problem.lb, problem.ub
+        low = np.zeros(problem.h.shape[0])
+        for blk, c in ((problem._a, problem._ca), (problem._b, problem._cb)):
+            for k in (0, 1):  # x and y component of the block
+                col = 2 * blk + k
+                low += np.minimum(c[k] * lb[col], c[k] * ub[col])
+        return np.flatnonzero(low > problem.h + _FEAS_TOL * (1.0 + np.abs(problem.h)))
 
     def _describe_rows(self, problem: SafetyProblem, idx: np.ndarray, limit: int = 3) -> str:
         rows = problem.rows
