@@ -296,6 +296,11 @@ class RobotariumABC:
         are clamped here (the 2020 rule); the caller's array is never modified.
         """
         n = self.number_of_robots
+        if not isinstance(velocities, np.ndarray):  # rps indexes and clamps it as an array
+            raise ShapeError(
+                "velocities must be a numpy.ndarray of shape (2, N) (the Robotarium uses it as "
+                f"an array), got {type(velocities).__name__} {velocities!r:.60}"
+            )
         vel = as_array("velocities", velocities, (2, None))
         idx = np.asarray(ids)
         if idx.ndim == 0:

@@ -212,6 +212,12 @@ def test_bad_option_values():
             NonFiniteError,
             r"velocities must be finite, got inf",
         ),
+        (
+            np.arange(3),
+            [[0.0] * 3, [0.0] * 3],  # a list fails on the Robotarium (indexed as an array)
+            ShapeError,
+            r"velocities must be a numpy\.ndarray of shape \(2, N\) .*, got list",
+        ),
         (np.array([0, 1, 3]), np.zeros((2, 3)), RobotIdError, r"ids must lie in \[0, 2\], got 3"),
         (np.array([-1]), np.zeros((2, 1)), RobotIdError, r"ids must lie in \[0, 2\], got -1"),
         (
