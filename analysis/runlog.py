@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import zipfile
 from collections.abc import Iterable, Mapping
 from importlib import metadata
 from pathlib import Path
@@ -239,8 +240,11 @@ class RunLog:
             solver=info.get("solver"),
             meta=info.get("meta"),
         )
-        with np.load(npath, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
+        try:
+            with np.load(npath, allow_pickle=False) as data:
+                arrays = {name: data[name] for name in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise ConfigError(f"{npath}: unreadable run log ({exc})") from None
         for name, spec in info["signals"].items():
             if name not in arrays:
                 raise ConfigError(f"{npath}: signal {name!r} listed in {_JSON} is missing")

@@ -69,6 +69,14 @@ def test_half_written_run_never_looks_complete(tmp_path, monkeypatch):
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
+def test_load_damaged_npz_is_a_named_error(tmp_path):
+    _log().save(tmp_path)
+    data = (tmp_path / "run.npz").read_bytes()
+    (tmp_path / "run.npz").write_bytes(data[: len(data) // 2])  # damaged outside the harness
+    with pytest.raises(ConfigError, match=r"run\.npz: unreadable run log"):
+        RunLog.load(tmp_path)
+
+
 def test_load_missing_npz(tmp_path):
     _log().save(tmp_path)
     (tmp_path / "run.npz").unlink()
