@@ -5,7 +5,8 @@ A solver is either a name from :data:`SOLVERS` or a callable
 exported testbed scripts plug in :func:`cvxopt_qp` (or their own adapter) that way.
 
 Names: ``"piqp"`` (default; called natively, warm-started when the problem size repeats),
-``"daqp"``, ``"quadprog"``, ``"proxqp"``, ``"osqp"`` through qpsolvers, and ``"cvxopt"`` called
+``"proxqp"`` (called natively: its infeasibility tolerances must be set, which qpsolvers cannot
+pass), ``"daqp"``, ``"quadprog"``, ``"osqp"`` through qpsolvers, and ``"cvxopt"`` called
 directly with its options passed per call (``cvxopt.solvers.options`` is never written; qpsolvers
 writes it when imported, so the import below restores the caller's options).
 """
@@ -30,7 +31,15 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500},
     "daqp": {},
     "quadprog": {},
-    "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000},
+    # proxqp's default primal/dual infeasibility tolerance (1e-4) reports feasible CBF QPs as
+    # infeasible when the box binds (rows scale with v⊥·d, often ~0.1): keep it at 1e-12.
+    "proxqp": {
+        "eps_abs": 1e-12,
+        "eps_rel": 0.0,
+        "max_iter": 10000,
+        "eps_primal_inf": 1e-12,
+        "eps_dual_inf": 1e-12,
+    },
     "osqp": {
         "eps_abs": 1e-10,
         "eps_rel": 1e-10,
@@ -142,6 +151,39 @@ class _Piqp:
         return None, f"piqp: {status}"
 
 
+class _Proxqp:
+    """Native proxsuite dense ProxQP with box constraints, settings on the instance only."""
+
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        try:
+            from proxsuite import proxqp
+        except ImportError as exc:
+            raise SolverError(f"solver 'proxqp' is not available: {exc}") from None
+        self._proxqp = proxqp
+        self._options = dict(options)
+
+    def __call__(self, P, q, G, h, lb, ub):
+        proxqp = self._proxqp
+        n, m = q.shape[0], G.shape[0]
+        qp = proxqp.dense.QP(n, 0, m, True)
+        qp.settings.verbose = False
+        for key, value in self._options.items():
+            if key.startswith("_") or not hasattr(qp.settings, key):
+                names = [k for k in dir(qp.settings) if not k.startswith("_")]
+                raise ConfigError(
+                    f"solver_options: proxqp has no setting {key!r}{did_you_mean(key, names)}"
+                )
+            setattr(qp.settings, key, value)
+        qp.init(np.asarray(P, dtype=float), q, None, None, G, np.full(m, -np.inf), h, lb, ub)
+        qp.solve()
+        status = qp.results.info.status
+        if status == proxqp.PROXQP_SOLVED:
+            return np.array(qp.results.x), "optimal"
+        if status == proxqp.PROXQP_PRIMAL_INFEASIBLE:
+            return None, "infeasible"
+        return None, f"proxqp: {status}"
+
+
 class _QpSolvers:
     """A qpsolvers back end by name."""
 
@@ -201,6 +243,8 @@ class QPSolver:
             return _Piqp(opts)
         if name == "cvxopt":
             return _Cvxopt(opts)
+        if name == "proxqp":
+            return _Proxqp(opts)
         return _QpSolvers(name, opts)
 
     def __call__(self, P, q, G, h, lb, ub) -> tuple[np.ndarray | None, str]:

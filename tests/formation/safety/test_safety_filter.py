@@ -100,6 +100,34 @@ def test_safety_all_solvers_agree(solver):
     assert used >= 10
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_safety_all_solvers_agree_when_the_box_binds(solver):
+    """As above with a nominal input outside the box, so box bounds and CBF rows bind together.
+
+    Known answer first: two robots 0.3 m apart approaching at 0.4 m/s, nominal ±1 m/s² outside
+    the box ±0.5: the row 0.12 (u_0x - u_1x) ≤ -0.057 binds, u_0x = -u_1x = -0.2375.
+    """
+    f = SafetyFilter(solver=solver, d_min=0.15, accel_max=0.5)
+    res = f.filter([[0.0, 0.3], [0.0, 0.0]], [[0.2, -0.2], [0.0, 0.0]], [[1.0, -1.0], [0, 0]])
+    assert res.status == "optimal"
+    np.testing.assert_allclose(res.u, [[-0.2375, 0.2375], [0.0, 0.0]], atol=1e-6)
+    opts = dict(d_min=0.15, d_max=1.5, accel_max=0.5, obstacle_margin=0.0, robot_radius=0.02)
+    used = 0
+    for seed in range(30):
+        P, V, Un, obs = _random_problem(seed)
+        prob = SafetyFilter(**opts).build(P, V, 3.0 * Un, obs)  # |u_nom| = 2.7 > 0.5
+        Pm, q, G, h, lb, ub = prob.arrays()
+        ref, _ = SafetyFilter(solver="daqp")._solver(Pm, q, G, h, lb, ub)
+        if ref is None:
+            continue  # infeasible draw
+        assert np.any(np.isclose(np.abs(ref), 0.5, atol=1e-9))  # a box bound is active
+        used += 1
+        x, status = SafetyFilter(solver=solver)._solver(Pm, q, G, h, lb, ub)
+        assert status == "optimal", f"seed {seed}: {status}"
+        np.testing.assert_allclose(x, ref, atol=1e-6, err_msg=f"seed {seed}")
+    assert used >= 10
+
+
 def test_safety_callable_solver_and_cvxopt_adapter():
     opts = dict(d_min=0.15, accel_max=1.0, obstacle_margin=0.0, robot_radius=0.02)
     for seed in range(30):
