@@ -60,9 +60,11 @@ def test_imports_are_only_server_stdlib_rps_or_local(exported):
                 assert rec.top_level in allowed, rec
             if not rec.optional:
                 assert rec.top_level not in ("harness", "experiments", "analysis", "piqp", "pymunk")
-        # the lazy qpsolvers/piqp back ends are the only imports the server lacks
-        missing = {r.top_level for r in check_imports(files) if r.top_level not in allowed}
-        assert missing <= {"piqp", "qpsolvers"}
+        # the only imports the server lacks are the safety filter's QP back ends, each lazy and
+        # guarded by `except ImportError` (never reached: the export plugs in the cvxopt solver)
+        absent = [r for r in check_imports(files) if r.top_level not in allowed]
+        assert all(r.optional for r in absent), [r for r in absent if not r.optional]
+        assert {r.top_level for r in absent} <= {"piqp", "qpsolvers", "proxsuite"}
 
 
 def test_manifest_and_zip(exported):
