@@ -1,7 +1,9 @@
 """Check calls of rps functions in generated code against the installed reference ``rps`` (V1).
 
 The harness extends some rps functions with extra keywords (``rng=``, ``physics=``, ...); a script
-that uses them runs on the harness but fails on the testbed.  For the V1 target, when the
+that uses them runs on the harness but fails on the testbed; so do calls of the V1 functions
+that are broken in rps (:data:`BROKEN_V1`), which the harness implements correctly.  For the V1
+target, when the
 reference simulator is installed (the ``test`` extra), every call of a name imported from ``rps``
 (``from rps.x import f; f(...)``, ``import rps.x as m; m.f(...)``) is bound to the real
 function's signature with :meth:`inspect.Signature.bind`; calls with ``*args``/``**kwargs`` are
@@ -19,7 +21,25 @@ from collections.abc import Mapping
 
 from formation.errors import ExportError
 
-__all__ = ["check_rps_calls", "rps_available"]
+__all__ = ["BROKEN_V1", "check_rps_calls", "rps_available"]
+
+#: V1 functions that exist but raise whenever called, in the PyPI package and on the 2020–2025 V1
+#: master (robotarium-api.md §2.2, §2.5): a call binds to the signature and still fails on the
+#: testbed, so it is refused with what to use instead.
+BROKEN_V1: dict[tuple[str, str], str] = {
+    ("rps.utilities.misc", "at_position"): (
+        "raises NameError on rps 2020 and the V1 master up to 2025 (issue #15, an assertion "
+        "names an undefined variable; fixed only on v1.0.0/main in 2026): compare "
+        "np.linalg.norm(states[:2] - points, axis=0) with the tolerance, or use at_pose"
+    ),
+    (
+        "rps.utilities.barrier_certificates",
+        "create_unicycle_differential_drive_barrier_certificate",
+    ): (
+        "raises NameError on rps 2020 and every V1 master (its QP solver module is never "
+        "imported): use create_unicycle_differential_drive_barrier_certificate_with_boundary"
+    ),
+}
 
 
 def rps_available() -> bool:
@@ -93,6 +113,11 @@ def check_rps_calls(files: Mapping[str, str]) -> int:
             ):
                 target = (modules[func.value.id], func.attr)
             if target is None:
+                continue
+            if target in BROKEN_V1:
+                problems.append(
+                    f"{file}:{node.lineno}: {target[0]}.{target[1]}() {BROKEN_V1[target]}"
+                )
                 continue
             module = _import_rps(target[0])
             obj = getattr(module, target[1], None) if module is not None else None

@@ -117,6 +117,27 @@ def test_rps_call_check_restores_cvxopt_options():
         solvers.options.update(saved)
 
 
+@pytest.mark.parametrize(
+    ("module", "name", "why"),
+    [
+        ("misc", "at_position", r"raises NameError on rps 2020 .* or use at_pose"),
+        (
+            "barrier_certificates",
+            "create_unicycle_differential_drive_barrier_certificate",
+            r"raises NameError .* use create_unicycle_differential_drive_barrier_certificate_with",
+        ),
+    ],
+)
+def test_calls_of_functions_broken_in_rps_are_refused(module, name, why):
+    # both bind to their rps signature, and both raise NameError whenever rps runs them
+    args = "np.zeros((3, 1)), np.zeros((2, 1))" if name == "at_position" else ""
+    src = f"import numpy as np\nfrom rps.utilities.{module} import {name}\n\n{name}({args})\n"
+    with pytest.raises(
+        ExportError, match=rf"main\.py:\d+: rps\.utilities\.{module}\.{name}\(\) {why}"
+    ):
+        check_rps_calls({"main.py": src})
+
+
 def test_unknown_rps_name_is_refused():
     with pytest.raises(ExportError, match=r"main\.py:2: rps has no rps\.utilities\.misc\.nope"):
         check_rps_calls({"main.py": "from rps.utilities.misc import nope\nnope()\n"})
