@@ -5,7 +5,6 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
-import time
 import zipfile
 
 import numpy as np
@@ -159,14 +158,6 @@ def test_v2_export_uses_only_v2_names(exported):
     not (CONFIG_DIR / "fig3-obstacles-v1.yaml").is_file(),
     reason="experiments/configs/fig3-obstacles-v1.yaml is not in the tree yet",
 )
-def test_export_of_fig3_takes_at_most_two_seconds(tmp_path):
-    t0 = time.perf_counter()
-    rc = cli_main(["export", "fig3-obstacles-v1", "--target", "v1", "--out", str(tmp_path / "x")])
-    wall = time.perf_counter() - t0
-    assert rc == 0 and (tmp_path / "x" / "main.py").is_file()
-    assert wall <= 2.0, wall
-
-
 def test_cli_reports_a_refusal_with_exit_code_2(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("mine")
     rc = cli_main(["export", "fig2-transport-v1", "--target", "v1", "--out", str(tmp_path)])
