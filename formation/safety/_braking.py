@@ -135,9 +135,15 @@ def sampled_pair_rows(
     O(dt³); :func:`sampled_bounds` on ``x = d - D`` (collision) or ``x = D - d`` (overstretch,
     ``ẍ = -d̈``) then bounds ``b̄``, which is linear in ``U_ij``:
     ``lo - off ≤ cᵀU_ij ≤ hi - off`` with ``c = ±(n + (3dt/2d) V_t)`` and
-    ``off = ±(v_t²/d)(1 - 3 dt v⊥/(2d))``.  The remaining position error ``-d⃛ dt³/12`` is covered
-    by a margin ``2A·max|d⃛|·dt³/12`` with ``|d⃛|`` bounded over the input box
-    (``amax`` (k,) the largest ``‖U_ij‖`` there).
+    ``off = ±(v_t²/d)(1 - 3 dt v⊥/(2d))``.  What the constant ``b̄`` leaves out is covered by a
+    margin on ``h(dt)``, with every derivative bounded over the input box at the sample
+    (``amax`` (k,) the largest ``‖U_ij‖`` there): the position error
+    ``-d⃛ dt³/12 + d⁗ dt⁴/24`` enters as ``2A`` times its bound, and the rate error
+    ``d⁗ dt³/6`` through ``w²`` as ``|w(dt) + w| ≤ 2|w| + 2(amax + v_t²/d) dt`` times its
+    bound — the same O(dt³) order as the position term, and dominant for fast pairs.  With
+    ``s = v_t²/d``, ``a_n = nᵀU``, ``a_t`` the tangential component of ``U``:
+    ``d⁗ = (3/d)(a_t² - 2 s a_n - s² - 4 v⊥ v_t a_t/d + 4 v⊥² s/d)``.  The bounds are taken at
+    the sample, so they hold while one step moves the pair little compared with ``d``.
 
     Returns
     -------
@@ -161,8 +167,17 @@ def sampled_pair_rows(
     w = sgn * vperp
     h = 2.0 * A * x - w * w
     k3 = 1.5 * dt / d
-    jerk = 3.0 * (np.sqrt(vt2) * amax + np.abs(vperp) * vt2 / d) / d
-    lo, hi = sampled_bounds(w, h, A, gain, dt, 2.0 * A * jerk * dt**3 / 12.0)
+    vt = np.sqrt(vt2)
+    s = vt2 / d
+    av = np.abs(vperp)
+    jerk = 3.0 * (vt * amax + av * s) / d  # max |d⃛| over the box
+    snap = (3.0 / d) * (  # max |d⁗| over the box
+        amax * amax + 2.0 * s * amax + s * s + 4.0 * av * vt * amax / d + 4.0 * av * av * s / d
+    )
+    margin = 2.0 * A * (jerk * dt**3 / 12.0 + snap * dt**4 / 24.0) + (
+        2.0 * av + 2.0 * (amax + s) * dt
+    ) * (snap * dt**3 / 6.0)
+    lo, hi = sampled_bounds(w, h, A, gain, dt, margin)
     c = sgn * (Pij / d + k3 * Vt)
     off = sgn * (vt2 / d) * (1.0 - k3 * vperp)
     coef = np.concatenate([-c, c], axis=1)

@@ -582,7 +582,8 @@ class SafetyFilter:
             a, b = rows.robots[r]
             who = f"robot {a}" if b < 0 else f"robots {a}, {b}"
             if rows.other[r] >= 0:
-                who += f", {'wall' if rows.kind[r] == 'arena' else 'obstacle'} {rows.other[r]}"
+                label = {"arena": "wall", "velocity": "octagon face"}.get(rows.kind[r], "obstacle")
+                who += f", {label} {rows.other[r]}"
             parts.append(f"row {r} ({rows.kind[r]}: {who}, h = {problem.barrier[r]:.3g})")
         more = f" and {idx.size - limit} more" if idx.size > limit else ""
         hint = (

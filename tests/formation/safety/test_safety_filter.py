@@ -258,6 +258,16 @@ def test_safety_continuous_forms_name_the_row_no_input_can_satisfy(form, case):
     assert g.events[-1]["rows"] == [row]
 
 
+def test_safety_unsatisfiable_wall_and_speed_rows_are_named():
+    f = SafetyFilter(d_min=None, accel_max=0.3, arena=(-1, 1, -1, 1), arena_margin=0.1)
+    with pytest.raises(InfeasibleSafetyQP, match=r"row 1 \(arena: robot 0, wall 1, h = -0\.03\)"):
+        f.filter([[0.95], [0.0]], [[0.0], [0.0]], [[0.0], [0.0]])  # at rest inside the margin
+    f = SafetyFilter(d_min=None, accel_max=0.3, velocity_limit=0.2, velocity_gain=1.0)
+    with pytest.raises(InfeasibleSafetyQP, match=r"row 0 \(velocity: robot 0, octagon face 0") as e:
+        f.filter([[0.0], [0.0]], [[2.0], [0.0]], [[0.0], [0.0]])  # 10x over the speed limit
+    assert "cbf_form='sampled'" not in str(e.value)  # the v⊥ hint is for braking barriers only
+
+
 @pytest.mark.parametrize("case", ["obstacle", "pair"])
 def test_safety_sampled_form_steers_a_resting_pair_back_out_of_its_barrier(case):
     """The sampled rows stay feasible at h < 0 and raise h by (AΔt)²/4 at rest, then recover."""
