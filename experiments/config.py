@@ -63,8 +63,9 @@ def _f(kind: str, **kw: Any) -> _Field:
 _NONNEG = {"low": 0.0}
 _POS = {"low": 0.0, "low_open": True}
 
+# the ranges of formation.Gains: every gain positive, alphaG >= 0 (U_G may be switched off)
 _GAINS = {
-    name: _f("float", **(_POS if name == "alphaH" else _NONNEG), doc=doc)
+    name: _f("float", **(_NONNEG if name == "alphaG" else _POS), doc=doc)
     for name, doc in (
         ("k1H", "stiffness of U_H (eq. 9) [1/s^2]"),
         ("k2H", "damping of U_H (eq. 9) [1/s]"),

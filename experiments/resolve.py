@@ -70,12 +70,15 @@ def build_sheet(config: dict[str, Any]):
 def check_safety_options(config: dict[str, Any]) -> None:
     """Build the safety filter once so a bad ``safety.options`` fails here, naming the file.
 
+    Checked whether or not ``safety.enabled``: a typo in a disabled section would otherwise
+    surface only when someone turns it on.
+
     Raises
     ------
     ConfigError
         Wrapping the filter's own message (unknown option with a hint, bad value).
     """
-    if config.get("kind") != "robotarium" or not config["safety"]["enabled"]:
+    if config.get("kind") != "robotarium":
         return
     from formation.safety import SafetyFilter
 

@@ -60,7 +60,7 @@ def test_unknown_top_level_key(fig1_raw, tmp_path):
 @pytest.mark.parametrize(
     ("key", "value", "message"),
     [
-        (("gains", "k1H"), -0.1, r"gains\.k1H: expected a value >= 0.0, got -0.1"),
+        (("gains", "k1H"), -0.1, r"gains\.k1H: expected a value > 0.0, got -0.1"),
         (("gains", "alphaH"), 0.0, r"gains\.alphaH: expected a value > 0.0, got 0.0"),
         (("dt_s",), "fast", r"dt_s: expected a number, got 'fast'"),
         (("n_robots",), 6.5, r"n_robots: expected an integer, got 6.5"),

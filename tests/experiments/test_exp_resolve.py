@@ -145,3 +145,18 @@ def test_bad_safety_option_names_the_key():
     data = load_config(path, ["safety.options.accel_mx=0.3"]).data
     with pytest.raises(TypeError, match=r"safety\.options: .*accel_mx.*did you mean 'accel_max'"):
         resolve_config(data)
+
+
+def test_bad_safety_option_is_refused_even_when_the_filter_is_off():
+    path = EXPERIMENTS["fig2-transport-v1"].config
+    data = load_config(path, ["safety.options.solver=piqq"]).data
+    assert data["safety"]["enabled"] is False
+    with pytest.raises(ConfigError, match=r"safety\.options: solver .*did you mean 'piqp'"):
+        resolve_config(data)
+
+
+def test_zero_gain_is_refused_at_load_naming_the_file_and_key():
+    path = EXPERIMENTS["fig2-transport-v1"].config
+    with pytest.raises(ConfigError, match=r"fig2-transport-v1\.yaml: gains\.k1g: .*> 0"):
+        load_config(path, ["gains.k1g=0"])
+    assert load_config(path, ["gains.alphaG=0"]).data["gains"]["alphaG"] == 0.0
