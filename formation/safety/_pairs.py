@@ -170,3 +170,39 @@ def evaluate(
         other=two(spec.other),
         nu=two(spec.nu),
     )
+
+
+class PairBarrier:
+    """``rows`` shared by the pairwise braking barriers (method-notes §A.2–A.4).
+
+    A subclass defines ``spec(n_robots, n_obstacles)``, ``exact``, ``sample_time`` and ``what``
+    (the name used in error messages), and may restrict pairs by a sensing radius.
+    """
+
+    what = ""
+
+    def _sensing_radius(self, n_robots: int) -> float | None:
+        return None
+
+    def rows(
+        self,
+        P: np.ndarray,
+        V: np.ndarray,
+        alpha: np.ndarray,
+        obs: ObstacleSet,
+        box: np.ndarray | None = None,
+    ) -> BarrierRows:
+        """One row per pair of ``spec`` (two with ``sample_time``); ``alpha`` (N,) brakes [m/s²]."""
+        N = P.shape[1]
+        return evaluate(
+            self.spec(N, obs.size),
+            P,
+            V,
+            alpha,
+            alpha if box is None else box,
+            obs,
+            self.exact,
+            self.sample_time,
+            self._sensing_radius(N),
+            self.what,
+        )

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from formation.safety._braking import pair_hdot
-from formation.safety._pairs import PairSpec, evaluate
-from formation.safety.obstacle import ObstacleSet
-from formation.safety.problem import KINDS, BarrierRows
+from formation.safety._pairs import PairBarrier, PairSpec
+from formation.safety.problem import KINDS
 from formation.validation import check_int, check_scalar
 
 __all__ = ["RobotCollisionBarrier"]
@@ -24,7 +23,7 @@ def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return pairs
 
 
-class RobotCollisionBarrier:
+class RobotCollisionBarrier(PairBarrier):
     """``h_ij = 2(α_i + α_j)(‖p_i - p_j‖ - D_min) - v⊥²`` for robot pairs ``i < j`` (§A.2).
 
     Parameters
@@ -40,6 +39,7 @@ class RobotCollisionBarrier:
     """
 
     kind = "collision"
+    what = "robot collision"
 
     def __init__(
         self,
@@ -80,6 +80,9 @@ class RobotCollisionBarrier:
             i, j = i[near], j[near]
         return i, j
 
+    def _sensing_radius(self, n_robots: int) -> float | None:
+        return self.sensing_radius if n_robots >= self.sensing_from else None
+
     def spec(self, n_robots: int, n_obstacles: int = 0) -> PairSpec:
         """Every robot pair ``i < j`` (``np.triu_indices``); the sensing radius is applied later."""
         i, j = _all_pairs(n_robots)
@@ -95,30 +98,6 @@ class RobotCollisionBarrier:
             0.0,
             self.gain,
             sensed=True,
-        )
-
-    def rows(
-        self,
-        P: np.ndarray,
-        V: np.ndarray,
-        alpha: np.ndarray,
-        obs: ObstacleSet,
-        box: np.ndarray | None = None,
-    ) -> BarrierRows:
-        """One row per sensed robot pair (two with ``sample_time``), ``U_ij = u_i - u_j``."""
-        N = P.shape[1]
-        R = self.sensing_radius if N >= self.sensing_from else None
-        return evaluate(
-            self.spec(N, obs.size),
-            P,
-            V,
-            alpha,
-            alpha if box is None else box,
-            obs,
-            self.exact,
-            self.sample_time,
-            R,
-            "robot collision",
         )
 
     def evaluate(self, P, V, U, alpha, obs=None) -> tuple[np.ndarray, np.ndarray]:

@@ -10,8 +10,8 @@ import numpy as np
 
 from formation.errors import RangeError, ShapeError
 from formation.safety._braking import pair_hdot
-from formation.safety._pairs import PairSpec, evaluate
-from formation.safety.problem import KINDS, BarrierRows
+from formation.safety._pairs import PairBarrier, PairSpec
+from formation.safety.problem import KINDS
 from formation.validation import as_array, check_scalar
 
 __all__ = ["Obstacle", "ObstacleBarrier", "ObstacleSet", "obstacle_set"]
@@ -100,7 +100,7 @@ def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
     return ObstacleSet(centers, velocities, radii)
 
 
-class ObstacleBarrier:
+class ObstacleBarrier(PairBarrier):
     """Robot–obstacle collision CBF, one row per (robot, obstacle) pair (method-notes §A.2).
 
     ``P_ij = p_i - q_j``, ``w_j = 0``, ``α_j = 0`` so ``A = α_i``; ``h = 2α_i(d - D_min) - v⊥²``
@@ -116,6 +116,7 @@ class ObstacleBarrier:
     """
 
     kind = "obstacle"
+    what = "obstacle"
 
     def __init__(
         self,
@@ -169,28 +170,6 @@ class ObstacleBarrier:
             D0, Dr = self.robot_radius + self.margin, 1.0
         return PairSpec.make(
             KINDS.index(self.kind), i, i, N + j, 1.0, 0.0, 1.0, D0, Dr, self.gain, other=j
-        )
-
-    def rows(
-        self,
-        P: np.ndarray,
-        V: np.ndarray,
-        alpha: np.ndarray,
-        obs: ObstacleSet,
-        box: np.ndarray | None = None,
-    ) -> BarrierRows:
-        """CBF rows for every (robot, obstacle) pair (two each with ``sample_time``)."""
-        return evaluate(
-            self.spec(P.shape[1], obs.size),
-            P,
-            V,
-            alpha,
-            alpha if box is None else box,
-            obs,
-            self.exact,
-            self.sample_time,
-            None,
-            "obstacle",
         )
 
     def evaluate(self, P, V, U, alpha, obs: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:

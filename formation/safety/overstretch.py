@@ -6,15 +6,14 @@ import numpy as np
 
 from formation.errors import RangeError, ShapeError
 from formation.safety._braking import pair_hdot
-from formation.safety._pairs import PairSpec, evaluate
-from formation.safety.obstacle import ObstacleSet
-from formation.safety.problem import KINDS, BarrierRows
+from formation.safety._pairs import PairBarrier, PairSpec
+from formation.safety.problem import KINDS
 from formation.validation import as_array, check_scalar
 
 __all__ = ["OverstretchBarrier"]
 
 
-class OverstretchBarrier:
+class OverstretchBarrier(PairBarrier):
     """``h'_ij = 2(α_i + α_j)(D_max,ij - ‖p_i - p_j‖) - v⊥²`` for each link (§A.3).
 
     Parameters
@@ -27,6 +26,7 @@ class OverstretchBarrier:
     """
 
     kind = "overstretch"
+    what = "overstretch"
 
     def __init__(
         self,
@@ -77,28 +77,6 @@ class OverstretchBarrier:
             self.d_max,
             0.0,
             self.gain,
-        )
-
-    def rows(
-        self,
-        P: np.ndarray,
-        V: np.ndarray,
-        alpha: np.ndarray,
-        obs: ObstacleSet,
-        box: np.ndarray | None = None,
-    ) -> BarrierRows:
-        """One row per link (two with ``sample_time``), with ``U_ij = u_i - u_j``."""
-        return evaluate(
-            self.spec(P.shape[1], obs.size),
-            P,
-            V,
-            alpha,
-            alpha if box is None else box,
-            obs,
-            self.exact,
-            self.sample_time,
-            None,
-            "overstretch",
         )
 
     def evaluate(self, P, V, U, alpha, obs=None) -> tuple[np.ndarray, np.ndarray]:

@@ -6,9 +6,9 @@ import numpy as np
 
 from formation.errors import ShapeError
 from formation.safety._braking import pair_hdot
-from formation.safety._pairs import PairSpec, evaluate
+from formation.safety._pairs import PairBarrier, PairSpec
 from formation.safety.obstacle import ObstacleSet
-from formation.safety.problem import KINDS, BarrierRows
+from formation.safety.problem import KINDS
 from formation.validation import check_int, check_scalar
 
 __all__ = ["SheetObstacleBarrier", "contour_edges"]
@@ -27,7 +27,7 @@ def contour_edges(contour: np.ndarray) -> np.ndarray:
     return np.stack([c, np.roll(c, -1)], axis=1)
 
 
-class SheetObstacleBarrier:
+class SheetObstacleBarrier(PairBarrier):
     """Virtual agents ``p_v = (1-ν)p_a + ν p_b`` on each polygon edge ``a → b`` (§A.4).
 
     Each virtual agent moves with ``ṗ_v = (1-ν)ṗ_a + νṗ_b`` and input ``u_v = (1-ν)u_a + νu_b``
@@ -46,6 +46,7 @@ class SheetObstacleBarrier:
     """
 
     kind = "sheet_obstacle"
+    what = "sheet"
 
     def __init__(
         self,
@@ -132,28 +133,6 @@ class SheetObstacleBarrier:
             self.gain,
             other=j,
             nu=nu,
-        )
-
-    def rows(
-        self,
-        P: np.ndarray,
-        V: np.ndarray,
-        alpha: np.ndarray,
-        obs: ObstacleSet,
-        box: np.ndarray | None = None,
-    ) -> BarrierRows:
-        """One row per (virtual agent, obstacle) pair (two with ``sample_time``)."""
-        return evaluate(
-            self.spec(P.shape[1], obs.size),
-            P,
-            V,
-            alpha,
-            alpha if box is None else box,
-            obs,
-            self.exact,
-            self.sample_time,
-            None,
-            "sheet",
         )
 
     def evaluate(self, P, V, U, alpha, obs: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
