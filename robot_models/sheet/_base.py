@@ -6,7 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formation.errors import RangeError, ShapeError
-from formation.validation import as_array, check_choice, check_int, check_scalar
+from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
 
 from .mesh import GRASP_LAYOUTS, SheetMesh
 
@@ -47,9 +47,17 @@ def _incidence(pairs: np.ndarray, n_nodes: int) -> sp.csr_matrix:
 
 
 class _SheetBase:
-    """Validation of ``(mesh, n_robots, grasp)``, the rest pose and the ``update`` input."""
+    """Validation of ``(mesh, n_robots, grasp)``, the rest pose and the ``update`` input.
 
-    def __init__(self, mesh, n_robots, grasp, grasp_height) -> None:
+    A model defines its options as the keyword-only parameters of ``_setup``; unknown options
+    are rejected with a hint before ``_setup`` runs.
+    """
+
+    def __init__(self, mesh, n_robots: int, **options) -> None:
+        reject_unknown(type(self).__name__, options, _option_names(self._setup))
+        self._setup(mesh, n_robots, **options)
+
+    def _init_grasp(self, mesh, n_robots, grasp, grasp_height) -> None:
         if not isinstance(mesh, SheetMesh):
             raise ShapeError(
                 f"mesh must be a SheetMesh (from rectangle_mesh or polygon_mesh), "

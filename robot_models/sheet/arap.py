@@ -30,9 +30,9 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError
-from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
+from formation.validation import as_array, check_choice, check_int, check_scalar
 
-from ._base import _incidence, _option_names, _rigid_fit_2d, _SheetBase
+from ._base import _incidence, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
@@ -218,10 +218,6 @@ class ArapSheet(_SheetBase):
     change the result. The first update places the rest sheet by the best-fit rigid motion.
     """
 
-    def __init__(self, mesh: SheetMesh, n_robots: int, **options) -> None:
-        reject_unknown("ArapSheet", options, _option_names(self._setup))
-        self._setup(mesh, n_robots, **options)
-
     def _setup(
         self,
         mesh: SheetMesh,
@@ -237,7 +233,7 @@ class ArapSheet(_SheetBase):
         warm_start: str = "rigid",
         grasp_height: float = 0.0,
     ) -> None:
-        super().__init__(mesh, n_robots, grasp, grasp_height)
+        self._init_grasp(mesh, n_robots, grasp, grasp_height)
         self.sag = check_scalar("sag", sag, low=0.0)
         self.weights = check_choice("weights", weights, _WEIGHTS)
         self.iterations = check_int("iterations", iterations, low=1)

@@ -24,9 +24,9 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError, HarnessWarning
-from formation.validation import check_choice, check_int, check_scalar, reject_unknown
+from formation.validation import check_choice, check_int, check_scalar
 
-from ._base import _incidence, _option_names, _SheetBase
+from ._base import _incidence, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["MAX_STIFFNESS", "SPRING_TYPES", "MassSpringSheet", "sheet_springs"]
@@ -122,10 +122,6 @@ class MassSpringSheet(_SheetBase):
     previous to the new grasp points within the step.
     """
 
-    def __init__(self, mesh: SheetMesh, n_robots: int, **options) -> None:
-        reject_unknown("MassSpringSheet", options, _option_names(self._setup))
-        self._setup(mesh, n_robots, **options)
-
     def _setup(
         self,
         mesh: SheetMesh,
@@ -143,7 +139,7 @@ class MassSpringSheet(_SheetBase):
         integrator: str = "implicit",
         substeps: int | None = None,
     ) -> None:
-        super().__init__(mesh, n_robots, grasp, grasp_height)
+        self._init_grasp(mesh, n_robots, grasp, grasp_height)
         k = check_scalar("stiffness", stiffness, low=0.0, high=MAX_STIFFNESS, low_open=True)
         ks = (
             k
