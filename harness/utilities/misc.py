@@ -181,16 +181,10 @@ def _rejection(where, n, spacing, width, height, rng, attempts=10_000):
     )
 
 
-def generate_random_positions(N, spacing=0.5, width=3.0, height=1.8, *, rng=None):
-    """V2: N uniform points (rejection sampling, 10 000 draws) pairwise ≥ ``spacing`` [m] apart.
-
-    Returns
-    -------
-    (2, N) float array
-    """
-    where = "generate_random_positions"
+def _random_positions(where, N, spacing, width, height, rng):
+    """Validated arguments, then :func:`_rejection`: ``((2, N) points, the generator used)``."""
     n = _count(where, "N", N, low=1)
-    pts, _ = _rejection(
+    return _rejection(
         where,
         n,
         _gain(where, "spacing", spacing),
@@ -198,7 +192,16 @@ def generate_random_positions(N, spacing=0.5, width=3.0, height=1.8, *, rng=None
         _gain(where, "height", height),
         rng,
     )
-    return pts
+
+
+def generate_random_positions(N, spacing=0.5, width=3.0, height=1.8, *, rng=None):
+    """V2: N uniform points (rejection sampling, 10 000 draws) pairwise ≥ ``spacing`` [m] apart.
+
+    Returns
+    -------
+    (2, N) float array
+    """
+    return _random_positions("generate_random_positions", N, spacing, width, height, rng)[0]
 
 
 def generate_random_poses(N, spacing=0.5, width=3.0, height=1.8, *, rng=None):
@@ -208,17 +211,8 @@ def generate_random_poses(N, spacing=0.5, width=3.0, height=1.8, *, rng=None):
     -------
     (3, N) float array
     """
-    where = "generate_random_poses"
-    n = _count(where, "N", N, low=1)
-    pts, gen = _rejection(
-        where,
-        n,
-        _gain(where, "spacing", spacing),
-        _gain(where, "width", width),
-        _gain(where, "height", height),
-        rng,
-    )
-    return np.vstack((pts, _uniform01(gen, n) * 2 * np.pi - np.pi))
+    pts, gen = _random_positions("generate_random_poses", N, spacing, width, height, rng)
+    return np.vstack((pts, _uniform01(gen, pts.shape[1]) * 2 * np.pi - np.pi))
 
 
 _CHARGER_X = np.linspace(-1.545, 1.545, 11)
