@@ -57,6 +57,11 @@ class _SheetBase:
         reject_unknown(type(self).__name__, options, _option_names(self._setup))
         self._setup(mesh, n_robots, **options)
 
+    @property
+    def nodes(self) -> np.ndarray:
+        """Current node positions ``(3, M)`` [m] (a copy; models keep them as ``_x (M, 3)``)."""
+        return self._x.T.copy()
+
     def _init_grasp(self, mesh, n_robots, grasp, grasp_height) -> None:
         if not isinstance(mesh, SheetMesh):
             raise ShapeError(

@@ -271,11 +271,6 @@ class ArapSheet(_SheetBase):
 
     # ------------------------------------------------------------------ public state
     @property
-    def nodes(self) -> np.ndarray:
-        """Current node positions ``(3, M)`` [m] (a copy)."""
-        return self._x.T.copy()
-
-    @property
     def rotations(self) -> np.ndarray:
         """Current per-node rotations ``(M, 3, 3)`` of the last local step (a copy)."""
         return np.ascontiguousarray(self._r.T).reshape(-1, 3, 3)

@@ -191,11 +191,6 @@ class MassSpringSheet(_SheetBase):
 
     # ------------------------------------------------------------------ public state
     @property
-    def nodes(self) -> np.ndarray:
-        """Current node positions ``(3, M)`` [m] (a copy)."""
-        return self._x.T.copy()
-
-    @property
     def velocities(self) -> np.ndarray:
         """Current node velocities ``(3, M)`` [m/s] (a copy)."""
         return self._v.T.copy()
