@@ -279,11 +279,7 @@ def export_experiment(
         MAIN_FILE: _project_path(script_path),
         ADAPTER_FILE: "harness/export/templates/cvxopt_qp.py",
     }
-    for f in modules:
-        if f.name in files:
-            raise ExportError(f"cannot export: two files would be named {f.name}")
-        files[f.name] = f.text
-        sources[f.name] = f.source or ""
+    _add_modules(files, sources, modules)
 
     return _finish(
         files,
@@ -387,9 +383,7 @@ def export_script(
     main_text, _, modules = bundle_modules(source, MAIN_FILE, v2=v2, notes=notes)
     files = {MAIN_FILE: main_text}
     sources = {MAIN_FILE: _project_path(path)}
-    for f in modules:
-        files[f.name] = f.text
-        sources[f.name] = f.source or ""
+    _add_modules(files, sources, modules)
     return _finish(
         files,
         sources,
@@ -401,6 +395,15 @@ def export_script(
         config_hash=None,
         qp=None,
     )
+
+
+def _add_modules(files: dict, sources: dict, modules) -> None:
+    """Add the bundled modules to ``files``/``sources``, refusing two files of one name."""
+    for f in modules:
+        if f.name in files:
+            raise ExportError(f"cannot export: two files would be named {f.name}")
+        files[f.name] = f.text
+        sources[f.name] = f.source or ""
 
 
 def _finish(
