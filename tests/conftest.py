@@ -4,10 +4,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 from hypothesis import HealthCheck, settings
 
-settings.register_profile(
-    "default",
-    deadline=None,
-    max_examples=40,
-    suppress_health_check=[HealthCheck.too_slow],
-)
+# Local runs ("default"): random examples, and the example database in .hypothesis/ (git-ignored)
+# replays any failure found until it is fixed.  CI ("ci", selected by .ci/run through
+# HYPOTHESIS_PROFILE=ci): the same number of examples, derandomized (the examples are a fixed
+# function of each test) and without a database, so a CI run never depends on earlier runs or
+# on chance.  Select a profile with HYPOTHESIS_PROFILE=<name> or pytest --hypothesis-profile.
+_COMMON = dict(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("default", **_COMMON)
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True, **_COMMON)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

@@ -106,3 +106,28 @@ def test_reports():
 def test_bad_rules():
     with pytest.raises(RangeError, match="checks must be one of 'master', '2020', got 'v3'"):
         ErrorChecker(2, "v3")
+
+
+@pytest.mark.parametrize("rules", ["master", "2020"])
+def test_boundary_check_of_an_off_centre_arena(rules):
+    # arena (x0, y0, w, h) = (0, 0, 3.2, 2.0): [0, 3.2] × [0, 2], not symmetric about the origin
+    c = ErrorChecker(6, rules, boundaries=(0.0, 0.0, 3.2, 2.0))
+    poses = np.array(
+        [
+            [-0.1, 3.1, 1.0, 3.3, 1.0, 1.0],  # x: left of the arena, inside, inside, right
+            [1.0, 1.0, -0.1, 1.0, 1.9, 2.1],  # y: inside, inside, below, inside, inside, above
+            [0.0] * 6,
+        ]
+    )
+    c.check(poses, np.zeros((2, 6)))
+    np.testing.assert_array_equal(c.boundary_counts, [1, 0, 1, 1, 0, 1])
+    assert c.v2_counts()["robots_outside_boundaries"] == 1
+    # the arena's edges themselves are inside (strict inequalities)
+    edges = ErrorChecker(4, rules, boundaries=(0.0, 0.0, 3.2, 2.0))
+    edges.check(np.array([[0.0, 3.2, 1.0, 1.0], [1.0, 1.0, 0.0, 2.0], [0.0] * 4]), np.zeros((2, 4)))
+    assert edges.counts()["boundary"] == 0
+    # a shifted arena (x ∈ [1, 2], y ∈ [-3, -2]): the origin is outside
+    far = ErrorChecker(1, rules, boundaries=(1.0, -3.0, 1.0, 1.0))
+    far.check(np.zeros((3, 1)), np.zeros((2, 1)))
+    far.check(np.array([[1.5], [-2.5], [0.0]]), np.zeros((2, 1)))
+    assert far.boundary_counts.tolist() == [1]

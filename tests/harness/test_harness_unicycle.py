@@ -32,11 +32,54 @@ def test_uni_to_wheels_known_answer():
     np.testing.assert_allclose(w[:, 0], [-0.105 * 2 / 0.032, 0.105 * 2 / 0.032], rtol=1e-14)
 
 
+# The GRITSbot's published drive constants, as the Robotarium simulator defines them
+# (robotarium/robotarium_python_simulator, rps/robotarium_abc.py: ``wheel_radius = 0.016``,
+# ``base_length = 0.105``, ``max_linear_velocity = 0.2``, ``max_wheel_velocity =
+# max_linear_velocity / wheel_radius``; the MATLAB simulator has the same values; tabulated in
+# robotarium-api.md §1.3, with V2's BASE_LENGTH = 0.11 noted there as a discrepancy).
+GRITSBOT_WHEEL_RADIUS = 0.016  # m
+GRITSBOT_BASE_LENGTH = 0.105  # m
+GRITSBOT_MAX_WHEEL_SPEED = 12.5  # rad/s
+
+
+def test_wheel_constants_are_the_published_gritsbot_values():
+    assert uni.WHEEL_RADIUS == GRITSBOT_WHEEL_RADIUS
+    assert uni.BASE_LENGTH == GRITSBOT_BASE_LENGTH
+    assert uni.MAX_WHEEL_VELOCITY == pytest.approx(GRITSBOT_MAX_WHEEL_SPEED, rel=1e-15)
+    # full speed ahead puts both wheels exactly on the limit
+    w = uni.uni_to_wheels(np.array([[0.2], [0.0]]))
+    np.testing.assert_allclose(w[:, 0], [12.5, 12.5], rtol=1e-15)
+    # turning on the spot, the wheels reach the limit at ω = 2 r φ̇_max / L = 0.4 / 0.105
+    w = uni.uni_to_wheels(np.array([[0.0], [0.4 / 0.105]]))
+    np.testing.assert_allclose(w[:, 0], [-12.5, 12.5], rtol=1e-14)
+
+
+def test_wheels_to_uni_known_answers():
+    # the inverse of test_uni_to_wheels_known_answer's numbers, by hand:
+    # v = 0.016·(2.96875 + 9.53125)/2 = 0.1, ω = 0.016·(9.53125 − 2.96875)/0.105 = 1.0
+    out = uni.wheels_to_uni(np.array([[2.96875, 12.5, -12.5], [9.53125, 12.5, 12.5]]))
+    np.testing.assert_allclose(out[:, 0], [0.1, 1.0], rtol=1e-14)
+    np.testing.assert_allclose(out[:, 1], [0.2, 0.0], rtol=1e-15, atol=0)
+    # opposite wheels at the limit: v = 0, ω = 0.016·25/0.105 (counter-clockwise: right wheel +)
+    np.testing.assert_allclose(out[:, 2], [0.0, 0.4 / 0.105], rtol=1e-14, atol=0)
+
+
 @given(st.lists(st.tuples(finite, finite), min_size=1, max_size=8))
-def test_wheels_round_trip(cmds):
-    dxu = np.array(cmds, dtype=float).T
-    back = uni.wheels_to_uni(uni.uni_to_wheels(dxu))
-    np.testing.assert_allclose(back, dxu, atol=1e-12)
+def test_wheels_match_the_published_differential_drive_formulas(cmds):
+    """Both maps against robotarium-api.md §1.4 written out with the published constants."""
+    r, L = GRITSBOT_WHEEL_RADIUS, GRITSBOT_BASE_LENGTH
+    x = np.array(cmds, dtype=float).T
+    v, w = x
+    left, right = (2 * v - L * w) / (2 * r), (2 * v + L * w) / (2 * r)
+    scale = np.abs(v) / r + np.abs(w) * L / r  # magnitudes of the terms, for round-off
+    got = uni.uni_to_wheels(x)
+    assert np.all(np.abs(got - np.vstack((left, right))) <= 1e-14 * scale + 1e-300)
+    # the same numbers read as wheel speeds [φ̇_L; φ̇_R]
+    v_ref, w_ref = r * (x[0] + x[1]) / 2, r * (x[1] - x[0]) / L
+    mag = np.abs(x[0]) + np.abs(x[1])
+    got = uni.wheels_to_uni(x)
+    assert np.all(np.abs(got[0] - v_ref) <= 4e-15 * r * mag + 1e-300)
+    assert np.all(np.abs(got[1] - w_ref) <= 4e-15 * r / L * mag + 1e-300)
 
 
 @given(st.lists(st.tuples(st.floats(-1, 1), st.floats(-20, 20)), min_size=1, max_size=8))
