@@ -1,5 +1,7 @@
 import json
+import math
 
+import numpy as np
 import pytest
 
 import analysis.regress as regress
@@ -68,7 +70,13 @@ def test_run_yaml_path(tmp_path):
     assert (tmp_path / "o" / "run.json").is_file()
 
 
-def test_regress_update_then_pass_then_fail(tmp_path, monkeypatch, capsys):
+def test_regress_update_mechanism_writes_a_golden_that_then_passes_and_detects_a_change(
+    tmp_path, monkeypatch, capsys
+):
+    """The mechanism only: ``--update`` writes a golden file that the next run reads back and
+    passes, and an edited golden is detected.  It compares the code with a golden it has just
+    written, so it says nothing about whether the behaviour is right; the committed goldens are
+    checked in the test below and in tests/experiments/test_exp_determinism.py."""
     monkeypatch.setattr(regress, "GOLDEN_DIR", tmp_path)
     args = ["regress", "--only", "fig1-shape-v1", "--jobs", "1"]
     assert main([*args, "--update"]) == 0
@@ -81,6 +89,47 @@ def test_regress_update_then_pass_then_fail(tmp_path, monkeypatch, capsys):
     assert main(args) == 1
     out = capsys.readouterr().out
     assert "fig1-shape-v1: FAIL" in out and "gamma_final: measured" in out
+
+
+def test_regress_against_the_committed_golden_passes_and_tolerances_bite(
+    tmp_path, monkeypatch, capsys
+):
+    """Behaviour: the run matches the committed analysis/golden file (written when the
+    experiment was validated, not by this test), and a golden moved by less than a metric's
+    documented tolerance still passes while one moved by more fails."""
+    eid = "fig1-shape-v1"
+    committed = json.loads(regress.golden_path(eid).read_text())
+    args = ["regress", "--only", eid, "--jobs", "1"]
+    real, runs = commands.run_jobs, []
+
+    def run_once(*a, **kw):  # the experiment is deterministic: run it once, compare 4 times
+        if not runs:
+            runs.append(real(*a, **kw))
+        return runs[0]
+
+    monkeypatch.setattr(commands, "run_jobs", run_once)
+    assert main(args) == 0
+    assert f"{eid}: ok" in capsys.readouterr().out
+    # gamma_final: |m − g| <= 1e-8 + 1e-3·|g| (analysis/regress.TOLERANCES), g ≈ 0.035 m²
+    tol = regress.TOLERANCES["gamma_final"]
+    g = committed["metrics"]["gamma_final"]
+    assert 0.03 < g < 0.04
+    allowed = tol.abs + tol.rel * abs(g)
+    monkeypatch.setattr(regress, "GOLDEN_DIR", tmp_path)
+    for shift, code in ((0.5 * allowed, 0), (2.0 * allowed, 1)):
+        doc = json.loads(json.dumps(committed))
+        doc["metrics"]["gamma_final"] = g + shift
+        (tmp_path / f"{eid}.json").write_text(json.dumps(doc))
+        assert main(args) == code, shift
+        out = capsys.readouterr().out
+        assert ("gamma_final: measured" in out) == (code == 1)
+    # a metric that does not apply here (no Robotarium checks in Fig. 1: None) matches only None
+    assert committed["metrics"]["collisions"] is None
+    doc = json.loads(json.dumps(committed))
+    doc["metrics"]["collisions"] = 0
+    (tmp_path / f"{eid}.json").write_text(json.dumps(doc))
+    assert main(args) == 1
+    assert "collisions: measured" in capsys.readouterr().out
 
 
 def test_regress_unknown_id():
@@ -110,14 +159,74 @@ def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     assert "[3/3]" in err
 
 
-def test_metrics_recomputed_from_the_saved_log_match(tmp_path):
-    from analysis.metrics import compute_metrics
-    from analysis.runlog import RunLog
+def _formation_errors_by_hand(P, P_d, g_d, s_d, theta_d):
+    """γ (eq. 3), ‖e_g‖, e_s, e_θ of positions P (2, N) for desired shape P_d, from the
+    definitions: centre both, fit the similarity H = h1 I + h2 S by least squares."""
+    n = P.shape[1]
+    Pb = P - P.mean(axis=1, keepdims=True)
+    Db = P_d - P_d.mean(axis=1, keepdims=True)
+    c = float((Db * Db).sum())
+    h1 = sum(Pb[0, k] * Db[0, k] + Pb[1, k] * Db[1, k] for k in range(n)) / c
+    h2 = sum(Pb[1, k] * Db[0, k] - Pb[0, k] * Db[1, k] for k in range(n)) / c
+    E = Pb - np.array([[h1, -h2], [h2, h1]]) @ Db
+    e_theta = math.atan2(h2, h1) - theta_d
+    e_theta = math.atan2(math.sin(e_theta), math.cos(e_theta))
+    e_g = math.hypot(*(P.mean(axis=1) - np.asarray(g_d)))
+    return 0.5 * float((E * E).sum()), e_g, math.hypot(h1, h2) - s_d, e_theta
 
+
+def test_saved_metrics_match_values_recomputed_from_the_raw_log(tmp_path):
+    """metrics.json against values recomputed here from the saved arrays (run.npz read with
+    numpy, run.json with json; no package code): the formation errors from the final positions
+    and the config's target, distances and speeds by explicit loops, counts from the summary."""
     out = tmp_path / "r"
     assert main(["run", "fig3-obstacles-v1", "--out", str(out), "--set", "duration_s=2"]) == 0
-    saved = json.loads((out / "metrics.json").read_text())["metrics"]
-    assert compute_metrics(RunLog.load(out)) == saved
+    metrics = json.loads((out / "metrics.json").read_text())["metrics"]
+    meta = json.loads((out / "run.json").read_text())
+    with np.load(out / "run.npz") as z:
+        sig = {k: z[k] for k in z.files}
+    cfg = meta["config"]
+    tgt = cfg["target"]
+    assert cfg["duration_s"] == 2.0 and sig["t"][-1] == pytest.approx(2.0, abs=0.034)
+    P_d = np.array(tgt["points"])
+    gamma, e_g, e_s, e_theta = _formation_errors_by_hand(
+        sig["P"][-1], P_d, tgt["g_d"], tgt["s_d"], tgt["theta_d"]
+    )
+    assert metrics["gamma_final"] == pytest.approx(gamma, rel=1e-9, abs=1e-15)
+    assert metrics["e_g_final_m"] == pytest.approx(e_g, rel=1e-12)
+    assert metrics["e_s_final"] == pytest.approx(e_s, rel=1e-9, abs=1e-12)
+    assert metrics["e_theta_final_rad"] == pytest.approx(e_theta, rel=1e-9, abs=1e-12)
+    # the run is 2 s long: no value at 10 s, and the obstacles scenario commands no single
+    # variable, so no drift metrics
+    assert metrics["e_s_at_10s"] is None and metrics["max_drift_e_s"] is None
+    e_s_all = [_formation_errors_by_hand(P, P_d, tgt["g_d"], tgt["s_d"], 0.0)[2] for P in sig["P"]]
+    assert metrics["e_s_min"] == pytest.approx(min(e_s_all), rel=1e-9, abs=1e-12)
+    # closest pair of robot centres (x, y of the poses) over the run, by loops
+    x = sig["x"]
+    closest = min(
+        math.hypot(x[k, 0, i] - x[k, 0, j], x[k, 1, i] - x[k, 1, j])
+        for k in range(x.shape[0])
+        for i in range(x.shape[2])
+        for j in range(i + 1, x.shape[2])
+    )
+    assert metrics["min_robot_distance_m"] == pytest.approx(closest, rel=1e-12)
+    V = sig["V"]
+    fastest = max(
+        math.hypot(V[k, 0, i], V[k, 1, i]) for k in range(V.shape[0]) for i in range(V.shape[2])
+    )
+    assert metrics["max_speed_mps"] == pytest.approx(fastest, rel=1e-12)
+    assert metrics["max_abs_omega_rad_s"] == max(abs(w) for w in sig["dxu"][:, 1, :].ravel())
+    assert metrics["min_obstacle_distance_m"] == min(sig["sheet_obstacle_distance"].tolist())
+    assert metrics["max_stretch_ratio"] == max(sig["sheet_max_stretch"].tolist())
+    errors = meta["summary"]["robotarium_errors"]
+    assert [metrics[k] for k in ("collisions", "boundary_violations", "actuator_violations")] == [
+        errors["collision"],
+        errors["boundary"],
+        errors["actuator"],
+    ]
+    # plausibility of the raw numbers themselves: 4 robots start 0.45 m / 0.56 m apart (a
+    # rectangle, projected points 0.05 m ahead) and move slowly in 2 s
+    assert 0.3 < closest < 0.46 and 0.0 < fastest < 0.2
 
 
 def test_run_jobs_in_processes_keeps_job_order():

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import importlib.util
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,12 +42,28 @@ def exported(request, tmp_path_factory):
     return request.param, config, out
 
 
-def test_every_file_parses_with_the_310_grammar(exported):
+def _py310():
+    spec = importlib.util.spec_from_file_location(
+        "py310_syntax", Path(__file__).with_name("py310_syntax.py")
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_every_file_is_valid_python_310(exported):
+    """Every generated .py file compiles under Python 3.10: in a real 3.10 interpreter when
+    one is installed, else by the independent scan of tests/export/py310_syntax.py (which
+    tests/export/test_export_grammar.py shows refuses each newer construct)."""
     _, _, out = exported
+    py = _py310()
     for target in ("v1", "v2"):
-        for name, text in out[target].files.items():
-            if name.endswith(".py"):
-                ast.parse(text, filename=name, feature_version=(3, 10))
+        files = {n: t for n, t in out[target].files.items() if n.endswith(".py")}
+        assert len(files) >= 2, sorted(out[target].files)
+        assert py.scan(files) == [], target
+        exe = py.find_python310()
+        if exe is not None:
+            assert py.compile_with_python310(files, exe) == [], target
 
 
 def test_imports_are_only_server_stdlib_rps_or_local(exported):
