@@ -118,6 +118,51 @@ def test_controller_and_terms_match_the_reference(N, seed, gains, s_d, theta_d):
     assert errs.gamma == pytest.approx(fv.gamma, rel=1e-10, abs=1e-14)
 
 
+@given(
+    st.integers(3, 10),
+    st.integers(0, 2**32 - 1),
+    st.floats(0.2, 3.0),
+    st.floats(-3.0, 3.0),
+)
+def test_fused_controller_uses_the_variables_of_formation_variables(N, seed, s_d, theta_d):
+    """The fused controller computes h1, h2, ḣ1, ḣ2 itself (one matrix product); at random
+    states they must agree with formation.variables, and both with eq. (4) written out here:
+    h1 = tr(P_b P_dbᵀ)/c_s, h2 = tr(P_b (S P_db)ᵀ)/c_s (a swap of h1 and h2 in either place
+    turns θ into π/2 − θ and fails here)."""
+    rng = np.random.default_rng(seed)
+    P_d = rng.normal(size=(2, N))
+    P, V = rng.normal(size=(2, N)), rng.normal(size=(2, N))
+    g_d = rng.normal(size=2)
+    fv = formation.variables(P, V, P_d)
+    assume(fv.s > 1e-2 and formation.DesiredShape(P_d).cond < 1e6)
+    assume(abs(abs(formation.wrap_angle(fv.theta - theta_d)) - math.pi) > 1e-6)
+    Pb = P - P.mean(axis=1, keepdims=True)
+    Vb = V - V.mean(axis=1, keepdims=True)
+    Db = P_d - P_d.mean(axis=1, keepdims=True)
+    cs = np.trace(Db @ Db.T)
+    h1, h2 = np.trace(Pb @ Db.T) / cs, np.trace(Pb @ (S @ Db).T) / cs
+    h1d, h2d = np.trace(Vb @ Db.T) / cs, np.trace(Vb @ (S @ Db).T) / cs
+    np.testing.assert_allclose(fv.H, [[h1, -h2], [h2, h1]], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(fv.H_dot, [[h1d, -h2d], [h2d, h1d]], rtol=1e-10, atol=1e-12)
+    assert fv.theta == pytest.approx(math.atan2(h2, h1), abs=1e-10)
+    gains = Gains.paper_simulation()
+    ctrl = FormationController(P_d, gains, g_d=g_d, s_d=s_d, theta_d=theta_d)
+    e = ctrl.errors(P, V)
+    assert e.e_s == pytest.approx(fv.s - s_d, rel=1e-10, abs=1e-12)
+    assert e.e_theta == pytest.approx(formation.wrap_angle(fv.theta - theta_d), abs=1e-10)
+    assert e.e_s_dot == pytest.approx(fv.s_dot, rel=1e-9, abs=1e-10)
+    assert e.e_theta_dot == pytest.approx(fv.theta_dot, rel=1e-9, abs=1e-10)
+    assert e.gamma == pytest.approx(fv.gamma, rel=1e-9, abs=1e-12)
+    assert e.gamma_dot == pytest.approx(fv.gamma_dot, rel=1e-9, abs=1e-10)
+    np.testing.assert_allclose(e.e_g, fv.g - g_d, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(e.e_g_dot, fv.g_dot, rtol=1e-12, atol=1e-14)
+    # the fused law equals the sum of the term functions evaluated on formation.variables
+    terms = U_gamma(fv, gains) + U_g(fv, gains, g_d) + U_s(fv, gains, s_d)
+    terms = terms + U_theta(fv, gains, theta_d) + U_u(fv)
+    scale = max(1.0, float(np.abs(terms).max()))
+    np.testing.assert_allclose(ctrl(P, V), terms, rtol=0, atol=1e-10 * scale)
+
+
 def test_errors_match_variables_and_known_answers():
     ang = np.arange(5) * 2 * math.pi / 5
     P_d = np.vstack([np.cos(ang), np.sin(ang)])
