@@ -13,13 +13,17 @@ experiment scripts receive (after :func:`experiments.resolve.resolve_config`).
 from __future__ import annotations
 
 import copy
+import functools
+import hashlib
 import itertools
+import json
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from formation.errors import ConfigError, UnknownOptionError
@@ -30,8 +34,12 @@ __all__ = [
     "SCHEMAS",
     "ExperimentConfig",
     "apply_overrides",
+    "blame_override",
     "load_config",
     "parse_override",
+    "read_config_text",
+    "run_identity",
+    "shape_degeneracy",
     "validate_config",
 ]
 
@@ -255,7 +263,15 @@ class ExperimentConfig:
 
 
 def _err(where: str, key: str, message: str) -> ConfigError:
-    return ConfigError(f"{where}: {key}: {message}")
+    return _keyed(ConfigError(f"{where}: {key}: {message}"), key, message)
+
+
+def _keyed(exc: Exception, key: str, detail: str) -> Exception:
+    """Attach the dotted ``key`` and the bare ``detail`` to ``exc``, so that
+    :func:`load_config` can blame a ``--set`` argument instead of the file."""
+    exc.config_key = key
+    exc.config_detail = detail
+    return exc
 
 
 def _describe(value: Any) -> str:
@@ -354,10 +370,11 @@ def _section(where: str, prefix: str, raw: Any, schema: Mapping[str, Any]) -> di
     for key in raw:
         if key not in schema:
             full = f"{prefix}.{key}" if prefix else str(key)
-            raise UnknownOptionError(
-                f"{where}: {full}: unknown key{did_you_mean(str(key), schema)}; "
+            detail = (
+                f"unknown key{did_you_mean(str(key), schema)}; "
                 f"expected one of {', '.join(sorted(schema))}"
             )
+            raise _keyed(UnknownOptionError(f"{where}: {full}: {detail}"), full, detail)
     out: dict[str, Any] = {}
     for key, spec in schema.items():
         full = f"{prefix}.{key}" if prefix else key
@@ -417,7 +434,61 @@ def validate_config(raw: Any, where: str = "<dict>") -> dict[str, Any]:
     kind = _value(where, "kind", raw.get("kind"), _COMMON["kind"])
     data = _section(where, "", raw, SCHEMAS[kind])
     _check_consistency(where, data)
+    _check_target_shape(where, data["target"])
     return data
+
+
+#: A 2x2 ``target.linear_map`` whose singular values differ by more than this factor is singular.
+LINEAR_MAP_COND = 1e9
+
+
+def shape_degeneracy(P: Any) -> str | None:
+    """Why the desired shape ``P`` (2, N) [m] cannot be a formation target, or ``None``.
+
+    Degenerate are: all points at one place, two coincident points (closer than
+    ``COINCIDENT_TOL`` x the RMS radius), and points on one straight line (cond(P_db P_dbᵀ) >
+    ``COLLINEAR_COND``: P_db⁺ of eq. 10 does not exist); the tolerances are those of
+    :class:`formation.variables.DesiredShape`.
+    """
+    from formation.variables import COINCIDENT_TOL, COLLINEAR_COND
+
+    P = np.asarray(P, dtype=float)
+    Pb = P - P.mean(axis=1, keepdims=True)
+    radius = math.sqrt(float(np.sum(Pb * Pb)) / P.shape[1])
+    if not (radius > 0.0 and np.ptp(P, axis=1).max() > 0.0):
+        return "all points coincide (the shape has no extent); expected distinct points"
+    dist = np.hypot(P[0][:, None] - P[0][None, :], P[1][:, None] - P[1][None, :])
+    dist[np.diag_indices(P.shape[1])] = np.inf
+    i, j = sorted(int(k) for k in np.unravel_index(int(np.argmin(dist)), dist.shape))
+    if dist[i, j] <= COINCIDENT_TOL * radius:
+        return (
+            f"points {i} and {j} coincide (both at [{P[0, i]:.6g}, {P[1, i]:.6g}]); "
+            "expected distinct points"
+        )
+    eig = np.linalg.eigvalsh(Pb @ Pb.T)
+    if not (eig[0] > 0.0 and eig[1] / eig[0] <= COLLINEAR_COND):
+        return (
+            "the points are collinear (on one straight line); expected a two-dimensional "
+            "shape (U_G of eq. 10 needs P_db P_dbᵀ invertible)"
+        )
+    return None
+
+
+def _check_target_shape(where: str, target: dict[str, Any]) -> None:
+    """A singular ``target.linear_map`` or a degenerate ``target.shape``: error naming the key."""
+    A = np.asarray(target["linear_map"], dtype=float)
+    sv = np.linalg.svd(A, compute_uv=False)
+    if not sv[1] * LINEAR_MAP_COND > sv[0]:
+        raise _err(
+            where,
+            "target.linear_map",
+            f"singular matrix {A.tolist()} (singular values {sv[0]:.3g}, {sv[1]:.3g}): it "
+            "maps the shape onto a line or a point; expected an invertible 2x2 matrix",
+        )
+    if target["shape"] is not None:
+        problem = shape_degeneracy(np.asarray(target["shape"], dtype=float).T)
+        if problem:
+            raise _err(where, "target.shape", f"degenerate target shape: {problem}")
 
 
 # --------------------------------------------------------------------------- overrides
@@ -432,15 +503,15 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         If ``text`` has no ``=``, an empty key, or a value that is not valid YAML.
     """
     if not isinstance(text, str) or "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. --set gains.k1g=0.02")
+        raise ConfigError(f"--set {text}: expected KEY=VALUE, e.g. --set gains.k1g=0.02")
     key, _, value = text.partition("=")
     path = key.strip().split(".")
     if not key.strip() or any(not p for p in path):
-        raise ConfigError(f"--set {text!r}: expected a dotted key like gains.k1g, got {key!r}")
+        raise ConfigError(f"--set {text}: expected a dotted key like gains.k1g, got {key!r}")
     try:
         parsed = yaml.safe_load(value) if value.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"--set {text!r}: value is not valid YAML ({exc})") from None
+        raise ConfigError(f"--set {text}: value is not valid YAML ({exc})") from None
     if isinstance(parsed, str):
         # YAML 1.1 reads "1e-3" (no dot) as a string; on the command line it means a number
         try:
@@ -462,7 +533,7 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
                 node = node[_list_index(text, ".".join(path[:i]), part, node)]
                 continue
             if not isinstance(node, dict):
-                raise ConfigError(f"--set {text!r}: {sofar} is not a section")
+                raise ConfigError(f"--set {text}: {sofar} is not a section")
             node = node.setdefault(part, {})
         last = path[-1]
         if isinstance(node, list):
@@ -470,7 +541,7 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
         elif isinstance(node, dict):
             node[last] = value
         else:
-            raise ConfigError(f"--set {text!r}: {'.'.join(path[:-1])} is not a section")
+            raise ConfigError(f"--set {text}: {'.'.join(path[:-1])} is not a section")
     return out
 
 
@@ -479,10 +550,12 @@ def _list_index(text: str, parent: str, part: str, node: list) -> int:
         index = int(part)
     except ValueError:
         raise ConfigError(
-            f"--set {text!r}: {parent} is a list and needs an index, got {part!r}"
+            f"--set {text}: {parent} is a list and needs an index, got {part!r}"
         ) from None
+    if not node:
+        raise ConfigError(f"--set {text}: {parent} is an empty list; there is no index {index}")
     if not 0 <= index < len(node):
-        raise ConfigError(f"--set {text!r}: {parent}: index {index} outside [0, {len(node) - 1}]")
+        raise ConfigError(f"--set {text}: {parent}: index {index} outside [0, {len(node) - 1}]")
     return index
 
 
@@ -508,10 +581,7 @@ def load_config(
         An unknown key (with a "did you mean" hint).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
+    text = read_config_text(path)
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -524,5 +594,173 @@ def load_config(
     raw = apply_overrides(raw, overrides)
     if seed is not None:
         raw["seed"] = seed
-    data = validate_config(raw, where=str(path))
+    try:
+        data = validate_config(raw, where=str(path))
+    except (ConfigError, UnknownOptionError) as exc:
+        blamed = blame_override(exc, overrides)
+        if blamed is None:
+            raise
+        raise blamed from None
     return ExperimentConfig(data=data, source=str(path), overrides=overrides)
+
+
+def read_config_text(path: str | Path) -> str:
+    """The text of a config file; an unreadable, binary or non-UTF-8 file is a ConfigError.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the reason (missing, a folder, no permission, a NUL byte, or the
+        first byte that is not UTF-8, with its offset).
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            "expected a YAML config encoded as UTF-8"
+        ) from None
+    if "\x00" in text:
+        nul = data.find(b"\x00")
+        raise ConfigError(
+            f"{path}: not UTF-8 text (NUL byte at offset {nul}: a binary "
+            "file?); expected a YAML config encoded as UTF-8"
+        )
+    return text
+
+
+def _override_key(text: str) -> str | None:
+    """The dotted key of ``--set`` text as validation errors spell it (list indices as ``[i]``)."""
+    key = text.partition("=")[0].strip()
+    if not key:
+        return None
+    out = ""
+    for part in key.split("."):
+        if out and part.isdigit():
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else part
+    return out
+
+
+def blame_override(exc: Exception, overrides: Iterable[str]) -> Exception | None:
+    """The error ``exc`` (from validating a config) restated as a ``--set`` argument's fault.
+
+    When the key that ``exc`` names (``exc.config_key``, set by the validators) was set by one
+    of ``overrides``, or lies under a section one of them set, returns an exception of the same
+    class whose message starts with ``--set KEY=VALUE:`` (the last such override, since later
+    ones win) instead of the file.  Returns ``None`` when no override is to blame.
+    """
+    key = getattr(exc, "config_key", None)
+    detail = getattr(exc, "config_detail", None)
+    if key is None or detail is None:
+        return None
+    for text in reversed(list(overrides)):
+        okey = _override_key(text)
+        if okey is None:
+            continue
+        if key == okey or key.startswith((okey + ".", okey + "[")):
+            inner = "" if key == okey else f"{key}: "
+            return _keyed(type(exc)(f"--set {text}: {inner}{detail}"), key, detail)
+    return None
+
+
+# --------------------------------------------------------------------------- run identity
+
+
+def canonical_json(data: Any) -> str:
+    """``data`` as canonical JSON: sorted keys, no whitespace, keys starting with ``_`` dropped.
+
+    Floats are written with Python's shortest round-trip repr, so equal configs give equal text.
+    """
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, Mapping):
+            return {str(k): clean(v) for k, v in x.items() if not str(k).startswith("_")}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, np.ndarray):
+            return clean(x.tolist())
+        if isinstance(x, np.generic):
+            return x.item()
+        return x
+
+    return json.dumps(clean(data), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _resolved(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` resolved (:func:`experiments.resolve.resolve_config`) unless it already is."""
+    if "points" in data.get("target", {}):
+        return data
+    from experiments.resolve import resolve_config
+
+    return resolve_config(data)
+
+
+@functools.lru_cache(maxsize=32)
+def _registered_json(experiment_id: str, seed: int, mtime_ns: int) -> str:
+    """Canonical JSON of the registered experiment's resolved config, run with ``seed``."""
+    from experiments.registry import get
+
+    config = load_config(get(experiment_id).config, seed=seed)
+    data = dict(config.data)
+    data["_source"] = config.source
+    return canonical_json(_resolved(data))
+
+
+def run_identity(
+    config: ExperimentConfig | Mapping[str, Any], overrides: Iterable[str] | None = None
+) -> dict[str, Any]:
+    """What a run was: the registered experiment as it is, or a modified one.
+
+    Parameters
+    ----------
+    config
+        An :class:`ExperimentConfig` (from :func:`load_config`), or its ``data``, validated or
+        already resolved (the config a script receives and the run log stores).
+    overrides
+        The ``--set`` strings given (default: ``config.overrides``); recorded, not re-applied.
+
+    Returns
+    -------
+    dict
+        ``modified`` (bool): True unless the config declares a registered id and, resolved, is
+        identical to that id's registered config (the seed excepted: ``--seed`` picks a run of
+        an experiment, it does not change the experiment); an override that sets a value to
+        the one already registered leaves a run unmodified.  An unregistered id is always
+        ``modified``.
+        ``config_sha256`` (str): SHA-256 (hex) of :func:`canonical_json` of the resolved config
+        (``metrics.json``'s ``config``), seed included.
+        ``overrides`` (list of str), ``noise``, ``physics`` (bool, ``robotarium.noise`` and
+        ``robotarium.physics``; False for a double-integrator config).
+    """
+    from experiments.registry import EXPERIMENTS
+
+    if isinstance(config, ExperimentConfig):
+        data = dict(config.data)
+        data.setdefault("_source", config.source)
+        if overrides is None:
+            overrides = config.overrides
+    else:
+        data = dict(config)
+    resolved = _resolved(data)
+    text = canonical_json(resolved)
+    eid = resolved.get("id")
+    modified = True
+    if eid in EXPERIMENTS:
+        path = EXPERIMENTS[eid].config
+        registered = _registered_json(eid, int(resolved["seed"]), path.stat().st_mtime_ns)
+        modified = registered != text
+    rcfg = resolved.get("robotarium") or {}
+    return {
+        "modified": bool(modified),
+        "config_sha256": hashlib.sha256(text.encode("utf-8")).hexdigest(),
+        "overrides": [str(o) for o in (overrides or [])],
+        "noise": bool(rcfg.get("noise", False)),
+        "physics": bool(rcfg.get("physics", False)),
+    }

@@ -31,11 +31,13 @@ class Experiment:
     @property
     def description(self) -> str:
         """The config's one-line ``description``."""
+        from experiments.config import read_config_text
+
         try:
-            raw = yaml.safe_load(self.config.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ConfigError(f"{self.config}: cannot read config ({exc})") from None
-        return str(raw.get("description", ""))
+            raw = yaml.safe_load(read_config_text(self.config)) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{self.config}: invalid YAML ({exc})") from None
+        return str(raw.get("description", "")) if isinstance(raw, dict) else ""
 
 
 _DI = "experiments.scripts.double_integrator_uncoupling"
@@ -87,6 +89,8 @@ def resolve_target(target: str | Path) -> Path:
     text = str(target)
     if text.endswith((".yaml", ".yml")):
         path = Path(text)
+        if path.is_dir():
+            raise ConfigError(f"config file {text!r} is a folder; expected a YAML file")
         if not path.is_file():
             raise ConfigError(f"config file {text!r} does not exist")
         return path

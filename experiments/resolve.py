@@ -91,19 +91,48 @@ def check_safety_options(config: dict[str, Any]) -> None:
         raise ConfigError(f"{where}: safety.options: {exc}") from None
 
 
-def desired_shape(target: dict[str, Any], rest_grasp_xy: np.ndarray) -> np.ndarray:
+def desired_shape(
+    target: dict[str, Any], rest_grasp_xy: np.ndarray, where: str = "<config>"
+) -> np.ndarray:
     """The desired shape P_d (2, N) [m], centred: the given points or the rest grasp layout,
-    mapped by ``linear_map`` and then tapered into a trapezoid by ``taper``."""
-    base = rest_grasp_xy if target["shape"] is None else np.asarray(target["shape"], float).T
+    mapped by ``linear_map`` and then tapered into a trapezoid by ``taper``.
+
+    Raises
+    ------
+    ConfigError
+        If the shape is degenerate (coincident or collinear points, see
+        :func:`experiments.config.shape_degeneracy`), naming ``where`` (the config file) and
+        the key at fault: ``target.shape`` (or the sheet's grasp layout when it is null),
+        ``target.linear_map`` when the map makes it degenerate, ``target.taper`` only when the
+        taper does.
+    """
+    from experiments.config import shape_degeneracy
+
+    given = target["shape"] is not None
+    base = np.asarray(target["shape"], float).T if given else np.asarray(rest_grasp_xy, float)
+    source = "target.shape" if given else "the sheet's grasp layout (target.shape is null)"
+    problem = shape_degeneracy(base)
+    if problem:
+        raise ConfigError(f"{where}: {source}: degenerate target shape: {problem}")
     P = np.asarray(target["linear_map"], float) @ _centred(base)
+    problem = shape_degeneracy(P)
+    if problem:
+        raise ConfigError(
+            f"{where}: target.linear_map: degenerate target shape after the map: {problem}"
+        )
     taper = target["taper"]
     if taper:
         y = P[1]
         span = y.max() - y.min()
-        if span <= 0:
-            raise ConfigError("target.taper: the shape has no extent along y to taper")
+        if span <= 0:  # unreachable after the checks above: a 2-D shape has extent along y
+            raise ConfigError(f"{where}: target.taper: the shape has no extent along y")
         P = P.copy()
         P[0] *= 1.0 - taper * (y - y.min()) / span
+        problem = shape_degeneracy(P)
+        if problem:
+            raise ConfigError(
+                f"{where}: target.taper: degenerate target shape after the taper: {problem}"
+            )
     return _centred(P)
 
 
@@ -162,7 +191,7 @@ def resolve_config(config: dict[str, Any], sheet=None) -> dict[str, Any]:
         raise ConfigError(
             f"{config['id']}: sheet grasp layout has shape {rest.shape}, expected (2, {n})"
         )
-    Pd = desired_shape(config["target"], rest)
+    Pd = desired_shape(config["target"], rest, config.get("_source", config["id"]))
     out["target"]["points"] = Pd.tolist()
     out["script"] = config["script"] or DEFAULT_SCRIPTS[config["kind"]]
     if config["kind"] == "double_integrator":

@@ -158,7 +158,9 @@ def test_overrides_applied_before_validation():
 
 def test_override_errors():
     path = EXPERIMENTS["fig3-obstacles-v1"].config
-    with pytest.raises(UnknownOptionError, match=r"gains\.k1gg: unknown key \(did you mean"):
+    with pytest.raises(
+        UnknownOptionError, match=r"^--set gains\.k1gg=1: unknown key \(did you mean"
+    ):
         load_config(path, ["gains.k1gg=1"])
     with pytest.raises(ConfigError, match=r"obstacles: index 5 outside \[0, 1\]"):
         load_config(path, ["obstacles.5.radius_m=1"])

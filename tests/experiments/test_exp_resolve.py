@@ -157,6 +157,6 @@ def test_bad_safety_option_is_refused_even_when_the_filter_is_off():
 
 def test_zero_gain_is_refused_at_load_naming_the_file_and_key():
     path = EXPERIMENTS["fig2-transport-v1"].config
-    with pytest.raises(ConfigError, match=r"fig2-transport-v1\.yaml: gains\.k1g: .*> 0"):
+    with pytest.raises(ConfigError, match=r"^--set gains\.k1g=0: expected a value > 0"):
         load_config(path, ["gains.k1g=0"])
     assert load_config(path, ["gains.alphaG=0"]).data["gains"]["alphaG"] == 0.0
