@@ -123,7 +123,12 @@ def test_flags_reach_the_robotarium_and_seed_makes_runs_identical(rps_script, tm
     assert harness_robotarium._session == {"options": {}, "headless": False}
 
 
-def test_without_as_rps_the_rps_import_is_the_real_package(tmp_path):
+def test_without_as_rps_an_rps_import_is_refused_even_if_rps_is_installed(tmp_path):
+    import importlib.util
+
+    from harness.scripts import RpsImportError
+
+    assert importlib.util.find_spec("rps") is not None  # the real package (test dependency)
     script = tmp_path / "plain.py"
     script.write_text(
         "import sys, rps.robotarium as rr\n"
@@ -131,8 +136,9 @@ def test_without_as_rps_the_rps_import_is_the_real_package(tmp_path):
         "open(sys.argv[1], 'w').write(type(r).__module__)\n"
     )
     out = tmp_path / "real.txt"
-    run_script(script, [str(out)], as_rps=False)
-    assert out.read_text() == "rps.robotarium"
+    with pytest.raises(RpsImportError, match=r"use `harness run --as-rps plain\.py`"):
+        run_script(script, [str(out)], as_rps=False)
+    assert not out.exists()  # no other simulator ran
 
 
 def test_unknown_rps_module_is_a_clear_error():
