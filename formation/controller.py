@@ -92,8 +92,12 @@ def U_s(fv: FormationVariables, gains: Gains, s_d: float = 1.0) -> np.ndarray:
     return -(gains.k1s * e_s / fv.s) * fv.HP_db - gains.k2s * fv.P_b_dot
 
 
-def U_g(fv: FormationVariables, gains: Gains, g_d: object = (0.0, 0.0)) -> np.ndarray:
-    """Translation term, eq. (16): -k1g e_g 1ᵀ - k2g Ṗ [m/s²], (2, N); e_g = g - g_d [m]."""
+def U_g(fv: FormationVariables, gains: Gains, g_d: object) -> np.ndarray:
+    """Translation term, eq. (16): -k1g e_g 1ᵀ - k2g Ṗ [m/s²], (2, N); e_g = g - g_d [m].
+
+    ``g_d`` (2,) [m] has no default: ``fv`` holds only the centred shape P_db, so the term
+    cannot know the centroid of P_d that :class:`FormationController` defaults to.
+    """
     e_g = fv.g - np.asarray(g_d, dtype=float)
     P_dot = fv.P_b_dot + fv.g_dot[:, None]
     return -gains.k1g * e_g[:, None] - gains.k2g * P_dot
@@ -166,8 +170,10 @@ class FormationController:
     gains : Gains
     coupled : bool
         ``True`` drops U_u: the earlier (coupled) law U_γ + U_g + U_s + U_θ, for comparison.
-    g_d : array_like (2,)
-        Desired centroid [m].
+    g_d : array_like (2,), optional
+        Desired centroid [m]. Default: the centroid of ``desired_shape``, so that
+        ``FormationController(P_d, gains)`` targets P_d itself (P_T = P_d with the default s_d
+        and θ_d); pass ``g_d`` to place the formation elsewhere.
     s_d : float
         Desired scale, > 0 [-].
     theta_d : float
@@ -188,7 +194,7 @@ class FormationController:
         gains: Gains,
         coupled: bool = False,
         *,
-        g_d: object = (0.0, 0.0),
+        g_d: object = None,
         s_d: float = 1.0,
         theta_d: float = 0.0,
     ) -> None:
@@ -224,7 +230,7 @@ class FormationController:
         self._Ke = np.zeros((4, 7))
         self._Ke[0, 3] = self._Ke[1, 4] = self._Ke[2, 5] = self._Ke[3, 6] = 1.0
         self.gains = gains
-        self.g_d = g_d
+        self.g_d = shape.P_d.mean(axis=1) if g_d is None else g_d
         self.s_d = s_d
         self.theta_d = theta_d
 

@@ -157,7 +157,10 @@ def test_e_theta_is_wrapped_across_pi():
 def test_targets_are_settable_and_validated():
     P_d = np.array([[1.0, -1.0, 0.0], [0.0, 0.0, 2.0]])
     ctrl = FormationController(P_d, Gains.paper_simulation())
-    assert ctrl.g_d == pytest.approx([0.0, 0.0]) and ctrl.s_d == 1.0 and ctrl.theta_d == 0.0
+    # the defaults target P_d itself: g_d is P_d's centroid (0, 2/3), not the origin
+    assert ctrl.g_d == pytest.approx([0.0, 2.0 / 3.0]) and ctrl.s_d == 1.0 and ctrl.theta_d == 0.0
+    np.testing.assert_allclose(ctrl.target_positions(), P_d, atol=1e-15)
+    np.testing.assert_allclose(ctrl(P_d, np.zeros((2, 3))), 0.0, atol=1e-14)
     ctrl.g_d = [1.0, 2.0]
     ctrl.s_d = 2.0
     ctrl.theta_d = math.pi / 2
@@ -218,7 +221,8 @@ def test_straight_line_shape_switches_U_G_off_with_a_warning():
     assert not ctrl.uses_UG
     rng = np.random.default_rng(2)
     P, V = rng.normal(size=(2, 4)), rng.normal(size=(2, 4))
-    ref = reference_terms(P, V, P_d, g.to_dict(), np.zeros(2), 1.0, 0.0, use_G=False)
+    # the default g_d is P_d's centroid (1.75, 1.75) [m]
+    ref = reference_terms(P, V, P_d, g.to_dict(), np.array([1.75, 1.75]), 1.0, 0.0, use_G=False)
     full = ref["U_gamma"] + ref["U_g"] + ref["U_s"] + ref["U_theta"] + ref["U_u"]
     np.testing.assert_allclose(ctrl(P, V), full, atol=1e-12)
     fv = ctrl.variables(P, V)
@@ -241,7 +245,7 @@ def test_alphaG_zero_drops_U_G():
     g = Gains.paper_simulation().replace(alphaG=0.0)
     ctrl = FormationController(P_d, g)
     assert not ctrl.uses_UG
-    ref = reference_terms(P, V, P_d, g.to_dict(), np.zeros(2), 1.0, 0.0, use_G=False)
+    ref = reference_terms(P, V, P_d, g.to_dict(), P_d.mean(axis=1), 1.0, 0.0, use_G=False)
     full = ref["U_gamma"] + ref["U_g"] + ref["U_s"] + ref["U_theta"] + ref["U_u"]
     np.testing.assert_allclose(ctrl(P, V), full, atol=1e-12)
 

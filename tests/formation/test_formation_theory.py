@@ -359,7 +359,7 @@ def test_theorem_1_continuous_time_closed_forms():
 
 def pure_rotation_drift(coupled, theta0=2.5, dt=1e-3, T=5.0, method="zoh"):
     P_d = np.array([[1.0, 0.5, -0.8, -1.0, -0.2, 0.9], [0.1, 1.0, 0.7, -0.4, -1.1, -0.6]])
-    ctrl = FormationController(P_d, SIM, coupled)
+    ctrl = FormationController(P_d, SIM, coupled, g_d=(0.0, 0.0))  # P starts centred at 0
     P = rot(theta0) @ ctrl.shape.P_db
     V = np.zeros_like(P)
     worst = 0.0
