@@ -271,15 +271,22 @@ class Recorder:
         return len(self.t)
 
     def append(self, t: float, data: Mapping[str, Any]) -> None:
+        """Store copies of ``data``'s arrays as the sample at time ``t`` [s].
+
+        All or nothing: a sample with a missing or extra key raises before anything is stored,
+        so the columns always have one length (a run that fails mid-step keeps a consistent
+        partial log).
+        """
         n = len(self.t)
-        for key, value in data.items():
-            column = self._data.setdefault(key, [])
-            if len(column) != n:
-                raise ShapeError(f"recorder: signal {key!r} missing at some earlier sample")
-            column.append(np.array(value, copy=True))
-        for key, column in self._data.items():
-            if len(column) != n + 1:
-                raise ShapeError(f"recorder: signal {key!r} missing at t = {t}")
+        if n and set(data) != set(self._data):
+            missing = sorted(set(self._data) - set(data))
+            extra = sorted(set(data) - set(self._data))
+            if extra:
+                raise ShapeError(f"recorder: signal {extra[0]!r} missing at some earlier sample")
+            raise ShapeError(f"recorder: signal {missing[0]!r} missing at t = {t}")
+        row = {key: np.array(value, copy=True) for key, value in data.items()}
+        for key, value in row.items():
+            self._data.setdefault(key, []).append(value)
         self.t.append(float(t))
 
     def into(self, log: RunLog, time: str = "t", units: Mapping[str, str] | None = None) -> None:

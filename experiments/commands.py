@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -30,33 +31,29 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """Run one experiment (a picklable job dict) and return its metrics document.
 
     Keys: ``target`` (id or YAML path), ``overrides`` (list), ``seed`` (int or None), ``out``
-    (folder or None: nothing saved), ``figures`` (bool), ``gif`` (bool), ``label`` (str),
-    ``show`` (bool).
+    (``None``: nothing saved; else a new folder, e.g. inside a :class:`RunFolder` stage, written
+    by :func:`~experiments.runfolder.write_run`), ``figures`` (bool), ``gif`` (bool), ``label``
+    (str), ``show`` (bool). A run that raised is not an exception here: its document has verdict
+    ``"failed"`` and a ``failure`` section (and its partial log is saved in ``out``).
     """
-    from analysis.figures import make_figures
-    from analysis.metrics import metrics_document
-    from experiments.runner import run_experiment
+    from experiments.runfolder import run_document, write_run
+    from experiments.runner import RunFailedError, run_experiment
 
     t0 = time.perf_counter()
-    result = run_experiment(
-        job["target"],
-        seed=job.get("seed"),
-        overrides=job.get("overrides", ()),
-        show=job.get("show", False),
-    )
-    doc = metrics_document(result.log)
+    try:
+        result = run_experiment(
+            job["target"],
+            seed=job.get("seed"),
+            overrides=job.get("overrides", ()),
+            show=job.get("show", False),
+        )
+    except RunFailedError as exc:
+        result = exc.result
     out = job.get("out")
     if out is not None:
-        # metrics.json is written last, as the mark of a complete output folder: a stale one is
-        # removed first, so a run interrupted while saving never sits beside an older run's
-        # metrics (the run log itself is written atomically, run.json last; see RunLog.save).
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "metrics.json").unlink(missing_ok=True)
-        result.log.save(out)
-        if job.get("figures", True):
-            make_figures(result.log, out, gif=job.get("gif", False))
-        write_text(out / "metrics.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        doc = write_run(result, out, figures=job.get("figures", True), gif=job.get("gif", False))
+    else:
+        doc = run_document(result.log, result.failure)
     doc["timing"]["job_wall_s"] = time.perf_counter() - t0
     return {"label": job.get("label", str(job["target"])), "job": job, "doc": doc}
 
@@ -65,8 +62,14 @@ def run_jobs(
     jobs: Sequence[dict[str, Any]],
     n_procs: int | None = None,
     progress: Callable[[str], None] | None = None,
+    *,
+    bar: Any = None,
 ) -> list[dict[str, Any]]:
-    """Run ``jobs`` in ``n_procs`` processes (in this process when 1); results in job order."""
+    """Run ``jobs`` in ``n_procs`` processes (in this process when 1); results in job order.
+
+    ``progress(line)`` gets one line per finished run; ``bar`` (a
+    :func:`harness.progress.progress_bar`) advances by one per finished run.
+    """
     n_procs = max(1, min(n_procs or os.cpu_count() or 1, len(jobs)))
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()
@@ -77,10 +80,13 @@ def run_jobs(
         nonlocal done
         done += 1
         results[i] = res
+        line = res["doc"].get("verdict", {}).get("line", "")
         say(
             f"[{done}/{len(jobs)}] {res['label']:<30} {res['doc']['timing']['job_wall_s']:6.1f} s"
-            f"   (elapsed {time.perf_counter() - t0:5.1f} s)"
+            f"   (elapsed {time.perf_counter() - t0:5.1f} s)  {line}"
         )
+        if bar is not None:
+            bar.update(1)
 
     say(f"running {len(jobs)} run(s) in {n_procs} process(es) ...")
     if n_procs == 1:
@@ -121,8 +127,17 @@ def _out_dir(text: str | os.PathLike) -> Path:
     return path
 
 
-def _progress(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+def _quiet(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "quiet", False))
+
+
+def _lines(args: argparse.Namespace, bar: Any = None) -> Callable[[str], None]:
+    """Where per-run lines go: above the bar on a terminal, stderr otherwise, nowhere if quiet."""
+    if _quiet(args):
+        return lambda _msg: None
+    if bar is not None and not bar.disable:
+        return bar.write
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
 
 
 def _flag_overrides(args: argparse.Namespace) -> list[str]:
@@ -148,27 +163,64 @@ def _print_metrics(doc: dict[str, Any]) -> None:
         print(f"  control cycle [ms]         median {cyc['median']:.3f}, p95 {cyc['p95']:.3f}")
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    """``harness run ID_OR_PATH``: one experiment; run log, metrics.json and figures in --out."""
-    from experiments.registry import resolve_target
+def _print_failure(command: str, doc: dict[str, Any]) -> None:
+    fail = doc.get("failure") or {}
+    where = f" (at {fail['where']})" if fail.get("where") else ""
+    print(
+        f"harness {command}: error: the run failed at step {fail.get('step')} "
+        f"(t = {fail.get('t_s', 0.0):.3f} s): {fail.get('type')}: {fail.get('message')}{where}",
+        file=sys.stderr,
+    )
 
-    resolve_target(args.target)  # unknown id / missing file: clear error before any work
-    name = Path(args.target).stem if str(args.target).endswith((".yaml", ".yml")) else args.target
-    out = _out_dir(args.out) if args.out else _out_dir(Path("results") / name)
-    job = {
-        "target": args.target,
-        "overrides": _flag_overrides(args),
-        "seed": args.seed,
-        "out": str(out),
-        "figures": True,
-        "gif": False,
-        "show": bool(args.show),
-        "label": name,
-    }
-    res = run_job(job)
-    _print_metrics(res["doc"])
-    print(f"wrote {out}/run.npz, run.json, metrics.json and figures")
-    return 0
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``harness run ID_OR_PATH``: one experiment into a new run folder (see experiments.runfolder).
+
+    Without ``--out`` the folder is ``runs/<id>/<UTC time>-seed<k>/``; ``--out DIR`` must be new
+    or empty unless ``--overwrite``. Exit 0 when the verdict is ``completed`` or ``completed with
+    fallbacks``, 1 when ``failed`` (the data is kept), 2 for a usage or config error.
+    """
+    from experiments.config import load_config
+    from experiments.registry import resolve_target
+    from experiments.runfolder import default_run_dir, run_to_folder
+    from harness.progress import progress_bar
+
+    path = resolve_target(args.target)  # unknown id / missing file: clear error before any work
+    overrides = _flag_overrides(args)
+    config = load_config(path, overrides, seed=args.seed)  # bad --set: error before any folder
+    claimed = None
+    if args.out:
+        out = _out_dir(args.out)
+    else:
+        out = claimed = default_run_dir(config.id, config.data["seed"])
+    n_steps = round(float(config.data["duration_s"]) / float(config.data["dt_s"])) + 1
+    bar = progress_bar(n_steps, f"{config.id}", unit="step", quiet=_quiet(args))
+    try:
+        with bar:
+            doc = run_to_folder(
+                path,
+                out,
+                seed=args.seed,
+                overrides=overrides,
+                overwrite=bool(getattr(args, "overwrite", False)),
+                show=bool(args.show),
+                progress=lambda _k: bar.update(1),
+            )
+    except BaseException:
+        if claimed is not None:
+            with contextlib.suppress(OSError):
+                claimed.rmdir()  # only if the run left it empty
+        raise
+    _print_metrics(doc)
+    written = doc["out"]
+    if doc.get("failure"):
+        _print_failure("run", doc)
+        print(f"wrote the partial run to {written}/ (run.npz, run.json, error.txt, metrics.json)")
+    else:
+        print(f"wrote {written}/run.npz, run.json, metrics.json and figures")
+    verdict = doc["verdict"]
+    print(f"verdict: {verdict['line']}")
+    return 1 if verdict["verdict"] == "failed" else 0
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -216,25 +268,52 @@ def reproduce_jobs(
     return jobs
 
 
+def _is_reproduce_output(path: Path) -> bool:
+    """Whether ``path`` is a folder ``harness reproduce`` wrote (its report.md's title)."""
+    report = path / "report.md"
+    try:
+        with report.open(encoding="utf-8") as fh:
+            return fh.readline().strip() == "# Reproduction report"
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    """``harness reproduce``: every experiment, every figure, ``report.md``."""
+    """``harness reproduce``: every experiment, every figure, ``report.md``, in one folder.
+
+    The folder is written whole (see experiments.runfolder) and replaces an earlier reproduce
+    output at ``--out``; any other non-empty folder is refused unless ``--overwrite``.
+    """
     from analysis.report import build_report
+    from experiments.runfolder import RunFolder
+    from harness.progress import progress_bar
 
     out = _out_dir(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    jobs = reproduce_jobs(out, gif=not args.no_gif, coupled=not args.no_coupled)
-    t0 = time.perf_counter()
-    results = run_jobs(jobs, _jobs(args), _progress)
-    wall = time.perf_counter() - t0
-    primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
-    coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
-    n_procs = max(1, min(_jobs(args) or os.cpu_count() or 1, len(jobs)))
-    text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
-    write_text(out / "report.md", text)
-    summary = {eid: doc["metrics"] for eid, doc in primary.items()}
-    write_text(out / "metrics.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    overwrite = bool(getattr(args, "overwrite", False)) or _is_reproduce_output(out)
+    n_procs_arg = _jobs(args)
+    with RunFolder(out, overwrite=overwrite) as folder:
+        stage = folder.path
+        assert stage is not None
+        jobs = reproduce_jobs(stage, gif=not args.no_gif, coupled=not args.no_coupled)
+        t0 = time.perf_counter()
+        with progress_bar(len(jobs), "reproduce", unit="run", quiet=_quiet(args)) as bar:
+            results = run_jobs(jobs, n_procs_arg, _lines(args, bar), bar=bar)
+        wall = time.perf_counter() - t0
+        primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
+        coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
+        n_procs = max(1, min(n_procs_arg or os.cpu_count() or 1, len(jobs)))
+        text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
+        write_text(stage / "report.md", text)
+        summary = {eid: doc["metrics"] for eid, doc in primary.items()}
+        write_text(stage / "metrics.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    failed = [r["label"] for r in results if r["doc"]["verdict"]["verdict"] == "failed"]
     print(f"reproduced {len(primary)} experiments (+{len(coupled)} coupled) in {wall:.1f} s")
     print(f"wrote {out / 'report.md'}")
+    if failed:
+        for r in results:
+            if r["label"] in failed:
+                print(f"{r['label']}: {r['doc']['verdict']['line']}")
+        return 1
     return 0
 
 
@@ -242,17 +321,25 @@ def cmd_regress(args: argparse.Namespace) -> int:
     """``harness regress``: compare every experiment's metrics with analysis/golden."""
     from analysis.regress import compare, load_golden, write_golden
     from experiments.registry import EXPERIMENTS, get
+    from harness.progress import progress_bar
 
     ids = list(args.only) if args.only else list(EXPERIMENTS)
     for eid in ids:
         get(eid)
     ids.sort(key=lambda e: not e.startswith(("fig3", "fig2")))  # longest first: better packing
     jobs = [{"target": eid, "overrides": [], "out": None, "label": eid} for eid in ids]
-    results = run_jobs(jobs, _jobs(args), _progress)
+    n_procs = _jobs(args)
+    with progress_bar(len(jobs), "regress", unit="run", quiet=_quiet(args)) as bar:
+        results = run_jobs(jobs, n_procs, _lines(args, bar), bar=bar)
     failed = 0
     for res in results:
         doc = res["doc"]
         eid = doc["experiment"]
+        if doc.get("failure"):  # never written as a golden either
+            failed += 1
+            print(f"{eid}: FAIL ({doc['verdict']['line']})")
+            _print_failure("regress", doc)
+            continue
         if args.update:
             path = write_golden(eid, doc["seed"], doc["metrics"])
             print(f"{eid}: wrote {path}")

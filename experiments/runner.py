@@ -8,9 +8,12 @@ the controlled points (the sheet is a visual/metric layer, never fed back to the
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import json
 import time
-from collections.abc import Iterable
+import traceback
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,9 +24,18 @@ from analysis.runlog import Recorder, RunLog
 from experiments.config import ExperimentConfig, load_config
 from experiments.registry import resolve_target
 from experiments.resolve import build_sheet, resolve_config
-from formation.errors import ConfigError
+from formation.errors import ConfigError, HarnessError
 
-__all__ = ["QP_STATUS", "HarnessHooks", "RunResult", "run_config", "run_experiment"]
+__all__ = [
+    "QP_STATUS",
+    "HarnessHooks",
+    "RunFailedError",
+    "RunResult",
+    "config_sha256",
+    "run_config",
+    "run_experiment",
+    "run_metadata",
+]
 
 #: Codes of the logged ``qp_status``: the nominal input was safe, only the box bound, the QP was
 #: solved, or the QP failed and the config's fallback acted.
@@ -63,6 +75,8 @@ class HarnessHooks:
         Show the live Robotarium figure.
     solver
         Optional QP solver override (name or callable) for the safety filter.
+    progress
+        Optional ``progress(k)`` called after each step ``k`` has been recorded (a progress bar).
     """
 
     def __init__(
@@ -73,8 +87,12 @@ class HarnessHooks:
         *,
         show: bool = False,
         solver: Any = None,
+        progress: Callable[[int], object] | None = None,
     ) -> None:
         self.config = config
+        self.progress = progress
+        self.last_step: int | None = None  # the last step k whose on_step completed
+        self._step_started: int | None = None
         self.sheet = sheet
         self.rng = rng
         self.show = show
@@ -157,6 +175,27 @@ class HarnessHooks:
 
     def on_step(self, k: int, t: float, data: dict[str, Any]) -> None:
         """Record step ``k`` (time ``t`` [s]) and update the sheet from the controlled points."""
+        self._step_started = k
+        qp = data.get("qp")
+        if qp is not None and qp.fallback is not None and self.robotarium is not None:
+            # the end-of-run report must not claim "no errors" beside safety-filter fallbacks
+            self.robotarium.safety_fallbacks += 1
+        self._record(k, t, data)
+        self.last_step = k
+        if self.progress is not None:
+            self.progress(k)
+
+    def failed_step(self) -> int:
+        """The step during which the run failed (the Robotarium's iteration count if any)."""
+        if self.robotarium is not None:
+            return int(self.robotarium.iterations)
+        if self._step_started is None:
+            return 0
+        if self._step_started == self.last_step:
+            return self._step_started + 1
+        return self._step_started
+
+    def _record(self, k: int, t: float, data: dict[str, Any]) -> None:
         P = data["P"]
         snapshot = k in self._snapshot_steps
         if k % self._sheet_every == 0 or snapshot:
@@ -211,15 +250,100 @@ class HarnessHooks:
 
 @dataclass
 class RunResult:
-    """A finished run: its log, the script's summary and the wall time [s]."""
+    """A finished run: its log, the script's summary and the wall time [s].
+
+    ``failure`` is ``None`` for a run that ran to its end; for a run that raised (see
+    :class:`RunFailedError`) it is ``{"type", "message", "step", "t_s", "where", "traceback"}``.
+    """
 
     log: RunLog
     summary: dict[str, Any]
     wall_s: float
+    failure: dict[str, Any] | None = None
 
 
-def run_config(config: ExperimentConfig, *, show: bool = False, solver: Any = None) -> RunResult:
-    """Run a validated config in the harness and return its :class:`RunResult`."""
+class RunFailedError(HarnessError, RuntimeError):
+    """The experiment script (or the safety filter, the sheet model ...) raised mid-run.
+
+    ``result`` is the partial :class:`RunResult`: the log holds every step recorded before the
+    failure and ``log.summary["failure"]`` (= ``result.failure``) says when and what failed.
+    The original exception is ``__cause__``.
+    """
+
+    def __init__(self, message: str, result: RunResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+    @property
+    def failure(self) -> dict[str, Any]:
+        return self.result.failure or {}
+
+
+def _failure_info(exc: BaseException, step: int, dt: float) -> dict[str, Any]:
+    """What, where and when: exception type and message, step k, t = k dt [s], innermost frame."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f"{frames[-1].filename}:{frames[-1].lineno}" if frames else None
+    return {
+        "type": type(exc).__name__,
+        "message": str(exc),
+        "step": int(step),
+        "t_s": float(step * dt),
+        "where": where,
+        "traceback": "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)),
+    }
+
+
+def config_sha256(data: dict[str, Any]) -> str:
+    """SHA-256 of a validated config's canonical JSON (sorted keys), without ``seed``.
+
+    The seed is recorded on its own; two runs of one config with different seeds share the hash.
+    """
+    body = {k: v for k, v in data.items() if k not in ("seed", "_source")}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def run_metadata(config: ExperimentConfig) -> dict[str, Any]:
+    """``RunLog.meta["run"]``: ``modified``, ``config_sha256``, ``overrides``, ``noise``,
+    ``physics``.
+
+    ``modified`` is true when the config declares a registered id and its hash differs from the
+    registered config's (read with no overrides); false for an id that is not registered.
+    """
+    from experiments.registry import EXPERIMENTS
+
+    data = config.data
+    digest = config_sha256(data)
+    modified = False
+    exp = EXPERIMENTS.get(data.get("id"))
+    if exp is not None:
+        modified = digest != config_sha256(load_config(exp.config).data)
+    rob = data.get("robotarium") or {}
+    return {
+        "modified": bool(modified),
+        "config_sha256": digest,
+        "overrides": list(config.overrides),
+        "noise": bool(rob.get("noise", False)),
+        "physics": bool(rob.get("physics", False)),
+    }
+
+
+def run_config(
+    config: ExperimentConfig,
+    *,
+    show: bool = False,
+    solver: Any = None,
+    progress: Callable[[int], object] | None = None,
+) -> RunResult:
+    """Run a validated config in the harness and return its :class:`RunResult`.
+
+    ``progress(k)`` is called after each recorded step k (of ``round(duration_s / dt_s) + 1``).
+
+    Raises
+    ------
+    RunFailedError
+        If the script raised an :class:`Exception` mid-run; it carries the partial result.
+    """
     data = dict(config.data)
     data["_source"] = config.source
     sheet = build_sheet(data)
@@ -229,10 +353,14 @@ def run_config(config: ExperimentConfig, *, show: bool = False, solver: Any = No
     if not hasattr(module, "main"):
         raise ConfigError(f"{config.source}: script {resolved['script']!r} has no main()")
     rng = np.random.default_rng(resolved["seed"])
-    hooks = HarnessHooks(resolved, sheet, rng, show=show, solver=solver)
+    hooks = HarnessHooks(resolved, sheet, rng, show=show, solver=solver, progress=progress)
     _settle_sheet(sheet, resolved)
     t0 = time.perf_counter()
-    summary = module.main(resolved, hooks)
+    error: Exception | None = None
+    try:
+        summary = module.main(resolved, hooks)
+    except Exception as exc:  # kept with the partial log, re-raised below
+        error, summary = exc, None
     wall = time.perf_counter() - t0
     safety = resolved.get("safety", {})
     solver_name = None
@@ -241,10 +369,20 @@ def run_config(config: ExperimentConfig, *, show: bool = False, solver: Any = No
         if solver is not None:
             solver_name = getattr(solver, "__name__", str(solver))
     log = RunLog(resolved["id"], resolved, resolved["seed"], solver=solver_name)
+    log.meta["run"] = run_metadata(config)
     hooks.into(log)
     log.summary["script"] = summary or {}
     log.summary["timing_wall_s"] = wall
-    return RunResult(log=log, summary=summary or {}, wall_s=wall)
+    if error is None:
+        return RunResult(log=log, summary=summary or {}, wall_s=wall)
+    failure = _failure_info(error, hooks.failed_step(), float(resolved["dt_s"]))
+    log.summary["failure"] = {k: v for k, v in failure.items() if k != "traceback"}
+    result = RunResult(log=log, summary={}, wall_s=wall, failure=failure)
+    raise RunFailedError(
+        f"{resolved['id']}: the run failed at step {failure['step']} "
+        f"(t = {failure['t_s']:.3f} s): {failure['type']}: {failure['message']}",
+        result,
+    ) from error
 
 
 def _settle_sheet(sheet, config: dict[str, Any]) -> None:
@@ -280,8 +418,9 @@ def run_experiment(
     overrides: Iterable[str] = (),
     show: bool = False,
     solver: Any = None,
+    progress: Callable[[int], object] | None = None,
 ) -> RunResult:
-    """Run a registered experiment id or a YAML config path."""
+    """Run a registered experiment id or a YAML config path (see :func:`run_config`)."""
     path = resolve_target(target)
     config = load_config(path, overrides, seed=seed)
-    return run_config(config, show=show, solver=solver)
+    return run_config(config, show=show, solver=solver, progress=progress)

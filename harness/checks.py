@@ -42,6 +42,10 @@ _ACTUATOR_STRING = "iteration(s) where the actuator limits were exceeded."
 _OBSTACLE_STRING = "iteration(s) where robots hit obstacles."
 
 
+def _fallbacks(n: int) -> str:
+    return f"{n} safety-filter fallback{'' if n == 1 else 's'}"
+
+
 class ErrorChecker:
     """Accumulates the per-step error counts of one run.
 
@@ -171,8 +175,14 @@ class ErrorChecker:
             "robots_hit_obstacles": int(self.obstacle_total),
         }
 
-    def report(self, time_step: float = TIME_STEP) -> str:
-        """The text ``call_at_scripts_end()`` prints (V1 wording and layout)."""
+    def report(self, time_step: float = TIME_STEP, *, fallbacks: int = 0) -> str:
+        """The text ``call_at_scripts_end()`` prints (V1 wording and layout).
+
+        ``fallbacks``: control cycles where a safety filter's fallback acted (the harness's
+        experiment runs count them). With ``fallbacks > 0`` the report never says "No errors
+        in your simulation!": it says ``No Robotarium errors; N safety-filter fallbacks``, or
+        lists them after the errors. With 0 the text is the Robotarium's exactly.
+        """
         c = self.counts()
         lines = [
             "##### DEBUG OUTPUT #####",
@@ -189,6 +199,10 @@ class ErrorChecker:
                 lines.append(f"\t Simulation had {c['obstacle']} {_OBSTACLE_STRING}\n")
             if self._seen["actuator"]:
                 lines.append(f"\t Simulation had {c['actuator']} {_ACTUATOR_STRING}")
+            if fallbacks:
+                lines.append(f"\n\t {_fallbacks(fallbacks)} (harness check)")
+        elif fallbacks:
+            lines.append(f"No Robotarium errors; {_fallbacks(fallbacks)}")
         else:
             lines.append("No errors in your simulation! Acceptance of your experiment is likely!")
         return "\n".join(lines)

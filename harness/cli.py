@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Robotarium-style harness for deformable-object transport with the "
         "uncoupled double-integrator formation controller.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -42,7 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="run a registered experiment (ID or YAML config) or a Robotarium script (.py)",
     )
     p.add_argument("target", metavar="ID_OR_PATH", help="experiment id, YAML config or .py script")
-    p.add_argument("--out", default=None, help="output folder (default: results/<id>)")
+    p.add_argument(
+        "--out", default=None, help="output folder (default: a new runs/<id>/<UTC time>-seed<k>)"
+    )
+    _add_output_options(p)
     p.add_argument("--seed", type=int, default=None, help="random seed (overrides the config)")
     p.add_argument(
         "--set",
@@ -70,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="run every paper experiment, write figures and report.md")
     p.add_argument("--out", default="results", help="output folder (default: results)")
+    _add_output_options(p)
     p.add_argument("--no-gif", action="store_true", help="skip the animations")
     p.add_argument(
         "--no-coupled", action="store_true", help="skip the coupled-controller comparison runs"
@@ -80,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--update", action="store_true", help="regenerate the golden metrics")
     p.add_argument("--only", action="append", default=[], metavar="ID", help="limit to these ids")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
 
     p = sub.add_parser("export", help="write a submit-ready Robotarium folder and zip")
     p.add_argument("target", metavar="ID_OR_PATH", help="experiment id, YAML config or .py script")
@@ -92,6 +98,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="benchmarks/results.json", help="JSON output file")
     p.add_argument("--only", action="append", default=[], metavar="NAME", help="limit to these")
     return parser
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("deformable-transport-harness")
+    except metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
+        return "(not installed)"
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a non-empty --out folder (whole)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _check_show(args: argparse.Namespace) -> None:
+    """``--show`` without a display: warn and run headless (no window, no real-time pacing)."""
+    if not getattr(args, "show", False):
+        return
+    from harness.progress import display_available
+
+    ok, reason = display_available()
+    if not ok:
+        print(
+            f"harness {args.command}: warning: --show: {reason}; running headless", file=sys.stderr
+        )
+        args.show = False
 
 
 def _handler(name: str):
@@ -116,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.script_args = script_args
     try:
+        _check_show(args)
         return int(_handler(command)(args) or 0)
     except HarnessError as exc:
         print(f"harness {args.command}: error: {exc}", file=sys.stderr)

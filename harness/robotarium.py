@@ -108,6 +108,9 @@ class RobotariumABC:
     MAX_WHEEL_VELOCITY = _uni.MAX_WHEEL_VELOCITY
     COLLISION_DIAMETER = _uni.COLLISION_DIAMETER
     COLLISION_OFFSET = _uni.COLLISION_OFFSET
+    #: Control cycles where a safety filter's fallback acted (counted by the experiment runner;
+    #: a plain script leaves it 0 and gets the Robotarium's report unchanged).
+    safety_fallbacks = 0
 
     def __init__(
         self,
@@ -477,7 +480,7 @@ show_distance_rays, show_obstacles, use_distance_sensors
 
     def call_at_scripts_end(self) -> None:
         """Print the V1 end-of-run report: estimated duration and the error counts."""
-        print(self._checker.report(self.time_step))
+        print(self._checker.report(self.time_step, fallbacks=self.safety_fallbacks))
 
     def debug(self) -> None:
         """Print the V2 end-of-run report (duration, hard errors vs actuator warnings)."""

@@ -139,26 +139,25 @@ def test_jobs_must_be_positive(command, tmp_path, capsys):
     assert "--jobs must be a positive integer, got 0" in capsys.readouterr().err
 
 
-def test_run_interrupted_while_saving_leaves_no_metrics_json(tmp_path, monkeypatch):
+def test_run_interrupted_while_saving_keeps_the_previous_run_whole(tmp_path, monkeypatch):
     # a complete earlier run in the folder, then a rerun that dies while drawing its figures:
-    # the folder must not keep the old metrics.json beside the new run log
+    # the folder keeps the earlier run, every file of it, and nothing of the rerun
     import analysis.figures
+    from experiments.runfolder import run_to_folder
 
     out = tmp_path / "r"
-    job = {"target": "fig1-scale-v1", "overrides": ["duration_s=0.2"], "seed": 1, "out": str(out)}
-    commands.run_job(job)
-    assert json.loads((out / "metrics.json").read_text())["seed"] == 1
+    run_to_folder("fig1-scale-v1", out, seed=1, overrides=["duration_s=0.2"])
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert json.loads(before["metrics.json"])["seed"] == 1
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(analysis.figures, "make_figures", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        commands.run_job({**job, "seed": 2})
-    names = {p.name for p in out.iterdir()}
-    assert "metrics.json" not in names
-    assert not [n for n in names if n.endswith(".tmp")]
-    assert json.loads((out / "run.json").read_text())["seed"] == 2  # the new log, complete
+        run_to_folder("fig1-scale-v1", out, seed=2, overrides=["duration_s=0.2"], overwrite=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # no stage, no lock left
 
 
 @pytest.mark.parametrize("command", ["run", "reproduce"])
