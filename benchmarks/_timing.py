@@ -27,8 +27,17 @@ def measure(fn: Callable[[], object], *, repeat: int = 200, warmup: int = 20) ->
 
 
 def row(group: str, case: str, impl: str, stats: dict, target_us: float | None = None) -> dict:
-    """One benchmark table row."""
+    """One benchmark table row; a target is met when the median is at most ``target_us``."""
     out = {"group": group, "case": case, "impl": impl, **stats}
     if target_us is not None:
         out["target_us"] = float(target_us)
     return out
+
+
+def verdict_of(r: dict) -> str | None:
+    """``"pass"`` if the row's median met its target (median <= target_us), ``"FAIL"`` if not,
+    ``None`` for a row without a target."""
+    target = r.get("target_us")
+    if target is None:
+        return None
+    return "pass" if r["median_us"] <= target else "FAIL"

@@ -93,9 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
-    p = sub.add_parser("bench", help="run the performance benchmarks (table + JSON)")
+    p = sub.add_parser("bench", help="run the performance benchmarks (table with targets + JSON)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
-    p.add_argument("--out", default="benchmarks/results.json", help="JSON output file")
+    p.add_argument(
+        "--out", default=None, help="output folder (default: a new ./bench-results/<UTC time>)"
+    )
+    _add_output_options(p)
+    p.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
     p.add_argument("--only", action="append", default=[], metavar="NAME", help="limit to these")
     return parser
 
