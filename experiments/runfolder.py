@@ -219,7 +219,13 @@ class RunFolder:
         if fcntl is None:  # pragma: no cover - not POSIX
             raise OutputLockedError("run folders need fcntl.flock (a POSIX system)")
         while True:
-            fd = os.open(self._lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fd = os.open(self._lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+            except OSError as exc:
+                raise ConfigError(
+                    f"{self.what} {self._shown!r}: cannot create the lock file "
+                    f"{str(self._lock_path)!r} ({exc.strerror})"
+                ) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -292,12 +298,19 @@ class RunFolder:
                     f"{self.what} {self._shown!r} is not empty; pass --overwrite to replace "
                     "it whole, or choose a new folder"
                 )
+            if self.had_files:
+                self._check_replaceable()
             while True:
                 stage = parent / f".{self.target.name}.run-{secrets.token_hex(4)}.tmp"
                 try:
                     stage.mkdir(0o777)  # the umask applies
                 except FileExistsError:  # pragma: no cover - 1 in 4e9
                     continue
+                except OSError as exc:
+                    raise ConfigError(
+                        f"{self.what} {self._shown!r}: cannot create a folder in "
+                        f"{str(parent)!r} ({exc.strerror})"
+                    ) from None
                 break
             self.path = stage
             _pause("staged")
@@ -306,6 +319,24 @@ class RunFolder:
             self._unlock()
             raise
         return self
+
+    def _check_replaceable(self) -> None:
+        """Refuse to replace the folder the user works in, their home, or a filesystem root."""
+        target = self.target.resolve()
+        cwd = Path.cwd().resolve()
+        home = Path.home().resolve()
+        reason = None
+        if target == cwd or target in cwd.parents:
+            reason = "it contains the current directory"
+        elif target == home:
+            reason = "it is the home directory"
+        elif target.parent == target:
+            reason = "it is a filesystem root"
+        if reason:
+            raise OutputExistsError(
+                f"{self.what} {self._shown!r}: refusing to replace this folder ({reason}); "
+                "choose a folder of its own"
+            )
 
     def divert(self, destination: str | os.PathLike) -> None:
         """Publish at ``destination`` (a new folder) instead of the target."""

@@ -81,6 +81,19 @@ def test_overwrite_replaces_whole_folder(tmp_path):
     assert _leftovers(tmp_path, "r") == []
 
 
+def test_overwrite_never_replaces_the_current_directory(tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    (work / "sub").mkdir(parents=True)
+    (work / "thesis.tex").write_text("keep")
+    for cwd in (work, work / "sub"):
+        monkeypatch.chdir(cwd)
+        for target in (work, Path(".") if cwd == work else Path("..")):
+            with pytest.raises(OutputExistsError, match="contains the current directory"):
+                RunFolder(target, overwrite=True).__enter__()
+    assert (work / "thesis.tex").read_text() == "keep"
+    assert _leftovers(tmp_path, "work") == []
+
+
 def test_exception_in_block_keeps_previous_and_removes_stage(tmp_path):
     target = tmp_path / "r"
     target.mkdir()
@@ -284,7 +297,15 @@ def previous_run(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("point", ["locked", "staged", "written", "swapped"])
+@pytest.mark.parametrize(
+    "point",
+    [
+        pytest.param("locked", marks=pytest.mark.slow),
+        pytest.param("staged", marks=pytest.mark.slow),
+        "written",
+        pytest.param("swapped", marks=pytest.mark.slow),
+    ],
+)
 def test_sigint_during_a_rerun_keeps_the_previous_results(tmp_path, point, previous_run):
     out = tmp_path / "o"
     shutil.copytree(previous_run, out)
@@ -314,6 +335,7 @@ def test_sigint_during_a_rerun_keeps_the_previous_results(tmp_path, point, previ
     assert _leftovers(tmp_path, "o") == []
 
 
+@pytest.mark.slow
 def test_sigkill_between_the_renames_is_recovered(tmp_path):
     out = tmp_path / "o"
     with RunFolder(out) as f:
