@@ -294,11 +294,8 @@ def _failure_info(exc: BaseException, step: int, dt: float) -> dict[str, Any]:
 
 
 def config_sha256(data: dict[str, Any]) -> str:
-    """SHA-256 of a validated config's canonical JSON (sorted keys), without ``seed``.
-
-    The seed is recorded on its own; two runs of one config with different seeds share the hash.
-    """
-    body = {k: v for k, v in data.items() if k not in ("seed", "_source")}
+    """SHA-256 (hex) of a validated config's canonical JSON (sorted keys, no NaN), seed included."""
+    body = {k: v for k, v in data.items() if k != "_source"}
     text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -307,21 +304,29 @@ def run_metadata(config: ExperimentConfig) -> dict[str, Any]:
     """``RunLog.meta["run"]``: ``modified``, ``config_sha256``, ``overrides``, ``noise``,
     ``physics``.
 
-    ``modified`` is true when the config declares a registered id and its hash differs from the
-    registered config's (read with no overrides); false for an id that is not registered.
+    The config layer's ``experiments.config.run_identity`` computes it when it exists (one place
+    for the rule); otherwise: ``modified`` is false only when the config declares a registered id
+    and equals the registered config read with no overrides (the seed excepted: ``--seed``
+    picks a run of an experiment, it does not change it); an unregistered id is modified.
     """
+    try:
+        from experiments.config import run_identity  # type: ignore[attr-defined]
+    except ImportError:
+        run_identity = None
+    if run_identity is not None:
+        return dict(run_identity(config))
     from experiments.registry import EXPERIMENTS
 
     data = config.data
-    digest = config_sha256(data)
-    modified = False
+    modified = True
     exp = EXPERIMENTS.get(data.get("id"))
     if exp is not None:
-        modified = digest != config_sha256(load_config(exp.config).data)
+        registered = load_config(exp.config, seed=int(data["seed"])).data
+        modified = config_sha256(data) != config_sha256(registered)
     rob = data.get("robotarium") or {}
     return {
         "modified": bool(modified),
-        "config_sha256": digest,
+        "config_sha256": config_sha256(data),
         "overrides": list(config.overrides),
         "noise": bool(rob.get("noise", False)),
         "physics": bool(rob.get("physics", False)),

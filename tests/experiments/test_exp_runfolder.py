@@ -221,9 +221,15 @@ def test_config_hash_and_modified_flag(tmp_path):
         "fig1-scale-v1", tmp_path / "c", figures=False, overrides=["gains.k1s=0.2"], seed=7
     )
     assert a["modified"] is False and a["overrides"] == []
-    assert a["config_sha256"] == b["config_sha256"]  # the seed is not part of the config hash
+    assert b["modified"] is False  # --seed picks a run of the experiment, it does not modify it
     assert c["modified"] is True and c["config_sha256"] != a["config_sha256"]
     assert len(a["config_sha256"]) == 64 and int(a["config_sha256"], 16) >= 0
+    # a copy of the registered YAML under another id is not the registered experiment
+    src = (ROOT / "experiments" / "configs" / "fig1-scale-v1.yaml").read_text()
+    mine = tmp_path / "mine.yaml"
+    mine.write_text(src.replace("id: fig1-scale-v1", "id: my-scale"))
+    d = run_to_folder(mine, tmp_path / "d", figures=False, seed=7)
+    assert d["experiment"] == "my-scale" and d["modified"] is True
     run = json.loads((tmp_path / "c" / "run.json").read_text())["meta"]["run"]
     assert run == {k: c[k] for k in ("modified", "config_sha256", "overrides", "noise", "physics")}
 
