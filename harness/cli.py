@@ -24,6 +24,7 @@ _HANDLERS = {
     "reproduce": "experiments.commands:cmd_reproduce",
     "regress": "experiments.commands:cmd_regress",
     "export": "harness.export.commands:cmd_export",
+    "analyze": "analysis.testbed:cmd_analyze",
     "bench": "benchmarks.run:cmd_bench",
 }
 
@@ -83,9 +84,35 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("export", help="write a submit-ready Robotarium folder and zip")
     p.add_argument("target", metavar="ID_OR_PATH", help="experiment id, YAML config or .py script")
-    p.add_argument("--target", dest="api", choices=["v1", "v2"], required=True)
+    p.add_argument(
+        "--target",
+        dest="api",
+        choices=["v1", "v2"],
+        default="v2",
+        help="Robotarium API (default v2, what the live testbed runs)",
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="then run the export headless (on the harness, or on --rps-path) into OUT.dry-run",
+    )
+    p.add_argument(
+        "--rps-path", default=None, help="dry-run on the rps code in this folder (holds rps/)"
+    )
+    p.add_argument("--skip-startup", action="store_true", help="dry run: no V2 start-up phase")
+
+    p = sub.add_parser(
+        "analyze",
+        help="metrics, figures and report of a real Robotarium run of an exported experiment",
+    )
+    p.add_argument("dir", metavar="DIR", help="what the testbed returned: data files, log.txt")
+    p.add_argument("--out", default=None, help="output folder (default: DIR/analysis)")
+    p.add_argument(
+        "--compare", default=None, metavar="RUN_DIR", help="a harness run to compare with"
+    )
+    p.add_argument("--no-figures", action="store_true", help="metrics and report only")
 
     p = sub.add_parser("bench", help="run the performance benchmarks (table + JSON)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -38,12 +38,14 @@ from harness.export.imports import check_imports, import_origin
 from harness.export.libraries import SERVER_LIBRARIES_DATE, SERVER_PYTHON
 from harness.export.manifest import canonical_config_json, config_sha256, sha256_text
 from harness.export.signatures import check_rps_calls, rps_available
+from harness.export.startup import startup_warning
 from harness.export.testbed import MAX_TESTBED_ROBOTS, check_robot_count, check_testbed
-from harness.export.v2names import load_v2_renames
+from harness.export.v2names import HELPERS_FILE, load_v2_renames
 
 __all__ = [
     "ADAPTER_FILE",
     "MAIN_FILE",
+    "RECORD_FILE",
     "TARGETS",
     "ExportResult",
     "export_experiment",
@@ -55,6 +57,9 @@ TARGETS = ("v1", "v2")
 MAIN_FILE = "main.py"
 ADAPTER_FILE = "cvxopt_qp.py"
 _ADAPTER_TEMPLATE = Path(__file__).with_name("templates") / "cvxopt_qp.py"
+RECORD_FILE = "testbed_record.py"
+_RECORD_TEMPLATE = Path(__file__).with_name("templates") / RECORD_FILE
+_HELPERS_TEMPLATE = Path(__file__).with_name("templates") / "v1_helpers.py"
 _MANIFEST = "MANIFEST.json"
 _ZIP_DATE = (2026, 1, 1, 0, 0, 0)  # fixed timestamp: identical inputs give an identical zip
 
@@ -126,22 +131,29 @@ def _config_literal(config: Mapping[str, Any]) -> str:
     return text
 
 
-def _tail(config: Mapping[str, Any], target: str, options: Mapping[str, Any]) -> str:
+def _tail(config: Mapping[str, Any], target: str, options: Mapping[str, Any], meta: dict) -> str:
     end_call = "r.debug()" if target == "v2" else "r.call_at_scripts_end()"
     return (
         "\n\n# ----------------------------------------------------------------------------\n"
         f"# Added by `harness export` (target {target}). The experiment's config, resolved\n"
         "# and embedded as a literal (the Robotarium accepts .py/.npy/.mat/image files only),\n"
         "# and the testbed hooks: the CBF QP is solved by CVXOPT with its options passed per\n"
-        f"# call (cvxopt_qp.py). main() ends with {end_call}\n"
+        "# call (cvxopt_qp.py), and every step is recorded (testbed_record.py). main() ends\n"
+        f"# with {end_call}; then the run is saved (robotarium_run_*.npy, returned by the\n"
+        "# testbed as data files) and summarised in one line of the log.\n"
         "# ----------------------------------------------------------------------------\n"
-        "import cvxopt_qp  # noqa: E402\n\n"
+        "import cvxopt_qp  # noqa: E402\n"
+        "import testbed_record  # noqa: E402\n\n"
         f"CONFIG = {_config_literal(config)}\n\n\n"
         "class _TestbedHooks:\n"
-        '    """Testbed hooks: only the QP solver (no logging, the real Robotarium)."""\n\n'
-        f"    solver = cvxopt_qp.CvxoptQP({dict(options)!r})\n\n\n"
+        '    """Testbed hooks: the QP solver and the step recorder (the real Robotarium)."""\n\n'
+        f"    solver = cvxopt_qp.CvxoptQP({dict(options)!r})\n"
+        "    on_step = testbed_record.recorder.on_step\n\n\n"
         'if __name__ == "__main__":\n'
-        "    main(CONFIG, hooks=_TestbedHooks())\n"
+        f"    testbed_record.recorder.meta.update({meta!r})\n"
+        '    testbed_record.recorder.meta["config"] = CONFIG\n'
+        "    testbed_record.recorder.auto_finish = False\n"
+        "    testbed_record.finish(main(CONFIG, hooks=_TestbedHooks()))\n"
     )
 
 
@@ -196,6 +208,7 @@ def export_experiment(
     script: str | Path | None = None,
     experiment_id: str | None = None,
     qp_options: Mapping[str, Any] | None = None,
+    startup_seed: int = 0,
 ) -> ExportResult:
     """Write a submit-ready Robotarium export of one experiment.
 
@@ -216,6 +229,9 @@ def export_experiment(
         Default ``config["id"]``.
     qp_options : mapping, optional
         CVXOPT options for the adapter (default: the template's ``DEFAULT_OPTIONS``).
+    startup_seed : int
+        Seed of the start-up simulation behind the V2 start-up warning
+        (:func:`harness.export.startup.startup_warning`).
 
     Returns
     -------
@@ -236,6 +252,14 @@ def export_experiment(
         )
     if "n_robots" not in config:
         raise ExportError("config: missing 'n_robots'")
+    kind = config.get("kind")
+    if kind is not None and kind != "robotarium":
+        raise ExportError(
+            f"refusing to export {exp_id}: it is a {str(kind).replace('_', '-')} experiment "
+            f"(script {config.get('script')!r} integrates point masses directly and builds no "
+            "Robotarium), so it has no Robotarium script to run on the testbed; the Robotarium "
+            "experiments are the kind 'robotarium' ones (fig2, fig3)"
+        )
     poses = (config.get("initial") or {}).get("poses")
     if poses is None:
         raise ExportError(
@@ -254,6 +278,11 @@ def export_experiment(
         raise ExportError(
             f"{script_path}: the script must define main(config, hooks=None) to be exported"
         )
+    if not _builds_robotarium(source):
+        raise ExportError(
+            f"refusing to export {exp_id}: its script {script_path.name} builds no Robotarium "
+            "(nothing would run on the testbed)"
+        )
     source = _strip_main_block(source, str(script_path))
 
     options = _adapter_defaults()
@@ -266,6 +295,9 @@ def export_experiment(
 
     v2 = load_v2_renames() if target == "v2" else None
     notes: list[str] = []
+    startup = startup_warning(poses, target=target, seed=startup_seed)
+    if startup is not None:
+        notes.append(startup)
     main_text, extra, modules = bundle_modules(
         source,
         MAIN_FILE,
@@ -273,13 +305,15 @@ def export_experiment(
         v2=v2,
         notes=notes,
     )
-    main_text = main_text.rstrip("\n") + "\n" + _tail(config, target, options)
+    meta = {"experiment": exp_id, "target": target, "config_sha256": config_hash}
+    main_text = main_text.rstrip("\n") + "\n" + _tail(config, target, options, meta)
     files: dict[str, str] = {MAIN_FILE: main_text, ADAPTER_FILE: extra[ADAPTER_FILE]}
     sources = {
         MAIN_FILE: _project_path(script_path),
         ADAPTER_FILE: "harness/export/templates/cvxopt_qp.py",
     }
     _add_modules(files, sources, modules)
+    _add_templates(files, sources)
 
     return _finish(
         files,
@@ -351,7 +385,12 @@ def static_robot_setup(source: str, file: str = "<script>") -> tuple[int | None,
 
 
 def export_script(
-    script: str | Path, *, target: str, out_dir: str | Path, experiment_id: str | None = None
+    script: str | Path,
+    *,
+    target: str,
+    out_dir: str | Path,
+    experiment_id: str | None = None,
+    startup_seed: int = 0,
 ) -> ExportResult:
     """Export a plain Robotarium script (written for the harness) as it is.
 
@@ -370,8 +409,19 @@ def export_script(
     source = path.read_text(encoding="utf-8")
     n, poses = static_robot_setup(source, str(path))
     notes: list[str] = []
+    if (n is None or poses is None) and _builds_robotarium(source):
+        probed = probe_robot_setup(path)
+        if probed is not None:
+            n, poses = probed
+            notes.append(
+                f"{MAIN_FILE}: number_of_robots and initial_conditions checked as the script "
+                "computes them with its default arguments (run up to its Robotarium(...) call)"
+            )
     if n is not None and poses is not None:
         check_testbed(n, poses)
+        startup = startup_warning(poses, target=target, seed=startup_seed)
+        if startup is not None:
+            notes.append(startup)
     elif n is not None:
         check_robot_count(n)
         notes.append(f"{MAIN_FILE}: initial_conditions are not a literal: not checked")
@@ -381,9 +431,11 @@ def export_script(
         )
     v2 = load_v2_renames() if target == "v2" else None
     main_text, _, modules = bundle_modules(source, MAIN_FILE, v2=v2, notes=notes)
+    main_text = _with_recorder(main_text, {"experiment": exp_id, "target": target})
     files = {MAIN_FILE: main_text}
     sources = {MAIN_FILE: _project_path(path)}
     _add_modules(files, sources, modules)
+    _add_templates(files, sources)
     return _finish(
         files,
         sources,
@@ -395,6 +447,110 @@ def export_script(
         config_hash=None,
         qp=None,
     )
+
+
+class _Probed(Exception):
+    """Raised by the probing Robotarium constructor to stop the script there."""
+
+
+def probe_robot_setup(script: str | Path) -> tuple[int, list] | None:
+    """``(number_of_robots, initial_conditions)`` of a harness script, by running it up to its
+    ``Robotarium(...)`` call (default arguments, headless, numpy's global state restored).
+
+    Returns ``None`` when the script fails before that call or passes no initial conditions.
+    """
+    import contextlib
+    import io
+
+    import numpy as np
+
+    import harness.robotarium
+    from harness.scripts import run_script
+
+    cls = harness.robotarium.Robotarium
+    init = cls.__init__
+    seen: dict[str, Any] = {}
+
+    def probing_init(
+        self,
+        number_of_robots=-1,
+        show_figure=True,
+        sim_in_real_time=True,
+        initial_conditions=None,
+        **options,
+    ):
+        seen["n"] = number_of_robots
+        seen["poses"] = initial_conditions
+        raise _Probed
+
+    cls.__init__ = probing_init
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            run_script(script, [])
+    except _Probed:
+        pass
+    except (Exception, SystemExit):
+        return None
+    finally:
+        cls.__init__ = init
+    poses = seen.get("poses")
+    if "n" not in seen or not isinstance(poses, np.ndarray) or poses.size == 0:
+        return None
+    return seen["n"], poses.tolist()
+
+
+def _builds_robotarium(source: str) -> bool:
+    """Whether ``source`` calls a ``Robotarium(...)`` or ``x.Robotarium(...)``."""
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call):
+            name = getattr(node.func, "attr", None) or getattr(node.func, "id", None)
+            if name == "Robotarium":
+                return True
+    return False
+
+
+def _with_recorder(text: str, meta: Mapping[str, Any]) -> str:
+    """Import ``testbed_record`` (and set its meta) before the script's first statement.
+
+    The recorder must be imported before the script builds its Robotarium; it then saves the run
+    and prints the summary right after the script's ``debug()`` / ``call_at_scripts_end()``.
+    The import goes on the line of the docstring or of the last ``from __future__`` import,
+    after a ``;``, so every line of the script keeps its number (refusals and tracebacks name
+    the lines of the original); a script with neither gets a new first line.
+    """
+    tree = ast.parse(text)
+    body = tree.body
+    k = 0
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        k = 1
+    while k < len(body) and isinstance(body[k], ast.ImportFrom) and body[k].module == "__future__":
+        k += 1
+    stmt = f"import testbed_record; testbed_record.recorder.meta.update({dict(meta)!r})"
+    lines = text.splitlines(keepends=True)
+    if k == 0:
+        return f"{stmt}  # added by `harness export`: saves the run\n" + text
+    end = body[k - 1]
+    line = lines[end.end_lineno - 1]
+    col = end.end_col_offset  # ast offsets count UTF-8 bytes
+    raw = line.encode("utf-8")
+    head, tail = raw[:col].decode("utf-8"), raw[col:].decode("utf-8")
+    lines[end.end_lineno - 1] = f"{head}; {stmt}{tail}"
+    return "".join(lines)
+
+
+def _add_templates(files: dict, sources: dict) -> None:
+    """Add the recorder, and the V1 helpers when a file imports them (V2 target)."""
+    files[RECORD_FILE] = _RECORD_TEMPLATE.read_text(encoding="utf-8")
+    sources[RECORD_FILE] = f"harness/export/templates/{RECORD_FILE}"
+    helpers = f"{HELPERS_FILE}.py"
+    uses = any(
+        isinstance(node, ast.ImportFrom) and node.module == HELPERS_FILE
+        for text in files.values()
+        for node in ast.walk(ast.parse(text))
+    )
+    if uses:
+        files[helpers] = _HELPERS_TEMPLATE.read_text(encoding="utf-8")
+        sources[helpers] = f"harness/export/templates/{helpers}"
 
 
 def _add_modules(files: dict, sources: dict, modules) -> None:

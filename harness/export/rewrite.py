@@ -111,6 +111,13 @@ class V2Renames:
     names: Mapping[str, Mapping[str, str | None]]
     notes: Mapping[str, str] = field(default_factory=dict)
     attributes: Mapping[str, str | None] = field(default_factory=dict)
+    #: ``rps`` module -> {V1 name: export file (stem) that provides it for V2}: imported by name,
+    #: these V1 helpers come from that file of the export instead of being refused.
+    helpers: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+
+    def helper(self, module: str, name: str) -> str | None:
+        """The export file (stem) that provides V1 ``module.name`` on V2, or ``None``."""
+        return self.helpers.get(module, {}).get(name)
 
     def attribute(self, name: str) -> str:
         """V2 name of Robotarium instance attribute ``name`` (refuses removed ones)."""
@@ -303,6 +310,12 @@ class _Rewriter:
                 local = alias.asname or alias.name
                 statements.append(f"import {sub_target} as {local}")
                 self.bound_modules[local] = sub_target
+                continue
+            helper = self.v2.helper(target, alias.name) if self.v2 is not None else None
+            if helper is not None:
+                local = alias.asname or alias.name
+                as_text = f" as {local}" if local != alias.name else ""
+                statements.append(f"from {helper} import {alias.name}{as_text}")
                 continue
             new = self._v2_name(target, alias.name) if alias.name != "*" else "*"
             if alias.asname:

@@ -12,7 +12,14 @@ from functools import lru_cache
 from formation.errors import ExportError
 from harness.export.rewrite import V2Renames
 
-__all__ = ["NOT_DROP_IN", "load_v2_renames", "v2_name_sets"]
+__all__ = ["HELPERS_FILE", "NOT_DROP_IN", "V1_HELPERS", "load_v2_renames", "v2_name_sets"]
+
+#: The export file (stem) with V1 helpers written for V2 (``templates/v1_helpers.py``).
+HELPERS_FILE = "v1_helpers"
+
+#: V1 names that V2 lacks and that the V2 export provides in :data:`HELPERS_FILE`, when the
+#: script imports them by name (``from rps.utilities.misc import generate_initial_conditions``).
+V1_HELPERS = {"rps.utilities.misc": ("at_pose", "at_position", "generate_initial_conditions")}
 
 #: V1 names whose V2 "rename" is not a drop-in replacement (robotarium-api.md §2, §3.2).
 NOT_DROP_IN = {
@@ -51,6 +58,11 @@ def load_v2_renames() -> V2Renames:
             if v2 is None or v1 in NOT_DROP_IN:
                 renamed[v1] = None
                 notes[v1] = NOT_DROP_IN.get(v1, "removed in V2")
+                if v1 in V1_HELPERS.get(f"rps.utilities.{module}", ()):
+                    notes[v1] += (
+                        f"; import it by name, `from rps.utilities.{module} import {v1}`, and "
+                        f"the export provides a V1-compatible one in {HELPERS_FILE}.py"
+                    )
             else:
                 renamed[v1] = v2
         names[f"rps.utilities.{module}"] = renamed
@@ -67,7 +79,8 @@ def load_v2_renames() -> V2Renames:
             notes[v1] = NOT_DROP_IN[v1]
         else:
             attributes[v1] = v2
-    return V2Renames(names=names, notes=notes, attributes=attributes)
+    helpers = {m: dict.fromkeys(ns, HELPERS_FILE) for m, ns in V1_HELPERS.items()}
+    return V2Renames(names=names, notes=notes, attributes=attributes, helpers=helpers)
 
 
 def v2_name_sets() -> dict[str, set[str]]:

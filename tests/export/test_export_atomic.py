@@ -33,7 +33,7 @@ def _export(tmp_path):
 def test_complete_export_has_manifest_zip_and_no_temporaries(tmp_path):
     res = _export(tmp_path)
     names = sorted(p.name for p in res.out_dir.iterdir())
-    assert names == ["MANIFEST.json", "main.py", "still-v1.zip"]
+    assert names == ["MANIFEST.json", "main.py", "still-v1.zip", "testbed_record.py"]
     with zipfile.ZipFile(res.zip_path) as zf:
         assert zf.read("main.py").decode() == (res.out_dir / "main.py").read_text()
 
@@ -48,4 +48,7 @@ def test_export_interrupted_while_zipping_leaves_no_manifest_and_no_zip(tmp_path
     with pytest.raises(KeyboardInterrupt):
         _export(tmp_path)
     names = sorted(p.name for p in (tmp_path / "out").iterdir())
-    assert names == ["main.py"]  # no MANIFEST.json, no (truncated) zip, no temporaries
+    assert names == ["main.py", "testbed_record.py"]  # no MANIFEST.json, zip or temporaries
+        "main.py",
+        "testbed_record.py",
+    ]  # no MANIFEST.json, no (truncated) zip, no temporaries

@@ -64,7 +64,9 @@ def test_example_exports_and_runs_on_the_reference_rps(name, argv, tmp_path):
     res = export_script(EXAMPLES / name, target="v1", out_dir=tmp_path / "out")
     assert res.manifest["rps_calls_checked"] >= 3
     modules = {imp["module"].split(".")[0] for imp in res.manifest["imports"]}
-    assert modules <= {"argparse", "numpy", "rps"}, modules
+    # the script's own imports, and the recorder's (standard library, numpy)
+    allowed = {"argparse", "numpy", "rps", "testbed_record", "__future__", "json", "os", "time"}
+    assert modules <= allowed, modules
     result = tmp_path / "result.json"
     proc = subprocess.run(
         [sys.executable, "-c", _RUN_ON_RPS, "main.py", *argv],
@@ -80,3 +82,14 @@ def test_example_exports_and_runs_on_the_reference_rps(name, argv, tmp_path):
     assert "site-packages" in out["rps_file"]  # the PyPI package, not a stand-in
     assert out["iterations"] == int(argv[1])
     assert "collision" not in out["errors"] and "boundary" not in out["errors"]
+    # the recorder saved the run and printed its one-line summary after call_at_scripts_end()
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("robotarium run summary: ")]
+    assert len(line) == 1, proc.stdout[-2000:]
+    summary = json.loads(line[0].split(": ", 1)[1])
+    # one row per get_poses(): one per iteration, and one more if the script reads the poses
+    # after its loop (consensus_cycle, leader_follower)
+    assert out["iterations"] <= summary["experiment_steps"] <= out["iterations"] + 1
+    assert summary["startup_steps"] == 0
+    assert summary["collision"] == 0 and summary["boundary"] == 0
+    for f in summary["files"]:
+        assert (res.out_dir / f).is_file()

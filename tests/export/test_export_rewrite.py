@@ -116,8 +116,10 @@ def test_v2_renames_names_methods_and_constructor():
     "src, why",
     [
         (
-            "from harness.utilities.misc import at_pose\n",
-            r"rps\.utilities\.misc\.at_pose has no drop-in V2 equivalent \(V2's create_at_pose",
+            # by attribute: the V1 helper cannot be swapped in (imported by name it can)
+            "import harness.utilities.misc as misc\nmisc.at_pose(1, 2)\n",
+            r"rps\.utilities\.misc\.at_pose has no drop-in V2 equivalent \(V2's create_at_pose.*"
+            r"import it by name",
         ),
         (
             "from harness.utilities.barrier_certificates import "
@@ -140,3 +142,20 @@ def test_v2_refuses_names_without_a_drop_in_equivalent(src, why):
 def test_utf8_columns_are_handled():
     src = "x = 'é'; import harness.robotarium as r  # ü\n"
     assert rewrite(src, "m.py", _map()) == "x = 'é'; import rps.robotarium as r  # ü\n"
+
+
+def test_v2_imports_the_v1_helpers_by_name_from_the_export():
+    src = (
+        "from harness.utilities.misc import determine_font_size, generate_initial_conditions\n"
+        "from harness.utilities.misc import at_pose as done\n"
+        "x = generate_initial_conditions(3)\n"
+    )
+    out = rewrite(src, "main.py", _map(), v2=load_v2_renames())
+    assert out == (
+        "from rps.utilities.misc import determine_font_size; "
+        "from v1_helpers import generate_initial_conditions\n"
+        "from v1_helpers import at_pose as done\n"
+        "x = generate_initial_conditions(3)\n"
+    )
+    # V1 keeps the rps names
+    assert "v1_helpers" not in rewrite(src, "main.py", _map())

@@ -46,7 +46,7 @@ def test_plain_script_is_exported_as_it_is_and_runs_on_rps(tmp_path):
     res = export_script(script, target="v1", out_dir=tmp_path / "out")
     m = res.manifest
     assert m["experiment"] == "turn" and m["n_robots"] == 3 and m["config_sha256"] is None
-    assert [f["name"] for f in m["files"]] == ["main.py"]
+    assert [f["name"] for f in m["files"]] == ["main.py", "testbed_record.py"]
     assert m["rps_calls_checked"] >= 2
     main = res.files["main.py"]
     assert "import rps.robotarium as robotarium" in main and "CONFIG" not in main
