@@ -49,6 +49,3 @@ def test_export_interrupted_while_zipping_leaves_no_manifest_and_no_zip(tmp_path
         _export(tmp_path)
     names = sorted(p.name for p in (tmp_path / "out").iterdir())
     assert names == ["main.py", "testbed_record.py"]  # no MANIFEST.json, zip or temporaries
-        "main.py",
-        "testbed_record.py",
-    ]  # no MANIFEST.json, no (truncated) zip, no temporaries
