@@ -33,7 +33,9 @@ args = parser.parse_args()
 
 N = args.robots
 np.random.seed(args.seed)  # noqa: NPY002 - rps draws from numpy's global generator
-initial_conditions = generate_initial_conditions(N, spacing=0.3, width=2.8, height=1.6)
+# start 0.5 m apart: the live testbed (V2) first drives the robots there from the chargers,
+# and its start-up phase takes minutes, or never ends, for starts 0.3 m apart
+initial_conditions = generate_initial_conditions(N, spacing=0.5, width=2.8, height=1.6)
 r = Robotarium(
     number_of_robots=N,
     show_figure=True,

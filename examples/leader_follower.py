@@ -27,7 +27,9 @@ args = parser.parse_args()
 
 N = args.robots
 spacing = 0.25  # desired distance between consecutive robots [m]
-initial_conditions = np.vstack((-1.0 + 0.3 * np.arange(N), np.full(N, -0.6), np.zeros(N)))
+# a row 0.5 m apart: the live testbed (V2) first drives the robots there from the chargers; a
+# row 0.3 m apart takes its start-up phase minutes (344 s measured on the V2 code, seed 0)
+initial_conditions = np.vstack((-1.0 + 0.5 * np.arange(N), np.full(N, -0.6), np.zeros(N)))
 r = Robotarium(
     number_of_robots=N,
     show_figure=True,

@@ -97,11 +97,13 @@ def dry_run(
     skip_startup: bool = False,
     out_dir: str | os.PathLike | None = None,
     timeout_s: float = 3600.0,
+    script_args=(),
 ) -> dict:
     """Run an export headless in a new process; return the runner's result (a dict).
 
     On the harness (``rps_path=None``) or on the rps code in ``rps_path``.  Data files and
-    ``log.txt`` go to ``out_dir`` (default ``<export_dir>.dry-run``).
+    ``log.txt`` go to ``out_dir`` (default ``<export_dir>.dry-run``); ``script_args`` are the
+    script's command-line arguments.
 
     Raises
     ------
@@ -124,6 +126,8 @@ def dry_run(
     cmd += ["--rps-path", str(rps_path)] if rps_path is not None else ["--harness"]
     if skip_startup:
         cmd.append("--skip-startup")
+    if script_args:
+        cmd += ["--", *map(str, script_args)]
     root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ, MPLBACKEND="Agg")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)

@@ -104,6 +104,7 @@ def run_export(
     skip_startup: bool = False,
     seed: int | None = 0,
     echo: bool = True,
+    script_args=(),
 ) -> dict:
     """Run ``export_dir/main.py`` headless; return the summary and error counts.
 
@@ -124,6 +125,9 @@ def run_export(
         draws from both; ``None``: unseeded, as on the testbed).
     echo
         Also print the script's output.
+    script_args
+        The script's command-line arguments (``sys.argv[1:]``), e.g. an example's
+        ``--iterations 300``.
     """
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib
@@ -217,7 +221,7 @@ def run_export(
         rps.robotarium.Robotarium = HeadlessRobotarium
         sys.path.insert(0, str(export_dir))
         argv = sys.argv[:]
-        sys.argv = [str(main_py)]
+        sys.argv = [str(main_py), *script_args]
         np_state, py_state = np.random.get_state(), random.getstate()  # noqa: NPY002
         if seed is not None:
             np.random.seed(seed)  # noqa: NPY002
@@ -291,6 +295,7 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-startup", action="store_true", help="V2: no start-up phase")
     parser.add_argument("--seed", type=int, default=0, help="seed numpy and random (default 0)")
     parser.add_argument("--json", default=None, help="write the results to this JSON file")
+    parser.add_argument("script_args", nargs="*", help="the script's arguments (after --)")
     args = parser.parse_args(argv)
     out = run_export(
         args.export_dir,
@@ -299,6 +304,7 @@ def main(argv=None) -> int:
         out_dir=args.out,
         skip_startup=args.skip_startup,
         seed=args.seed,
+        script_args=args.script_args,
     )
     text = json.dumps(out, indent=2)
     if args.json:

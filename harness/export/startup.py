@@ -21,6 +21,7 @@ from formation.errors import ShapeError
 
 __all__ = [
     "CROWDED_M",
+    "STARTUP_MAX_S",
     "STARTUP_WARN_S",
     "estimate_startup_time",
     "startup_time",
@@ -33,8 +34,12 @@ STARTUP_WARN_S = 60.0
 
 #: Start positions closer than this [m] hold each other back through V2's start-up barrier:
 #: its certificate keeps the projected points (0.05 m ahead) 0.12 m + 2 x 0.05 m apart, and
-#: robots arriving from the chargers have to pass between their neighbours' goals.
-CROWDED_M = 0.35
+#: robots arriving from the chargers have to pass between their neighbours' goals.  (fig2's
+#: start, 0.35 m apart, is reached in 41-56 s; leader_follower's row 0.3 m apart in 344 s.)
+CROWDED_M = 0.33
+
+#: The start-up simulation gives up after this simulated time [s] ("longer than ...").
+STARTUP_MAX_S = 300.0
 
 # V2's start-up in numbers (rps b23069e, facts): chargers at 11 x positions over the arena's
 # width less a robot diameter, on y = ±(2 − 0.11)/2; nominal speed of the pose controller
@@ -79,41 +84,57 @@ def estimate_startup_time(initial_conditions) -> tuple[float, float]:
 
 
 def startup_time(initial_conditions, *, seed: int = 0) -> tuple[float, str]:
-    """Start-up duration [s] and how it was obtained (``"simulated"`` or ``"estimated"``)."""
+    """Start-up duration [s] and how it was obtained (``"simulated"`` or ``"estimated"``).
+
+    Simulated with ``harness.startup.simulate_startup`` (up to :data:`STARTUP_MAX_S`; ``inf``
+    when the robots have not all arrived by then) when the harness has it, else the lower bound
+    of :func:`estimate_startup_time`.
+    """
     poses = _poses(initial_conditions)
     try:
         from harness.startup import simulate_startup
     except ImportError:
         simulate_startup = None
-    if simulate_startup is not None:
-        return float(simulate_startup(poses, seed=seed)), "simulated"
-    return estimate_startup_time(poses)[0], "estimated"
+    if simulate_startup is None:
+        return estimate_startup_time(poses)[0], "estimated"
+    try:  # the harness's own QP back end: several times faster than rps's cvxopt settings
+        d = simulate_startup(poses, seed=seed, solver="harness", max_time=STARTUP_MAX_S)
+    except TypeError:  # a simulate_startup(initial_conditions, *, seed) without the options
+        d = simulate_startup(poses, seed=seed)
+    return float(d), "simulated"
 
 
 def startup_warning(initial_conditions, *, target: str, seed: int = 0) -> str | None:
     """The export note for start poses V2's start-up struggles with, or ``None``.
 
-    Only for the V2 target (V1 places the robots at the initial conditions).  With the harness's
-    start-up simulation the note gives its measured duration (seed ``seed``); without it, the
-    lower bound of :func:`estimate_startup_time` and a crowding test.
+    Only for the V2 target (V1 places the robots at the initial conditions).  Start poses that
+    are neither crowded (:data:`CROWDED_M`) nor far from the chargers (lower bound over
+    :data:`STARTUP_WARN_S`) pass at once; the others are measured with the harness's start-up
+    simulation (seed ``seed``), and the note gives the measured duration.  Without that
+    simulation the note gives the lower bound and says it is an estimate.
     """
     if target != "v2":
         return None
     poses = _poses(initial_conditions)
-    duration, how = startup_time(poses, seed=seed)
-    _, gap = estimate_startup_time(poses)
+    bound, gap = estimate_startup_time(poses)
     crowded = gap < CROWDED_M
+    if bound <= STARTUP_WARN_S and not crowded:
+        return None
+    duration, how = startup_time(poses, seed=seed)
     if how == "simulated":
         if duration <= STARTUP_WARN_S:
             return None
-        return (
-            f"warning: V2's start-up phase takes {duration:.0f} s to reach these start poses "
-            f"(the harness's simulation of it, seed {seed}; closest start positions "
-            f"{gap:.2f} m apart); the testbed's verifier runs it and may reject start poses it "
-            "cannot reach reliably: spread them out"
+        took = (
+            f"takes {duration:.0f} s"
+            if np.isfinite(duration)
+            else f"has not reached them after {STARTUP_MAX_S:.0f} s"
         )
-    if duration <= STARTUP_WARN_S and not crowded:
-        return None
+        return (
+            f"warning: V2's start-up phase {took} to reach these start poses (measured with "
+            f"the harness's simulation of it, seed {seed}; closest start positions {gap:.2f} m "
+            "apart); the testbed's verifier runs it and may reject start poses it cannot reach "
+            "reliably: spread them out"
+        )
     why = (
         f"start positions {gap:.2f} m apart (< {CROWDED_M} m) block each other in the "
         "start-up's barrier certificate"
@@ -122,6 +143,6 @@ def startup_warning(initial_conditions, *, target: str, seed: int = 0) -> str | 
     )
     return (
         f"warning: V2's start-up phase may take long to reach these start poses: {why}; "
-        f"at least {duration:.0f} s (an estimate: this harness has no start-up simulation); "
+        f"at least {bound:.0f} s (an estimate: this harness has no start-up simulation); "
         "the testbed's verifier runs it and may reject start poses it cannot reach reliably"
     )

@@ -222,19 +222,32 @@ def test_re_export_into_the_same_folder_replaces_it(tmp_path):
 
 def test_v2_export_runs_on_the_harness_standing_in_for_v2_rps(tmp_path):
     # `harness run --as-rps` resolves rps.* to the harness, which accepts the V2 names and debug()
+    import os
     import subprocess
     import sys
+    from pathlib import Path
 
     config = resolved_config("fig3-obstacles-v1", ["duration_s=3.3"])
     res = export_experiment(config, target="v2", out_dir=tmp_path / "v2")
+    root = str(Path(__file__).resolve().parents[2])
+    run_dir = tmp_path / "returned"  # the script saves its data files in its working directory
+    run_dir.mkdir()
     proc = subprocess.run(
         [sys.executable, "-m", "harness", "run", "--as-rps", str(res.out_dir / "main.py")],
         capture_output=True,
         text=True,
         timeout=120,
+        cwd=run_dir,
+        env={**os.environ, "PYTHONPATH": root, "MPLBACKEND": "Agg"},
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "No errors detected, your script will run on the Robotarium." in proc.stdout
+    assert "robotarium run summary: " in proc.stdout
+    assert sorted(p.name for p in run_dir.iterdir()) == [
+        "robotarium_run_meta.npy",
+        "robotarium_run_robots.npy",
+        "robotarium_run_signals.npy",
+    ]
 
 
 def test_export_is_deterministic(tmp_path):
