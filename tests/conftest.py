@@ -2,7 +2,7 @@ import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 # Local runs ("default"): random examples, and the example database in .hypothesis/ (git-ignored)
 # replays any failure found until it is fixed.  CI ("ci", selected by .ci/run through
@@ -12,4 +12,12 @@ from hypothesis import HealthCheck, settings
 _COMMON = dict(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("default", **_COMMON)
 settings.register_profile("ci", derandomize=True, database=None, print_blob=True, **_COMMON)
+# tools/mutation_check.py: as "ci", without shrinking (only whether a test fails matters there)
+settings.register_profile(
+    "mutation",
+    derandomize=True,
+    database=None,
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
+    **_COMMON,
+)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

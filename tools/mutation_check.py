@@ -19,7 +19,8 @@ Usage (from the repository root; not part of CI)::
 
 Prints ``killed`` / ``SURVIVED`` per mutation and exits 1 if any survived (2 on a setup error:
 a pattern not found, or tests failing before any mutation).  Hypothesis runs with the
-derandomized ``ci`` profile, so a result does not depend on the examples drawn.
+``mutation`` profile of tests/conftest.py (derandomized like ``ci``, so a result does not depend
+on the examples drawn, and without shrinking, which only slows a failing run down).
 """
 
 from __future__ import annotations
@@ -232,7 +233,7 @@ def _restore(originals: dict[Path, str]) -> None:
 
 
 def _pytest(tree: Path, tests: list[str], timeout: float) -> tuple[str, float, str]:
-    env = dict(os.environ, HYPOTHESIS_PROFILE="ci", MPLBACKEND="Agg", PYTHONPATH=str(tree))
+    env = dict(os.environ, HYPOTHESIS_PROFILE="mutation", MPLBACKEND="Agg", PYTHONPATH=str(tree))
     cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests]
     t0 = time.perf_counter()
     try:
