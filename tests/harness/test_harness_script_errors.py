@@ -212,3 +212,14 @@ def test_go_to_goal_example_differs_between_seeds_and_repeats(tmp_path):
     ]
     assert not np.allclose(poses[0], poses[1])
     np.testing.assert_array_equal(poses[0], poses[2])
+
+
+def test_cli_seed_reaches_the_script_and_script_args_win(tmp_path, capsys):
+    import json
+
+    path = _script(tmp_path, SEEDED)
+    out = tmp_path / "a.json"
+    assert main(["run", str(path), "--seed", "5", "--", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["seed"] == 5
+    assert main(["run", str(path), "--seed", "5", "--", "--out", str(out), "--seed", "8"]) == 0
+    assert json.loads(out.read_text())["seed"] == 8
