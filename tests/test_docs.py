@@ -61,6 +61,8 @@ SLOW = [
     (r"^harness run fig[0-9]", "runs a whole experiment"),
     (r"^harness bench\b", "runs the benchmarks"),
     (r"^python -m harness\.export\.rps_runner\b", "runs an exported experiment on rps"),
+    (r"^harness export\b", "a whole export in a new process (2-3 s of CPU each)"),
+    (r"export_experiment\(", "a whole export (the fast subset has tests/export)"),
 ]
 
 #: a faster but equivalent variant of an expensive command: (regex, replacement).
