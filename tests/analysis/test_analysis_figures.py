@@ -35,6 +35,7 @@ def _log(kind: str) -> RunLog:
     return log
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["double_integrator", "robotarium"])
 def test_panels_written_as_png_and_pdf(tmp_path, kind):
     paths = make_figures(_log(kind), tmp_path, gif=True)
@@ -51,6 +52,7 @@ def test_panels_written_as_png_and_pdf(tmp_path, kind):
         assert head.startswith({".png": b"\x89PNG", ".pdf": b"%PDF", ".gif": b"GIF8"}[p.suffix])
 
 
+@pytest.mark.slow
 def test_figures_need_only_the_saved_log(tmp_path):
     _log("robotarium").save(tmp_path / "run")
     paths = make_figures(RunLog.load(tmp_path / "run"), tmp_path / "figs")

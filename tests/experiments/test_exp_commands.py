@@ -60,6 +60,7 @@ def test_run_writes_log_metrics_and_figures(tmp_path, capsys):
     assert "e_s_final" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_yaml_path(tmp_path):
     src = EXPERIMENTS["fig1-translation-v1"].config
     path = tmp_path / "mine.yaml"
@@ -68,6 +69,7 @@ def test_run_yaml_path(tmp_path):
     assert (tmp_path / "o" / "run.json").is_file()
 
 
+@pytest.mark.slow
 def test_regress_update_then_pass_then_fail(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(regress, "GOLDEN_DIR", tmp_path)
     args = ["regress", "--only", "fig1-shape-v1", "--jobs", "1"]
@@ -88,6 +90,7 @@ def test_regress_unknown_id():
         commands.cmd_regress(type("A", (), {"only": ["x"], "jobs": 1, "update": False})())
 
 
+@pytest.mark.slow
 def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     real = commands.reproduce_jobs
 
@@ -110,6 +113,7 @@ def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     assert "[3/3]" in err
 
 
+@pytest.mark.slow
 def test_metrics_recomputed_from_the_saved_log_match(tmp_path):
     from analysis.metrics import compute_metrics
     from analysis.runlog import RunLog
@@ -139,6 +143,7 @@ def test_jobs_must_be_positive(command, tmp_path, capsys):
     assert "--jobs must be a positive integer, got 0" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_run_interrupted_while_saving_leaves_no_metrics_json(tmp_path, monkeypatch):
     # a complete earlier run in the folder, then a rerun that dies while drawing its figures:
     # the folder must not keep the old metrics.json beside the new run log

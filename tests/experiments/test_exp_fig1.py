@@ -20,6 +20,7 @@ def runs():
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("eid", ["fig1-shape-v1", "fig1-translation-v1", "fig1-scale-v1"])
 def test_only_the_commanded_variable_moves(runs, eid):
     m = runs[eid]
@@ -56,6 +57,7 @@ def test_integrator_sets_the_sign_of_the_drift(method, sign):
     assert np.sign(extreme) == sign and abs(extreme) > 1e-4
 
 
+@pytest.mark.slow
 def test_zoh_drift_is_much_smaller():
     def peak(method):
         over = [f"integrator={method}", "duration_s=3"]

@@ -113,6 +113,7 @@ def test_noise_is_seeded():
     assert "x" in a.identical(c)
 
 
+@pytest.mark.slow
 def test_hooks_solver_slot_takes_a_callable():
     import qpsolvers
 

@@ -52,6 +52,7 @@ with open(os.environ["RESULT_JSON"], "w") as fh:
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "argv"),
     [

@@ -40,6 +40,7 @@ def exported(request, tmp_path_factory):
     return request.param, config, out
 
 
+@pytest.mark.slow
 def test_every_file_parses_with_the_310_grammar(exported):
     _, _, out = exported
     for target in ("v1", "v2"):
@@ -48,6 +49,7 @@ def test_every_file_parses_with_the_310_grammar(exported):
                 ast.parse(text, filename=name, feature_version=(3, 10))
 
 
+@pytest.mark.slow
 def test_imports_are_only_server_stdlib_rps_or_local(exported):
     _, _, out = exported
     for target in ("v1", "v2"):
@@ -205,6 +207,7 @@ def test_start_collision_is_refused(tmp_path):
         export_experiment(config, target="v1", out_dir=tmp_path / "o")
 
 
+@pytest.mark.slow
 def test_out_dir_with_foreign_files_is_refused(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(ExportError, match=r"is not empty and holds no previous export"):
@@ -212,6 +215,7 @@ def test_out_dir_with_foreign_files_is_refused(tmp_path):
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_re_export_into_the_same_folder_replaces_it(tmp_path):
     config = resolved_config("fig2-transport-v1")
     a = export_experiment(config, target="v1", out_dir=tmp_path)
@@ -220,6 +224,7 @@ def test_re_export_into_the_same_folder_replaces_it(tmp_path):
     assert json.loads((tmp_path / "MANIFEST.json").read_text())["target"] == "v2"
 
 
+@pytest.mark.slow
 def test_v2_export_runs_on_the_harness_standing_in_for_v2_rps(tmp_path):
     # `harness run --as-rps` resolves rps.* to the harness, which accepts the V2 names and debug()
     import subprocess
@@ -237,6 +242,7 @@ def test_v2_export_runs_on_the_harness_standing_in_for_v2_rps(tmp_path):
     assert "No errors detected, your script will run on the Robotarium." in proc.stdout
 
 
+@pytest.mark.slow
 def test_export_is_deterministic(tmp_path):
     config = resolved_config("fig2-transport-v1")
     a = export_experiment(config, target="v1", out_dir=tmp_path / "a")
@@ -244,6 +250,7 @@ def test_export_is_deterministic(tmp_path):
     assert a.zip_path.read_bytes() == b.zip_path.read_bytes()
 
 
+@pytest.mark.slow
 def test_qp_options_are_embedded_and_validated(tmp_path):
     from harness.export.templates.cvxopt_qp import DEFAULT_OPTIONS
 

@@ -84,6 +84,7 @@ def targets(rng):
 
 
 # ------------------------------------------------------------------------------ Propositions
+@pytest.mark.slow
 @settings(max_examples=15)
 @given(st.integers(3, 12), st.integers(0, 2**32 - 1))
 def test_proposition_1_gamma_invariant_under_Ug_Us_Utheta(N, seed):
@@ -103,6 +104,7 @@ def test_proposition_1_gamma_invariant_under_Ug_Us_Utheta(N, seed):
         assert moved > 1e-4
 
 
+@pytest.mark.slow
 @settings(max_examples=15)
 @given(st.integers(3, 12), st.integers(0, 2**32 - 1))
 def test_proposition_2_g_invariant_under_Ugamma_Us_Utheta(N, seed):
@@ -119,6 +121,7 @@ def test_proposition_2_g_invariant_under_Ugamma_Us_Utheta(N, seed):
         assert np.abs(traj[-1].P_b - traj[0].P_b).max() > 1e-4  # the robots did move
 
 
+@pytest.mark.slow
 @settings(max_examples=15)
 @given(st.integers(3, 12), st.integers(0, 2**32 - 1))
 def test_proposition_3_theta_invariant_under_Ugamma_Ug_Us(N, seed):
@@ -139,6 +142,7 @@ def test_proposition_3_theta_invariant_under_Ugamma_Ug_Us(N, seed):
     assert traj[-1].gamma < traj[0].gamma or traj[0].gamma < 1e-20
 
 
+@pytest.mark.slow
 @settings(max_examples=15)
 @given(st.integers(3, 12), st.integers(0, 2**32 - 1))
 def test_proposition_4_s_invariant_under_Ugamma_Ug_but_not_Utheta(N, seed):
@@ -264,6 +268,7 @@ def zoh_run(ctrl, P0, V0, dt, n):
     return P, V
 
 
+@pytest.mark.slow
 @settings(max_examples=6)
 @given(st.integers(3, 12), st.integers(0, 2**32 - 1))
 def test_theorem_1_zoh_follows_the_linear_error_dynamics(N, seed):
@@ -369,6 +374,7 @@ def pure_rotation_drift(coupled, theta0=2.5, dt=1e-3, T=5.0, method="zoh"):
     return worst
 
 
+@pytest.mark.slow
 def test_theorem_1_without_U_u_the_scale_drifts_at_least_10x_more():
     # pure-rotation start at rest: the linear response of e_s (eq. 55) is identically zero
     uncoupled = pure_rotation_drift(coupled=False)

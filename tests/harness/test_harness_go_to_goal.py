@@ -1,6 +1,7 @@
 """Closed loop: 2,000 steps of go-to-goal with the unicycle barrier certificate with boundary."""
 
 import numpy as np
+import pytest
 
 from harness.robotarium import Robotarium
 from harness.utilities.barrier_certificates import (
@@ -11,6 +12,7 @@ from harness.utilities.misc import generate_initial_conditions
 from harness.utilities.transformations import create_si_to_uni_mapping
 
 
+@pytest.mark.slow
 def test_2000_steps_10_robots_no_collision_no_boundary_violation():
     n = 10
     rng = np.random.default_rng(2024)

@@ -256,6 +256,7 @@ def test_safety_sampled_rows_tend_to_continuous_condition(seed):
 @pytest.mark.parametrize("kind", ["collision", "obstacle", "sheet", "overstretch", "arena"])
 @given(seed=st.integers(0, 2**31 - 1), dt=st.sampled_from([0.01, 0.033]))
 # a fast receding pair (v⊥ ≈ 0.42 m/s at d ≈ 0.03 m): the rate error d⁗ dt³/6 enters h via w²
+@pytest.mark.slow
 @example(seed=12916218, dt=0.033)
 @example(seed=2510, dt=0.01)
 def test_safety_sampled_rows_guarantee_the_zoh_decrease(kind, seed, dt):

@@ -127,6 +127,7 @@ def _run(N: int, seed: int, steps: int = STEPS, **overrides) -> tuple[float, Saf
     return worst, f
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("N", "seed"), [(6, 0), (20, 0)])
 def test_safety_closed_loop_adversarial_keeps_every_barrier(N, seed):
     worst, f = _run(N, seed)
