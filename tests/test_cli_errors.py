@@ -89,6 +89,7 @@ def test_collinear_target_shape_is_not_blamed_on_the_taper(tmp_path, capsys):
     assert "taper" not in err.split("collinear")[0]
 
 
+@pytest.mark.slow
 def test_a_config_error_in_a_subprocess_has_no_traceback(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_bytes(b"\xff\xfe\x00\x01")

@@ -144,6 +144,7 @@ def test_recorder_copies_values():
     assert log["x"][0, 0] == 0.0
 
 
+@pytest.mark.slow
 @given(
     arrays=st.lists(
         hnp.arrays(

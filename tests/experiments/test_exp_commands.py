@@ -124,6 +124,7 @@ def test_metrics_recomputed_from_the_saved_log_match(tmp_path):
     assert compute_metrics(RunLog.load(out)) == saved
 
 
+@pytest.mark.slow
 def test_run_jobs_in_processes_keeps_job_order():
     msgs = []
     jobs = [

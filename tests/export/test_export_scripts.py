@@ -41,6 +41,7 @@ def _write(tmp_path, text, name="turn.py"):
     return path
 
 
+@pytest.mark.slow
 def test_plain_script_is_exported_as_it_is_and_runs_on_rps(tmp_path):
     script = _write(tmp_path, SCRIPT.format(ics=_OK))
     res = export_script(script, target="v1", out_dir=tmp_path / "out")
@@ -153,6 +154,7 @@ def test_cli_exports_a_script_and_rejects_overrides(tmp_path, capsys):
     assert rc == 2 and "overrides apply to experiment configs" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_flat_bundle_runs_without_the_project(tmp_path):
     # dotted imports, submodule imports and relative imports inside formation all resolve to the
     # flat files; the export folder is first on sys.path, so they shadow the project's package

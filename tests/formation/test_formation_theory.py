@@ -404,6 +404,7 @@ def test_convergence_to_the_target_configuration(N, seed):
     assert e.gamma < 1e-10 * size**2
 
 
+@pytest.mark.slow
 def test_convergence_with_the_robotarium_gains():
     # Fig. 2 setting: N = 6, g_d = (-0.75, 0.15), dt = 0.033 s, robots start as a rotated,
     # scaled, sheared rectangle elsewhere in the arena.

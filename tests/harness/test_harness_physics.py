@@ -110,6 +110,7 @@ def test_physics_option_validation():
         Robotarium(1, False, False, physics=True, robot_mass=-1.0)
 
 
+@pytest.mark.slow
 @settings(max_examples=5)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 10))
 def test_crowd_driven_into_the_centre_never_overlaps_more_than_1mm(seed, n):

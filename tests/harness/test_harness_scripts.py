@@ -167,6 +167,7 @@ def test_bad_script_arguments(tmp_path, capsys):
         assert f"--out {str(out)!r}: " in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "argv", "check"),
     [
@@ -223,6 +224,7 @@ V2_SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_as_rps_runs_a_v2_script(tmp_path, capsys):
     script = tmp_path / "v2.py"
     script.write_text(V2_SCRIPT)

@@ -80,6 +80,7 @@ def test_svd_rotation_reflection_fix_known_answer():
     assert np.trace(r @ s) == pytest.approx(4.0)
 
 
+@pytest.mark.slow
 def test_rest_is_an_equilibrium_without_sag():
     m = rectangle_mesh(0.6, 0.75, 13, 16)
     a = ArapSheet(m, 6, sag=0.0)
@@ -170,6 +171,7 @@ def _converged(a, p):
     return a.update(p, 0.033)
 
 
+@pytest.mark.slow
 def test_stretch_grows_when_pulled_apart():
     m = rectangle_mesh(0.6, 0.75, 9, 11)
     a = ArapSheet(m, 6, sag=1e-3, iterations=2000, tol=1e-10)
@@ -179,6 +181,7 @@ def test_stretch_grows_when_pulled_apart():
     assert np.all(np.diff(stretch) > 0), stretch
 
 
+@pytest.mark.slow
 def test_sag_grows_when_brought_together():
     m = rectangle_mesh(0.45, 0.56, 9, 11)
     a = ArapSheet(m, 4, sag=1e-3, iterations=2000, tol=1e-10)

@@ -114,6 +114,7 @@ def test_elastic_forces_are_minus_the_energy_gradient():
     np.testing.assert_allclose(f, -grad, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["implicit", "symplectic"])
 def test_rest_is_an_equilibrium_without_gravity(integrator):
     m = rectangle_mesh(0.5, 0.5, 8, 8)
@@ -165,6 +166,7 @@ def test_first_update_places_the_sheet_rigidly_at_the_robots():
     np.testing.assert_allclose(x, moved, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_gravity_equilibrium_robots_carry_the_weight():
     m = rectangle_mesh(0.5, 0.5, 8, 8)
     s = MassSpringSheet(m, 6, mass=0.025)
@@ -177,6 +179,7 @@ def test_gravity_equilibrium_robots_carry_the_weight():
     np.testing.assert_array_equal(x[2, s.grasp_nodes], 0.0)
 
 
+@pytest.mark.slow
 def test_implicit_and_symplectic_reach_the_same_equilibrium():
     m = rectangle_mesh(0.5, 0.5, 6, 6)
     a = MassSpringSheet(m, 4, stiffness=80.0)
@@ -189,6 +192,7 @@ def test_implicit_and_symplectic_reach_the_same_equilibrium():
     np.testing.assert_allclose(xa, xb, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stiffness", [50.0, MAX_STIFFNESS])
 @pytest.mark.parametrize("integrator", ["implicit", "symplectic"])
 def test_energy_does_not_increase_without_input(stiffness, integrator):
@@ -235,6 +239,7 @@ def test_stable_at_the_stiffest_setting_with_robotarium_step():
     assert np.max(np.abs(s.velocities)) < 1e-2
 
 
+@pytest.mark.slow
 def test_stretch_grows_when_pulled_apart_and_sag_when_brought_together():
     m = rectangle_mesh(0.5, 0.5, 7, 7)
     stretch, sags = [], []
@@ -376,6 +381,7 @@ def _step_jacobian(s, p, dt):
     return jac
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["implicit", "symplectic"])
 @pytest.mark.parametrize("pull", [1.0, 1.1])
 def test_linear_stability_at_the_stiffest_setting(integrator, pull):
