@@ -62,6 +62,7 @@ def test_run_writes_log_metrics_and_figures(tmp_path, capsys):
     assert "e_s_final" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_yaml_path(tmp_path):
     src = EXPERIMENTS["fig1-translation-v1"].config
     path = tmp_path / "mine.yaml"
@@ -70,6 +71,7 @@ def test_run_yaml_path(tmp_path):
     assert (tmp_path / "o" / "run.json").is_file()
 
 
+@pytest.mark.slow
 def test_regress_update_mechanism_writes_a_golden_that_then_passes_and_detects_a_change(
     tmp_path, monkeypatch, capsys
 ):
@@ -137,6 +139,7 @@ def test_regress_unknown_id():
         commands.cmd_regress(type("A", (), {"only": ["x"], "jobs": 1, "update": False})())
 
 
+@pytest.mark.slow
 def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     real = commands.reproduce_jobs
 
@@ -175,6 +178,7 @@ def _formation_errors_by_hand(P, P_d, g_d, s_d, theta_d):
     return 0.5 * float((E * E).sum()), e_g, math.hypot(h1, h2) - s_d, e_theta
 
 
+@pytest.mark.slow
 def test_saved_metrics_match_values_recomputed_from_the_raw_log(tmp_path):
     """metrics.json against values recomputed here from the saved arrays (run.npz read with
     numpy, run.json with json; no package code): the formation errors from the final positions
@@ -229,6 +233,7 @@ def test_saved_metrics_match_values_recomputed_from_the_raw_log(tmp_path):
     assert 0.3 < closest < 0.46 and 0.0 < fastest < 0.2
 
 
+@pytest.mark.slow
 def test_run_jobs_in_processes_keeps_job_order():
     msgs = []
     jobs = [
@@ -248,6 +253,7 @@ def test_jobs_must_be_positive(command, tmp_path, capsys):
     assert "--jobs must be a positive integer, got 0" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_run_interrupted_while_saving_keeps_the_previous_run_whole(tmp_path, monkeypatch):
     # a complete earlier run in the folder, then a rerun that dies while drawing its figures:
     # the folder keeps the earlier run, every file of it, and nothing of the rerun
