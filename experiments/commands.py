@@ -195,6 +195,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         out = claimed = default_run_dir(config.id, config.data["seed"])
     n_steps = round(float(config.data["duration_s"]) / float(config.data["dt_s"])) + 1
     bar = progress_bar(n_steps, f"{config.id}", unit="step", quiet=_quiet(args))
+
+    def step_done(k: int) -> None:
+        bar.update(1)
+        if k == n_steps - 1:  # the last step: the log and figures are written next
+            bar.set_postfix_str("writing the run log and figures")
+
     try:
         with bar:
             doc = run_to_folder(
@@ -204,7 +210,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 overrides=overrides,
                 overwrite=bool(getattr(args, "overwrite", False)),
                 show=bool(args.show),
-                progress=lambda _k: bar.update(1),
+                progress=step_done,
             )
     except BaseException:
         if claimed is not None:
