@@ -364,3 +364,34 @@ def test_sigkill_between_the_renames_is_recovered(tmp_path):
         RunFolder(out).__enter__()
     assert _tree(out) == {"run.json": b"previous"}
     assert _leftovers(tmp_path, "o") == []
+
+
+@pytest.mark.slow
+def test_two_unsynchronised_overwriting_runs_never_mix(tmp_path):
+    # started together, both with --overwrite: each either completes whole or is refused by the
+    # lock; the folder always holds the files of one run
+    out = tmp_path / "o"
+    procs = [
+        _harness(
+            "run",
+            "fig1-scale-v1",
+            "--out",
+            str(out),
+            "--seed",
+            str(seed),
+            "--overwrite",
+            *SHORT,
+            cwd=tmp_path,
+            env=_env(),
+        )
+        for seed in (1, 2)
+    ]
+    results = [(p.wait(timeout=300), p.communicate()[1]) for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    for code, err in results:
+        if code == 2:
+            assert "is being written by another run" in err
+    seeds = {json.loads((out / name).read_text())["seed"] for name in ("run.json", "metrics.json")}
+    assert len(seeds) == 1
+    assert _leftovers(tmp_path, "o") == []
