@@ -163,6 +163,14 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
+def _remove(path: Path) -> None:
+    """Delete a folder tree, or just the link when ``path`` is a symbolic link."""
+    if path.is_symlink():
+        path.unlink()
+    else:
+        shutil.rmtree(path, ignore_errors=True)
+
+
 def _is_empty_dir(path: Path) -> bool:
     return path.is_dir() and not any(path.iterdir())
 
@@ -265,12 +273,12 @@ class RunFolder:
         parent = self.target.parent
         for entry in parent.iterdir():
             if self._stage_re.match(entry.name):
-                shutil.rmtree(entry, ignore_errors=True)
+                _remove(entry)
             elif self._old_re.match(entry.name):
-                if not self.target.exists():
+                if not self.target.exists() and not self.target.is_symlink():
                     os.rename(entry, self.target)  # the previous results, put back
                 else:
-                    shutil.rmtree(entry, ignore_errors=True)
+                    _remove(entry)
 
     # ------------------------------------------------------------------ context
     def __enter__(self) -> RunFolder:
@@ -386,7 +394,7 @@ class RunFolder:
                 os.rename(stage, dest)
                 self.path, self.published = None, dest
                 _fsync_dir(dest.parent)
-                shutil.rmtree(old, ignore_errors=True)
+                _remove(old)
             else:
                 os.rename(stage, dest)  # onto nothing, or onto an empty folder
                 self.path, self.published = None, dest

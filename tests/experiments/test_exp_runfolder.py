@@ -94,6 +94,18 @@ def test_overwrite_never_replaces_the_current_directory(tmp_path, monkeypatch):
     assert _leftovers(tmp_path, "work") == []
 
 
+def test_overwriting_a_symlinked_folder_replaces_the_link_only(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "keep.txt").write_text("data the link pointed to")
+    (tmp_path / "o").symlink_to(real, target_is_directory=True)
+    with RunFolder(tmp_path / "o", overwrite=True) as f:
+        (f.path / "new").write_text("n")
+    assert not (tmp_path / "o").is_symlink() and _tree(tmp_path / "o") == {"new": b"n"}
+    assert _tree(real) == {"keep.txt": b"data the link pointed to"}
+    assert _leftovers(tmp_path, "o") == []
+
+
 def test_exception_in_block_keeps_previous_and_removes_stage(tmp_path):
     target = tmp_path / "r"
     target.mkdir()
