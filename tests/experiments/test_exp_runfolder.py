@@ -94,6 +94,18 @@ def test_overwrite_never_replaces_the_current_directory(tmp_path, monkeypatch):
     assert _leftovers(tmp_path, "work") == []
 
 
+def test_overwriting_a_symlinked_folder_replaces_the_link_only(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "keep.txt").write_text("data the link pointed to")
+    (tmp_path / "o").symlink_to(real, target_is_directory=True)
+    with RunFolder(tmp_path / "o", overwrite=True) as f:
+        (f.path / "new").write_text("n")
+    assert not (tmp_path / "o").is_symlink() and _tree(tmp_path / "o") == {"new": b"n"}
+    assert _tree(real) == {"keep.txt": b"data the link pointed to"}
+    assert _leftovers(tmp_path, "o") == []
+
+
 def test_exception_in_block_keeps_previous_and_removes_stage(tmp_path):
     target = tmp_path / "r"
     target.mkdir()
@@ -363,4 +375,35 @@ def test_sigkill_between_the_renames_is_recovered(tmp_path):
     with pytest.raises(OutputExistsError):
         RunFolder(out).__enter__()
     assert _tree(out) == {"run.json": b"previous"}
+    assert _leftovers(tmp_path, "o") == []
+
+
+@pytest.mark.slow
+def test_two_unsynchronised_overwriting_runs_never_mix(tmp_path):
+    # started together, both with --overwrite: each either completes whole or is refused by the
+    # lock; the folder always holds the files of one run
+    out = tmp_path / "o"
+    procs = [
+        _harness(
+            "run",
+            "fig1-scale-v1",
+            "--out",
+            str(out),
+            "--seed",
+            str(seed),
+            "--overwrite",
+            *SHORT,
+            cwd=tmp_path,
+            env=_env(),
+        )
+        for seed in (1, 2)
+    ]
+    results = [(p.wait(timeout=300), p.communicate()[1]) for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    for code, err in results:
+        if code == 2:
+            assert "is being written by another run" in err
+    seeds = {json.loads((out / name).read_text())["seed"] for name in ("run.json", "metrics.json")}
+    assert len(seeds) == 1
     assert _leftovers(tmp_path, "o") == []
