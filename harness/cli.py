@@ -25,6 +25,7 @@ _HANDLERS = {
     "regress": "experiments.commands:cmd_regress",
     "export": "harness.export.commands:cmd_export",
     "bench": "benchmarks.run:cmd_bench",
+    "sweep": "experiments.sweep:cmd_sweep",
 }
 
 
@@ -86,6 +87,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", dest="api", choices=["v1", "v2"], required=True)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+
+    p = sub.add_parser(
+        "sweep",
+        help="run one experiment over a grid / zip / random set of overrides and seeds",
+        epilog="SPEC: an experiment id, a YAML config, or a sweep file (experiments/sweeps/*.yaml "
+        "or its name). Example: harness sweep fig3-obstacles-v1 --grid gains.k1g=0.01,0.02 "
+        "--seeds 0:10 --noise",
+    )
+    p.add_argument("spec", metavar="SPEC", help="experiment id, YAML config or sweep file")
+    for flag, what in (
+        ("--grid", "KEY=V1,V2,...: values of a Cartesian product (repeatable)"),
+        ("--zip", "KEY=V1,V2,...: values varied together (repeatable, equal lengths)"),
+        ("--random", "KEY=uniform(a,b) | loguniform(a,b) | randint(a,b) | choice(v,...)"),
+        ("--set", "KEY=VALUE: a fixed override of every run (repeatable)"),
+    ):
+        p.add_argument(flag, action="append", default=[], metavar="SPEC", help=what)
+    p.add_argument("--count", type=int, default=None, help="number of random draws")
+    p.add_argument("--random-seed", type=int, default=None, help="seed of the random draws")
+    p.add_argument("--seeds", default=None, help="run seeds: A:B (A <= k < B), 3 or 1,4,7")
+    p.add_argument("--noise", action="store_true", help="seeded pose and actuation noise")
+    p.add_argument("--physics", action="store_true", help="pymunk contacts between robots")
+    p.add_argument("--figures", action="store_true", help="write each run's figures too")
+    p.add_argument("--out", default=None, help="output folder (default: sweeps/<name>)")
+    p.add_argument("--jobs", type=int, default=None, help="local processes (default: cores)")
+    p.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
+    p.add_argument(
+        "--dask-local", type=int, default=None, metavar="N", help="start a Dask LocalCluster"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("bench", help="run the performance benchmarks (table + JSON)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
