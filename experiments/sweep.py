@@ -645,6 +645,15 @@ def _complete_row(task: Mapping[str, Any], folder: Path) -> dict[str, Any] | Non
 # --------------------------------------------------------------------------- backends
 
 
+def _warm() -> None:
+    """Import what a run needs (a worker's start-up, not part of any run's time)."""
+    import analysis.metrics  # noqa: F401
+    import experiments.runner  # noqa: F401
+    import experiments.scripts.double_integrator_uncoupling  # noqa: F401
+    import experiments.scripts.robotarium_transport  # noqa: F401
+    import harness.robotarium  # noqa: F401
+
+
 class _Local:
     """A process pool (``workers`` processes; 1: this process)."""
 
@@ -659,7 +668,7 @@ class _Local:
             return
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        self.pool = ProcessPoolExecutor(max_workers=self.workers)
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_warm)
         try:
             futures = {self.pool.submit(execute_task, t): t for t in tasks}
             for fut in as_completed(futures):
@@ -713,6 +722,8 @@ class _Dask:
                     )
                 self.client = Client(self.cluster)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        if client is None:
+            self.client.run(_warm)
 
     def run(self, tasks, on_done) -> None:
         as_completed = self._as_completed
