@@ -648,8 +648,8 @@ def _complete_row(task: Mapping[str, Any], folder: Path) -> dict[str, Any] | Non
 def _warm() -> None:
     """Import what a run needs (a worker's start-up, not part of any run's time)."""
     import analysis.metrics  # noqa: F401
-    import experiments.runner  # noqa: F401
-    import experiments.scripts.double_integrator_uncoupling  # noqa: F401
+    import experiments.runner
+    import experiments.scripts.double_integrator_uncoupling
     import experiments.scripts.robotarium_transport  # noqa: F401
     import harness.robotarium  # noqa: F401
 
