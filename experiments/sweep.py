@@ -575,7 +575,14 @@ def _row(task: Mapping[str, Any], doc: Mapping[str, Any] | None, **extra: Any) -
     for name in ROW_METRICS:
         row[name] = metrics.get(name)
     row["wall_s"] = (doc or {}).get("timing", {}).get("wall_s")
-    row["error"] = "; ".join(verdict.get("reasons", [])) if row["verdict"] == "failed" else ""
+    failure = (doc or {}).get("failure") or {}
+    if row["verdict"] != "failed":
+        row["error"] = ""
+    elif failure:
+        where = f" at step {failure['step']}" if failure.get("step") is not None else ""
+        row["error"] = f"{failure.get('type')}: {failure.get('message')}{where}"
+    else:
+        row["error"] = "; ".join(verdict.get("reasons", []))
     row.update(extra)
     return row
 
@@ -584,9 +591,10 @@ def execute_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """Run one task in a private temporary folder; return its row and the folder's files.
 
     Picklable and self-contained: this is what a pool process or a Dask worker runs. A run that
-    raises still returns a row (verdict ``failed``, with the error) and whatever files it wrote.
+    fails (raises mid-run, or is refused before it starts) still returns a row (verdict
+    ``failed``, with the error) and whatever files it wrote (a failed run keeps its partial log).
     """
-    from experiments._sweep_runs import run_to_folder
+    from experiments.runfolder import run_to_folder
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="harness-sweep-") as tmp:
@@ -601,13 +609,10 @@ def execute_task(task: Mapping[str, Any]) -> dict[str, Any]:
                     seed=task["seed"],
                     overrides=task["overrides"],
                     figures=task["figures"],
-                    quiet=True,
                 )
         except Exception as exc:  # the sweep goes on: the row says what happened
             doc = None
             error = f"{type(exc).__name__}: {exc}"
-        if doc is None and (out / "metrics.json").is_file():
-            doc = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
         files = {}
         if captured.getvalue():  # what the script printed (the Robotarium's report among it)
             files["stdout.txt"] = captured.getvalue().encode("utf-8")
@@ -616,17 +621,20 @@ def execute_task(task: Mapping[str, Any]) -> dict[str, Any]:
                 if f.is_file():
                     files[f.name] = f.read_bytes()
     row = _row(task, doc)
-    if error and not row["error"]:
+    if error:
         row["error"] = error
     row["wall_s"] = row["wall_s"] if row["wall_s"] is not None else time.perf_counter() - t0
     return {"row": row, "files": files}
 
 
 def _install(files: Mapping[str, bytes], target: Path) -> None:
-    """Put a run's files at ``target`` atomically (a temporary sibling, then a rename)."""
-    from experiments._sweep_runs import install_folder
+    """Put a run's files at ``target`` whole (the run-folder mechanism: stage, one rename)."""
+    from analysis.atomic import write_bytes
+    from experiments.runfolder import RunFolder
 
-    install_folder(files, target)
+    with RunFolder(target, overwrite=True, what="sweep run") as folder:
+        for name, data in files.items():
+            write_bytes(folder.path / name, data)
 
 
 def _complete_row(task: Mapping[str, Any], folder: Path) -> dict[str, Any] | None:
@@ -833,9 +841,9 @@ def run_sweep(
     runs.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
-    from experiments._sweep_runs import folder_lock
+    from experiments.runfolder import locked
 
-    with folder_lock(out):
+    with locked(out, what="sweep --out"):
         rows: dict[int, dict[str, Any]] = {}
         todo = []
         for task in tasks:
@@ -863,9 +871,8 @@ def run_sweep(
                 _install(result["files"], runs / task["key"])
             rows[task["index"]] = result["row"]
             n_failed += result["row"]["verdict"] == "failed"
-            if bar is not None:
-                bar.set_postfix(failed=n_failed, refresh=False)
-                bar.update(1)
+            bar.set_postfix(failed=n_failed, refresh=False)
+            bar.update(1)
 
         interrupted = False
         try:
@@ -873,8 +880,7 @@ def run_sweep(
         except KeyboardInterrupt:
             interrupted = True
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close()
             backend.close()
         ordered = [rows[i] for i in sorted(rows)]
         result = SweepResult(
@@ -893,16 +899,9 @@ def run_sweep(
 
 
 def _bar(total: int, progress: bool | None):
-    if progress is None:
-        progress = sys.stderr.isatty()
-    if not progress or total == 0:
-        return None
-    from tqdm import tqdm
+    from harness.progress import progress_bar
 
-    return tqdm(total=total, unit="run", desc="sweep", file=sys.stderr, dynamic_ncols=True)
-
-
-# --------------------------------------------------------------------------- outputs
+    return progress_bar(total, "sweep", unit="run", quiet=progress is False, force=bool(progress))
 
 
 def _columns(spec: SweepSpec) -> list[str]:

@@ -208,16 +208,16 @@ def test_run_keys_follow_the_resolved_config_and_seed():
 
 
 def test_a_run_that_raises_is_a_failed_row_and_the_others_complete(tmp_path, monkeypatch):
-    from experiments import _sweep_runs
+    from experiments import runfolder
 
-    real = _sweep_runs.run_to_folder
+    real = runfolder.run_to_folder
 
     def flaky(target, out, *, seed, **kw):
         if seed == 1:
             raise RuntimeError("solver exploded at step 7")
         return real(target, out, seed=seed, **kw)
 
-    monkeypatch.setattr(_sweep_runs, "run_to_folder", flaky)
+    monkeypatch.setattr(runfolder, "run_to_folder", flaky)
     spec = sw.make_spec("fig2-transport-v1", base=[SHORT], seeds="0:3", name="f")
     res = sw.run_sweep(spec, tmp_path, jobs=1, progress=False)
     assert [r["verdict"] for r in res.rows] == ["completed", "failed", "completed"]
@@ -231,7 +231,7 @@ def test_a_run_that_raises_is_a_failed_row_and_the_others_complete(tmp_path, mon
     rows = table(tmp_path)
     assert [r["verdict"] for r in rows] == ["completed", "failed", "completed"]
     # re-running re-executes only the failed run
-    monkeypatch.setattr(_sweep_runs, "run_to_folder", real)
+    monkeypatch.setattr(runfolder, "run_to_folder", real)
     again = sw.run_sweep(spec, tmp_path, jobs=1, progress=False)
     assert (again.executed, again.skipped) == (1, 2)
     assert [r["verdict"] for r in again.rows] == ["completed"] * 3
