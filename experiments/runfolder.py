@@ -59,6 +59,7 @@ __all__ = [
     "OutputLockedError",
     "RunFolder",
     "default_run_dir",
+    "locked",
     "run_document",
     "run_to_folder",
     "utc_stamp",
@@ -537,3 +538,20 @@ def run_to_folder(
             folder.divert(aside)
     doc["out"] = str(folder.published)
     return doc
+
+
+@contextlib.contextmanager
+def locked(target: str | os.PathLike, *, what: str = "--out") -> Iterator[Path]:
+    """Hold the writer lock of the folder ``target`` (:class:`RunFolder`'s), without staging.
+
+    For a writer that updates a folder in place under its own rules (``harness sweep`` adds
+    run folders to ``SWEEP/runs/``): a second sweep, or a ``harness run --out`` of the same
+    folder, fails at once with :class:`OutputLockedError`.
+    """
+    folder = RunFolder(target, what=what)
+    folder.target.parent.mkdir(parents=True, exist_ok=True)
+    folder._lock()
+    try:
+        yield folder.target
+    finally:
+        folder._unlock()
