@@ -248,8 +248,12 @@ def testbed_runlog(run: TestbedRun) -> RunLog:
         raise ConfigError("the recorded QP status codes differ from experiments.runner.QP_STATUS")
     sheet = build_sheet(dict(config))
     hooks = HarnessHooks(config, sheet, np.random.default_rng(int(config.get("seed", 0))))
-    _settle_sheet(sheet, config)
     t = run.signal("t")
+    # The sheet is settled where the robots really start: after V2's start-up phase each robot
+    # is only within 5 cm / 0.2 rad of its initial pose, so P(0) differs from the config's.
+    settle = dict(config)
+    settle["initial"] = {**config["initial"], "positions": run.signal("P")[0].tolist()}
+    _settle_sheet(sheet, settle)
     names = list(meta["signals_columns"])
     arrays = {name: run.signal(name) for name in names}
     has_qp = bool(config.get("safety", {}).get("enabled")) and np.any(

@@ -51,6 +51,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     from harness.export.exporter import export_experiment, export_script
 
     t0 = time.perf_counter()
+    rps_path = getattr(args, "rps_path", None)
+    if (rps_path or getattr(args, "skip_startup", False)) and not getattr(args, "dry_run", False):
+        raise ExportError("--rps-path and --skip-startup apply to --dry-run only")
+    if rps_path is not None:
+        _check_rps_path(rps_path)
     overrides = getattr(args, "overrides", []) or []
     if str(args.target).endswith(".py"):
         if overrides:
@@ -85,9 +90,15 @@ def cmd_export(args: argparse.Namespace) -> int:
             skip_startup=bool(getattr(args, "skip_startup", False)),
         )
         return _print_dry_run(res)
-    if getattr(args, "rps_path", None) or getattr(args, "skip_startup", False):
-        raise ExportError("--rps-path and --skip-startup apply to --dry-run only")
     return 0
+
+
+def _check_rps_path(rps_path) -> None:
+    if not (Path(rps_path) / "rps" / "robotarium.py").is_file():
+        raise ExportError(
+            f"--rps-path: {str(rps_path)!r} holds no rps/robotarium.py; pass the folder that "
+            "contains the rps package (e.g. a clone of robotarium_python_simulator)"
+        )
 
 
 def dry_run(
@@ -111,11 +122,8 @@ def dry_run(
         If ``rps_path`` holds no ``rps/robotarium.py`` or the run fails (its last output lines).
     """
     export_dir = Path(export_dir)
-    if rps_path is not None and not (Path(rps_path) / "rps" / "robotarium.py").is_file():
-        raise ExportError(
-            f"--rps-path: {str(rps_path)!r} holds no rps/robotarium.py; pass the folder that "
-            "contains the rps package (e.g. a clone of robotarium_python_simulator)"
-        )
+    if rps_path is not None:
+        _check_rps_path(rps_path)
     out = (
         Path(out_dir) if out_dir is not None else export_dir.with_name(export_dir.name + ".dry-run")
     )

@@ -265,7 +265,8 @@ def run_export(
         "summary": summary,
         "rps_errors": rps_errors,
         "master_counts": master,
-        "api": "v2" if v2 else "v1",
+        # on the harness (one class for both APIs) the export's target is the mode it ran in
+        "api": (target or "v1") if harness else ("v2" if v2 else "v1"),
         "target": target,
         "rps_file": rps.robotarium.__file__ if not harness else "harness",
         "python": sys.version.split()[0],
