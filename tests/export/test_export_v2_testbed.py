@@ -280,7 +280,7 @@ def _export_and_run(tmp_path, target, overrides=(), script_args=(), skip_startup
     assert not hard, res["rps_errors"]
     assert res["master_counts"]["collision"] == 0 and res["master_counts"]["boundary"] == 0
     log = (tmp_path / "returned" / "log.txt").read_text()
-    assert "your script will run on the Robotarium!" in log
+    assert "your script will run on the robotarium!" in log.lower()  # both of V2's OK lines
     assert "Errors detected" not in log
     return res
 
