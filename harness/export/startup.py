@@ -28,9 +28,10 @@ __all__ = [
     "startup_warning",
 ]
 
-#: Warn when the start-up phase takes longer than this [s] (a 2-minute start is more than the
-#: experiments themselves; the testbed's queue assumes at most 15 min per experiment).
-STARTUP_WARN_S = 60.0
+#: Warn when the start-up phase takes longer than this [s]: "minutes" (the testbed's queue
+#: assumes at most 15 min per experiment).  On the V2 code (seed 0) fig2 took 50 s, fig3 30 s,
+#: go_to_goal_barrier (10 robots 0.5 m apart) 79 s; a row 0.3 m apart 344 s.
+STARTUP_WARN_S = 120.0
 
 #: Start positions closer than this [m] hold each other back through V2's start-up barrier:
 #: its certificate keeps the projected points (0.05 m ahead) 0.12 m + 2 x 0.05 m apart, and
