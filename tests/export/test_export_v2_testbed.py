@@ -319,6 +319,7 @@ def _check_experiment(tmp_path, exp_id, overrides=(), atol=2e-3):
 
 
 @needs_v2
+@pytest.mark.slow
 def test_fig2_short_v2_export_runs_on_v2_code_and_comes_back_through_analyze(tmp_path):
     # the representative for CI: fig2 for 30 s (start-up phase included)
     _check_experiment(tmp_path, "fig2-transport-v1", ["duration_s=30"])
@@ -363,3 +364,35 @@ def test_v2_dry_run_on_the_harness(tmp_path):
     assert res["summary"]["steps"] == round(2 / config["dt_s"])
     doc = _analyze(tmp_path)
     assert doc["metrics"]["gamma_final"] == pytest.approx(res["summary"]["gamma"], abs=1e-15)
+
+
+@pytest.mark.slow
+def test_cli_v1_dry_run_on_the_harness_then_analyze_with_compare(tmp_path, capsys):
+    from harness.cli import main as cli_main
+
+    out = tmp_path / "e"
+    args = ["export", "fig2-transport-v1", "--target", "v1", "--out", str(out), "--dry-run"]
+    rc = cli_main([*args, "--set", "duration_s=2"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "dry run (v1 API, rps harness)" in text
+    returned = tmp_path / "e.dry-run"
+    assert (returned / "log.txt").is_file() and (returned / "robotarium_run_meta.npy").is_file()
+    sim = _harness_run(tmp_path, "fig2-transport-v1", ["duration_s=2"])
+    rc = cli_main(["analyze", str(returned), "--out", str(tmp_path / "a"), "--compare", str(sim)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    for name in ("run.json", "run.npz", "metrics.json", "report.md", "compare.md"):
+        assert (tmp_path / "a" / name).is_file(), name
+    assert (tmp_path / "a" / "compare_errors.png").is_file()
+    comp = json.loads((tmp_path / "a" / "compare.json").read_text())
+    rows = {r["metric"]: r for r in comp["rows"]}
+    # V1 on the harness without a start-up phase: the very same run as `harness run`
+    assert rows["e_s_final"]["difference"] == 0.0 and comp["same_config"]
+    # a harness run of another experiment is refused
+    other = tmp_path / "other"
+    from experiments.commands import run_job
+
+    run_job({"target": "fig3-obstacles-v1", "overrides": ["duration_s=1"], "out": str(other)})
+    rc = cli_main(["analyze", str(returned), "--out", str(tmp_path / "b"), "--compare", str(other)])
+    assert rc == 2 and "is of 'fig3-obstacles-v1'" in capsys.readouterr().err
