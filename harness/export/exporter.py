@@ -543,9 +543,11 @@ def _add_templates(files: dict, sources: dict) -> None:
     files[RECORD_FILE] = _RECORD_TEMPLATE.read_text(encoding="utf-8")
     sources[RECORD_FILE] = f"harness/export/templates/{RECORD_FILE}"
     helpers = f"{HELPERS_FILE}.py"
+    stmt = f"from {HELPERS_FILE} import "  # what the rewriter writes; parsed only if present
     uses = any(
         isinstance(node, ast.ImportFrom) and node.module == HELPERS_FILE
         for text in files.values()
+        if stmt in text
         for node in ast.walk(ast.parse(text))
     )
     if uses:
