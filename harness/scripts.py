@@ -8,7 +8,10 @@ and ``--seed`` become defaults for every :class:`~harness.robotarium.Robotarium`
 With ``--as-rps`` the modules ``rps``, ``rps.robotarium``, ``rps.robotarium_abc`` and
 ``rps.utilities.*`` resolve to the harness for the duration of the run only (the real ``rps``
 may be installed too: the redirect takes precedence, and any ``rps`` modules imported before
-are put back afterwards).
+are put back afterwards). Without ``--as-rps``, importing ``rps`` is refused with a hint to use
+it (:func:`rps_guard`), so a script never runs on another simulator unasked.
+
+Errors raised by a script are reported against the user's code (:func:`report_script_error`).
 """
 
 from __future__ import annotations
