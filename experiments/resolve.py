@@ -146,7 +146,7 @@ def _similarity(Q: np.ndarray, Pdb: np.ndarray) -> np.ndarray:
 
 
 def single_variable_start(
-    Pd: np.ndarray, target: dict[str, Any], initial: dict[str, Any]
+    Pd: np.ndarray, target: dict[str, Any], initial: dict[str, Any], where: str = "<config>"
 ) -> np.ndarray:
     """P(0) (2, N) [m] that differs from P_T = s_d R(θ_d) P_db + g_d 1ᵀ in one variable only.
 
@@ -168,7 +168,10 @@ def single_variable_start(
     deformed = D @ Pdb
     H = _similarity(deformed, Pdb)
     if abs(np.linalg.det(H)) < 1e-12:
-        raise ConfigError("initial.deformation: the deformed shape has no similarity part (s = 0)")
+        raise ConfigError(
+            f"{where}: initial.deformation: the deformed shape has no similarity part (s = 0); "
+            "expected a deformation that keeps some scale and rotation"
+        )
     return s_d * rotation(th_d) @ np.linalg.solve(H, deformed) + g_d
 
 
@@ -195,7 +198,8 @@ def resolve_config(config: dict[str, Any], sheet=None) -> dict[str, Any]:
     out["target"]["points"] = Pd.tolist()
     out["script"] = config["script"] or DEFAULT_SCRIPTS[config["kind"]]
     if config["kind"] == "double_integrator":
-        P0 = single_variable_start(Pd, config["target"], config["initial"])
+        where = config.get("_source", config["id"])
+        P0 = single_variable_start(Pd, config["target"], config["initial"], where)
         out["initial"]["positions"] = P0.tolist()
     else:
         ini = config["initial"]

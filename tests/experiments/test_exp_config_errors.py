@@ -264,3 +264,15 @@ def test_an_unregistered_id_is_modified(tmp_path):
 
 def test_errors_are_harness_errors():
     assert issubclass(ConfigError, HarnessError)
+
+
+def test_a_deformation_without_similarity_part_names_file_and_key(tmp_path):
+    from experiments.runner import run_config
+
+    def edit(raw):
+        raw["initial"]["scenario"] = "shape"
+        raw["initial"]["deformation"] = [[0.0, 0.0], [0.0, 0.0]]
+
+    path = _copy(tmp_path, FIG1, edit)
+    with pytest.raises(ConfigError, match=r"exp\.yaml: initial\.deformation: .*no similarity"):
+        run_config(load_config(path))
