@@ -59,6 +59,7 @@ SKIP = [
 SLOW = [
     (r"^harness (reproduce|regress)\b", "runs every registered experiment"),
     (r"^harness run fig[0-9]", "runs a whole experiment"),
+    (r"^harness run .*\.py\b", "a script run in a new process (tests/harness runs scripts)"),
     (r"^harness bench\b", "runs the benchmarks"),
     (r"^python -m harness\.export\.rps_runner\b", "runs an exported experiment on rps"),
     (r"^harness export\b", "a whole export in a new process (2-3 s of CPU each)"),

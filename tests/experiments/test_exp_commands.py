@@ -27,6 +27,7 @@ def test_unknown_id_is_a_clear_error(capsys):
         get("fig9-v1")
 
 
+@pytest.mark.slow
 def test_run_writes_log_metrics_and_figures(tmp_path, capsys):
     out = tmp_path / "scale"
     code = main(

@@ -49,6 +49,7 @@ def test_coupled_law_drifts_clearly_more(runs):
     assert without["max_drift_e_s"] > 1e-2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("method", "sign"), [("euler", 1.0), ("semi_implicit", -1.0)])
 def test_integrator_sets_the_sign_of_the_drift(method, sign):
     log = run_experiment("fig1-rotation-v1", overrides=[f"integrator={method}", "duration_s=3"]).log

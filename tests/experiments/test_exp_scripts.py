@@ -104,6 +104,7 @@ def test_speed_saturation_keeps_commands_under_the_limit():
     assert np.max(np.linalg.norm(V, axis=1)) > 0.049  # the limit is reached (so it is active)
 
 
+@pytest.mark.slow
 def test_noise_is_seeded():
     over = ["duration_s=2", "robotarium.noise=true"]
     a = run_experiment("fig2-transport-v1", seed=3, overrides=over).log

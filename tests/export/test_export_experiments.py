@@ -156,6 +156,7 @@ def test_v2_export_uses_only_v2_names(exported):
     assert any("angular_velocity_limit" in n for n in out["v2"].manifest["notes"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not (CONFIG_DIR / "fig3-obstacles-v1.yaml").is_file(),
     reason="experiments/configs/fig3-obstacles-v1.yaml is not in the tree yet",

@@ -385,6 +385,7 @@ def test_theorem_1_without_U_u_the_scale_drifts_at_least_10x_more():
 
 
 # -------------------------------------------------------------------------------- convergence
+@pytest.mark.slow
 @settings(max_examples=8)
 @given(st.integers(3, 12), st.integers(0, 2**32 - 1))
 def test_convergence_to_the_target_configuration(N, seed):

@@ -39,6 +39,7 @@ def _beyond_limits(rng, n):
     return np.vstack((rng.uniform(-0.5, 0.5, n), rng.uniform(-8, 8, n)))
 
 
+@pytest.mark.slow
 @settings(max_examples=15)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12))
 def test_default_run_equals_rps_within_limits(seed, n):

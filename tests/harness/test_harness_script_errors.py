@@ -90,6 +90,7 @@ def test_other_exceptions_show_only_the_users_frames(tmp_path, capsys):
     assert "LinAlgError" in err and "raised LinAlgError" in err.splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_trimmed_traceback_from_a_real_subprocess(tmp_path):
     path = _script(tmp_path, "x = 1\nraise KeyError('boom')\n")
     out = subprocess.run(

@@ -94,6 +94,7 @@ def test_real_rps_wins_again_after_the_run(rps_script, tmp_path):
     assert sys.modules["rps.robotarium"] is real_before
 
 
+@pytest.mark.slow
 def test_flags_reach_the_robotarium_and_seed_makes_runs_identical(rps_script, tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     for out in (a, b):

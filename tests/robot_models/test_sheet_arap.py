@@ -90,6 +90,7 @@ def test_rest_is_an_equilibrium_without_sag():
     np.testing.assert_allclose(x, a.rest_nodes, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sag_value", [0.0, 1e-2])
 @pytest.mark.parametrize("n_robots", [4, 6])
 def test_rigid_motion_moves_the_sheet_rigidly(sag_value, n_robots):
@@ -109,6 +110,7 @@ def test_rigid_motion_moves_the_sheet_rigidly(sag_value, n_robots):
     np.testing.assert_allclose(x, _moved(plain.rest_nodes, 0.05, 0.01), atol=1e-8)
 
 
+@pytest.mark.slow
 def test_iterations_decrease_the_objective():
     m = rectangle_mesh(0.45, 0.56, 8, 9)
     for rotation in ("svd", "newton"):
@@ -263,6 +265,7 @@ def test_settle_converges_and_keeps_the_per_update_budget():
     assert a.iterations_used == 1
 
 
+@pytest.mark.slow
 def test_polygon_sheet_rest_and_droop():
     m = polygon_mesh([[0.0, 1.0, 1.0, 0.5, 0.5, 0.0], [0.0, 0.0, 0.5, 0.5, 1.0, 1.0]], 0.1)
     assert np.all(arap_weights(m) >= 0)
@@ -287,6 +290,7 @@ def test_best_rotations_bad_input():
 _RIGID_MESH = rectangle_mesh(0.45, 0.56, 6, 7)
 
 
+@pytest.mark.slow
 @given(
     th=st.floats(-np.pi, np.pi),
     tx=st.floats(-1.5, 1.5),

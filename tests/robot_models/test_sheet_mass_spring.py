@@ -330,6 +330,7 @@ def test_bad_update_input():
         MassSpringSheet(m, 17)
 
 
+@pytest.mark.slow
 def test_settle_reaches_rest_or_warns():
     m = rectangle_mesh(0.5, 0.5, 6, 6)
     s = MassSpringSheet(m, 4)

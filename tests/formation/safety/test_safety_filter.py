@@ -268,6 +268,7 @@ def test_safety_unsatisfiable_wall_and_speed_rows_are_named():
     assert "cbf_form='sampled'" not in str(e.value)  # the v⊥ hint is for braking barriers only
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["obstacle", "pair"])
 def test_safety_sampled_form_steers_a_resting_pair_back_out_of_its_barrier(case):
     """The sampled rows stay feasible at h < 0 and raise h by (AΔt)²/4 at rest, then recover."""

@@ -148,6 +148,7 @@ def test_si_certificate_is_the_exact_qp_and_agrees_with_rps(data):
     check_against_rps(ours, ref, nominal, G, h)
 
 
+@pytest.mark.slow
 @given(scene())
 def test_si_certificate_with_boundary_is_the_exact_qp_and_agrees_with_rps(data):
     x, u = data
@@ -210,6 +211,7 @@ def check_unicycle(ours, ref, expected, nominal, G, h, poses, l):
         check_against_rps(to_si(ours, poses, l), to_si(ref, poses, l), nominal, G, h)
 
 
+@pytest.mark.slow
 @given(uni_scene(min_n=2))
 def test_unicycle_certificate_matches_reference_and_rps(data):
     poses, dxu = data
