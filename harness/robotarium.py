@@ -108,9 +108,6 @@ class RobotariumABC:
     MAX_WHEEL_VELOCITY = _uni.MAX_WHEEL_VELOCITY
     COLLISION_DIAMETER = _uni.COLLISION_DIAMETER
     COLLISION_OFFSET = _uni.COLLISION_OFFSET
-    #: Control cycles where a safety filter's fallback acted (counted by the experiment runner;
-    #: a plain script leaves it 0 and gets the Robotarium's report unchanged).
-    safety_fallbacks = 0
 
     def __init__(
         self,
@@ -477,6 +474,10 @@ show_distance_rays, show_obstacles, use_distance_sensors
                 f"[{tri.min()}, {tri.max()}]"
             )
         self._renderer.draw_sheet(nodes, tri)
+
+    #: Control cycles where a safety filter's fallback acted (counted by the experiment runner;
+    #: a plain script leaves it 0 and gets the Robotarium's report unchanged).
+    safety_fallbacks = 0
 
     def call_at_scripts_end(self) -> None:
         """Print the V1 end-of-run report: estimated duration and the error counts."""
