@@ -179,7 +179,8 @@ class HarnessHooks:
         qp = data.get("qp")
         if qp is not None and qp.fallback is not None and self.robotarium is not None:
             # the end-of-run report must not claim "no errors" beside safety-filter fallbacks
-            self.robotarium.safety_fallbacks += 1
+            r = self.robotarium
+            r.safety_fallbacks = getattr(r, "safety_fallbacks", 0) + 1
         self._record(k, t, data)
         self.last_step = k
         if self.progress is not None:

@@ -475,13 +475,14 @@ show_distance_rays, show_obstacles, use_distance_sensors
             )
         self._renderer.draw_sheet(nodes, tri)
 
-    #: Control cycles where a safety filter's fallback acted (counted by the experiment runner;
-    #: a plain script leaves it 0 and gets the Robotarium's report unchanged).
-    safety_fallbacks = 0
-
     def call_at_scripts_end(self) -> None:
-        """Print the V1 end-of-run report: estimated duration and the error counts."""
-        print(self._checker.report(self.time_step, fallbacks=self.safety_fallbacks))
+        """Print the V1 end-of-run report: estimated duration and the error counts.
+
+        The experiment runner sets ``safety_fallbacks`` (control cycles where a safety filter's
+        fallback acted); a plain script never does and gets the Robotarium's text unchanged.
+        """
+        fallbacks = getattr(self, "safety_fallbacks", 0)
+        print(self._checker.report(self.time_step, fallbacks=fallbacks))
 
     def debug(self) -> None:
         """Print the V2 end-of-run report (duration, hard errors vs actuator warnings)."""
