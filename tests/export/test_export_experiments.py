@@ -57,11 +57,11 @@ def test_every_file_is_valid_python_310(exported):
     tests/export/test_export_grammar.py shows refuses each newer construct)."""
     _, _, out = exported
     py = _py310()
+    exe = py.find_python310()
     for target in ("v1", "v2"):
         files = {n: t for n, t in out[target].files.items() if n.endswith(".py")}
         assert len(files) >= 2, sorted(out[target].files)
         assert py.scan(files) == [], target
-        exe = py.find_python310()
         if exe is not None:
             assert py.compile_with_python310(files, exe) == [], target
 
