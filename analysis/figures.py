@@ -1,14 +1,29 @@
 """The paper's figure panels, drawn from a saved :class:`~analysis.runlog.RunLog` only.
 
-Panels (each saved as PNG and PDF): ``top_view`` (sheet mesh and robot paths at the snapshot
-times, obstacles where present), ``errors`` (γ, ‖e_g‖, e_s, e_θ), ``velocities`` (unicycle v and
-ω, Robotarium runs), ``obstacle_distance`` (min mesh-node-to-obstacle-centre distance with the
-obstacle radius line, runs with obstacles); ``animation.gif`` (PillowWriter) for Robotarium runs.
+Panels (each saved as PNG and PDF, style of :mod:`analysis.style`):
+
+- ``top_view``: the sheet (a blue mesh in Fig. 1; coloured by edge stretch, length over rest
+  length, on the Robotarium), the robots' paths, start (○) and current (●) positions, the target
+  P_T (×), obstacles and their paths, the arena outline; every snapshot on the same axes, zoomed
+  to where the robots, the sheet, P_T and the obstacles are.
+- ``errors``: Fig. 1: the commanded variable on a linear axis beside |v(t) − v(0)| of the three
+  uncommanded ones on a log axis (round-off drifts of 1e-17 read as such); Robotarium runs:
+  γ, ‖e_g‖, e_s, e_θ on a broken time axis (the transient, then the rest of the run compressed).
+- ``velocities``: unicycle v and ω of each robot (broken time axis).
+- ``obstacle_distance``: min mesh-node-to-obstacle-centre distance, with the obstacle radius
+  read from the log (the Fig. 3 threshold) inside the y-range.
+- :func:`coupled_overlay_figure`: e_s of the uncoupled and the coupled law (two run logs).
+- :func:`animation`: ``animation.gif`` (Pillow) and ``animation.mp4`` (imageio-ffmpeg, when
+  installed) of the top view with a time stamp in every frame.
+
+Every title carries the run's provenance (:func:`analysis.style.caption`).
 The paper rotates its top views by 90°; these are drawn unrotated, in arena coordinates.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import os
 import tempfile
 from collections.abc import Sequence
@@ -16,37 +31,78 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Rectangle
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch, Rectangle
 
+from analysis import style
 from analysis.atomic import atomic_write
+from analysis.metrics import COMMANDED
 from analysis.runlog import RunLog
+from formation.errors import ConfigError
 
 __all__ = [
     "ARENA",
     "animation",
+    "coupled_overlay_figure",
     "errors_figure",
     "make_figures",
     "obstacle_distance_figure",
     "save",
     "snapshot_samples",
+    "target_points",
+    "time_break",
     "top_view_figure",
     "velocities_figure",
 ]
 
 #: Robotarium arena (x_min, x_max, y_min, y_max) [m].
 ARENA = (-1.6, 1.6, -1.0, 1.0)
-_MESH = "#1f5fbf"
+_OI = style.OKABE_ITO
+_MESH = _OI["blue"]
+_PATH = "0.45"
+_TARGET = _OI["vermillion"]
+_OBST = _OI["orange"]
+#: Drifts below this are drawn at it on the log axes (exact zeros have no logarithm).
+DRIFT_FLOOR = 1e-18
+#: Upper end of the band drawn as "round-off" on the drift axes (double precision on O(1) data).
+ROUND_OFF = 1e-12
+#: The report's uncoupling tolerance (analysis.report.UNCOUPLED_LEVEL), drawn on the drift axes.
+DRIFT_TOL = 1e-2
+#: Range of the stretch colour scale (edge length / rest length).
+STRETCH_RANGE = (0.8, 1.2)
+_LABEL = {
+    "gamma": (r"$\gamma$", "m$^2$"),
+    "e_g": (r"$\|e_g\|$", "m"),
+    "e_s": (r"$e_s$", ""),
+    "e_theta": (r"$e_\theta$", "rad"),
+}
+
+
+def _styled(func):
+    """Run a figure function under :func:`analysis.style.rc` (artists read rcParams when made)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with style.rc():
+            return func(*args, **kwargs)
+
+    return wrapper
 
 
 def _figure(w: float, h: float, layout: str | None = "constrained") -> Figure:
+    # whole pixels at the PNG resolution, so that the file is exactly figsize x DPI
+    w, h = (round(v * style.DPI) / style.DPI for v in (w, h))
     fig = Figure(figsize=(w, h), layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
 
 def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
-    """Save ``fig`` as ``name.png`` and ``name.pdf`` in ``directory`` atomically; return both.
+    """Save ``fig`` as ``name.png`` (:data:`analysis.style.DPI`) and ``name.pdf`` (TrueType
+    fonts embedded) in ``directory`` atomically; return both.
 
     Each file is rendered into a temporary beside it and moved into place, so an interrupted
     save leaves the previous file (or none), never a truncated one.
@@ -54,8 +110,9 @@ def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     paths = [directory / f"{name}.png", directory / f"{name}.pdf"]
-    atomic_write(paths[0], lambda fh: fig.savefig(fh, format="png", dpi=130))
-    atomic_write(paths[1], lambda fh: fig.savefig(fh, format="pdf"))
+    with style.rc():
+        atomic_write(paths[0], lambda fh: fig.savefig(fh, format="png", dpi=style.DPI))
+        atomic_write(paths[1], lambda fh: fig.savefig(fh, format="pdf"))
     return paths
 
 
@@ -77,163 +134,570 @@ def snapshot_samples(log: RunLog, t: float) -> tuple[int, int]:
     return k, _nearest(tf, float(ts[k]))
 
 
-def _draw_scene(ax, log: RunLog, t: float, *, paths: bool = True) -> None:
-    """Mesh, robots, paths up to ``t`` and obstacles at ``t`` on ``ax`` (top view, xy)."""
-    ts = log["t"]
+def target_points(log: RunLog) -> np.ndarray | None:
+    """P_T = s_d R(θ_d) P_db + g_d 1ᵀ (2, N) [m] from the resolved config (``None`` if absent)."""
+    tgt = log.config.get("target", {}) or {}
+    if tgt.get("points") is None:
+        return None
+    Pd = np.asarray(tgt["points"], dtype=float)
+    Pdb = Pd - Pd.mean(axis=1, keepdims=True)
+    th = float(tgt.get("theta_d", 0.0))
+    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    g_d = np.asarray(tgt.get("g_d", [0.0, 0.0]), dtype=float)[:, None]
+    return float(tgt.get("s_d", 1.0)) * R @ Pdb + g_d
+
+
+def _robotarium(log: RunLog) -> bool:
+    return log.config.get("kind") == "robotarium"
+
+
+def _edge_stretch(log: RunLog, nodes: np.ndarray) -> np.ndarray | None:
+    """Length over rest length of each mesh edge (E,) for sheet nodes (3, M)."""
+    if "mesh_rest_nodes" not in log or "mesh_edges" not in log:
+        return None
+    e, rest = log["mesh_edges"], log["mesh_rest_nodes"]
+    if rest.shape != nodes.shape:
+        return None
+    length = np.linalg.norm(nodes[:, e[:, 0]] - nodes[:, e[:, 1]], axis=0)
+    rest_len = np.linalg.norm(rest[:, e[:, 0]] - rest[:, e[:, 1]], axis=0)
+    return length / np.maximum(rest_len, 1e-12)
+
+
+def _segments(log: RunLog, nodes: np.ndarray) -> np.ndarray:
+    e = log["mesh_edges"]
+    return np.stack([nodes[:2, e[:, 0]].T, nodes[:2, e[:, 1]].T], axis=1)
+
+
+def _view_limits(log: RunLog, pad: float = 0.08) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) [m] around the robots' paths, the logged sheet, P_T and the obstacles
+    (circles included), clipped to the arena (plus a margin) on the Robotarium."""
+    xs = [log["P"][:, 0].ravel()]
+    ys = [log["P"][:, 1].ravel()]
+    if "sheet_nodes" in log:
+        xs.append(log["sheet_nodes"][:, 0].ravel())
+        ys.append(log["sheet_nodes"][:, 1].ravel())
+    pt = target_points(log)
+    if pt is not None:
+        xs.append(pt[0])
+        ys.append(pt[1])
+    if "obstacle_centers" in log:
+        c, r = log["obstacle_centers"], float(np.max(log["obstacle_radii"]))
+        xs += [c[:, 0].ravel() - r, c[:, 0].ravel() + r]
+        ys += [c[:, 1].ravel() - r, c[:, 1].ravel() + r]
+    x = np.concatenate(xs)
+    y = np.concatenate(ys)
+    x0, x1, y0, y1 = x.min() - pad, x.max() + pad, y.min() - pad, y.max() + pad
+    if _robotarium(log):
+        a = ARENA
+        x0, x1 = max(x0, a[0] - 0.05), min(x1, a[1] + 0.05)
+        y0, y1 = max(y0, a[2] - 0.05), min(y1, a[3] + 0.05)
+    return float(x0), float(x1), float(y0), float(y1)
+
+
+def _draw_scene(ax, log: RunLog, t: float, norm: Normalize | None) -> LineCollection | None:
+    """Sheet, robots, paths up to ``t``, P_T, obstacles at ``t`` and their paths on ``ax``.
+
+    Returns the sheet's collection when it is coloured by stretch (for the colour bar).
+    """
     k, f = snapshot_samples(log, t)
     nodes = log["sheet_nodes"][f]
-    ax.triplot(nodes[0], nodes[1], log["mesh_triangles"], color=_MESH, lw=0.4, alpha=0.8)
+    stretch = _edge_stretch(log, nodes) if norm is not None else None
+    if stretch is not None:
+        mesh = LineCollection(
+            _segments(log, nodes), cmap=style.STRETCH_CMAP, norm=norm, linewidths=0.6, zorder=1
+        )
+        mesh.set_array(stretch)
+    else:
+        mesh = LineCollection(_segments(log, nodes), colors=_MESH, linewidths=0.4, alpha=0.8)
+    ax.add_collection(mesh)
     P = log["P"]
-    if paths:
-        for i in range(P.shape[2]):
-            ax.plot(P[: k + 1, 0, i], P[: k + 1, 1, i], lw=0.8, color="0.3")
-    ax.plot(P[k, 0], P[k, 1], "o", ms=4, color="#d62728")
+    for i in range(P.shape[2]):
+        ax.plot(P[: k + 1, 0, i], P[: k + 1, 1, i], lw=0.8, color=_PATH, zorder=2)
+    ax.plot(P[0, 0], P[0, 1], "o", ms=4, mfc="none", mec="k", mew=0.8, zorder=3)
+    ax.plot(P[k, 0], P[k, 1], "o", ms=4.5, color="k", zorder=4)
     if "x" in log:
         x = log["x"][k]
-        ax.quiver(x[0], x[1], np.cos(x[2]), np.sin(x[2]), color="k", scale=25, width=0.004)
+        ax.quiver(
+            x[0], x[1], np.cos(x[2]), np.sin(x[2]), color="k", scale=30, width=0.004, zorder=4
+        )
+    pt = target_points(log)
+    if pt is not None:
+        ax.plot(pt[0], pt[1], "x", ms=6, mew=1.4, color=_TARGET, zorder=5)
     if "obstacle_centers" in log:
-        for c, r in zip(log["obstacle_centers"][k].T, log["obstacle_radii"]):
-            ax.add_patch(Circle(c, r, fc="#f2a0a0", ec="#a00000", alpha=0.7))
-    if log.config.get("kind") == "robotarium":
-        x0, x1, y0, y1 = ARENA
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1))
-        ax.set_xlim(x0 - 0.05, x1 + 0.05)
-        ax.set_ylim(y0 - 0.05, y1 + 0.05)
+        C = log["obstacle_centers"]
+        for j, r in enumerate(log["obstacle_radii"]):
+            path = C[:, :, j]
+            if np.ptp(path, axis=0).max() > 1e-9:
+                ax.plot(path[:, 0], path[:, 1], ls=(0, (3, 2)), lw=0.9, color=_OBST, zorder=1)
+            ax.add_patch(
+                Circle(C[k, :, j], r, fc=_OBST, ec="k", lw=0.6, alpha=0.45, hatch="//", zorder=1)
+            )
+    if _robotarium(log):
+        a = ARENA
+        ax.add_patch(Rectangle((a[0], a[2]), a[1] - a[0], a[3] - a[2], fill=False, ec="k", lw=1.2))
     ax.set_aspect("equal")
-    ax.set_title(f"t = {ts[k]:.1f} s")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_title(f"t = {log['t'][k]:.1f} s")
+    return mesh if stretch is not None else None
 
 
+def _scene_legend(log: RunLog, stretch: bool) -> tuple[list, list[str]]:
+    h = [
+        Line2D([], [], ls="", marker="o", ms=4.5, color="k"),
+        Line2D([], [], ls="", marker="o", ms=4, mfc="none", mec="k"),
+        Line2D([], [], color=_PATH, lw=0.8),
+        Line2D([], [], ls="", marker="x", ms=6, mew=1.4, color=_TARGET),
+        Line2D([], [], color=_OI["sky_blue"] if stretch else _MESH, lw=0.8),
+    ]
+    sheet = "sheet (stretch)" if stretch else "sheet"
+    labels = ["robots", "start", "paths", "target $P_T$", sheet]
+    if "obstacle_centers" in log:
+        h += [Patch(fc=_OBST, ec="k", alpha=0.45, hatch="//"), Line2D([], [], ls="--", color=_OBST)]
+        labels += ["obstacles", "obstacle path"]
+    if _robotarium(log):
+        h.append(Patch(fill=False, ec="k"))
+        labels.append("arena")
+    return h, labels
+
+
+@_styled
 def top_view_figure(log: RunLog, times: Sequence[float] | None = None) -> Figure:
-    """Top views at ``times`` [s] (default: the config's ``snapshots_s``), one panel each."""
+    """Top views at ``times`` [s] (default: the config's ``snapshots_s``) on shared axes.
+
+    One row of panels (two rows of two for four snapshots, so that each panel is ≥ 600 px wide
+    in the PNG), one legend, and a stretch colour bar on the Robotarium.
+    """
     times = list(times) if times is not None else _snapshot_times(log)
-    fig = _figure(3.6 * len(times), 3.2)
-    axes = fig.subplots(1, len(times), squeeze=False)[0]
+    if not times:
+        raise ConfigError("top_view_figure: times must name at least one snapshot time [s]")
+    n = len(times)
+    ncols = 2 if n == 4 else min(n, 3)
+    nrows = math.ceil(n / ncols)
+    x0, x1, y0, y1 = _view_limits(log)
+    aspect = (y1 - y0) / (x1 - x0)
+    width = style.COL2
+    panel_w = (width - 0.6) / ncols
+    stretch = _robotarium(log) and "mesh_rest_nodes" in log
+    # fixed overhead [in]: panel titles and x labels per row; caption, legend (+ colour bar)
+    fig = _figure(width, nrows * (panel_w * aspect + 0.35) + 0.85 + 0.5 * stretch)
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True).ravel()
+    norm = Normalize(*STRETCH_RANGE) if stretch else None
+    mesh = None
     for ax, t in zip(axes, times):
-        _draw_scene(ax, log, t)
-    fig.suptitle(log.experiment)
+        mesh = _draw_scene(ax, log, t, norm) or mesh
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    for ax in axes:
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+    for r in range(nrows):
+        axes[r * ncols].set_ylabel("y [m]")
+    for ax in axes[(nrows - 1) * ncols :]:
+        ax.set_xlabel("x [m]")
+    if mesh is not None:
+        cb = fig.colorbar(
+            mesh, ax=list(axes[:n]), orientation="horizontal", location="bottom", shrink=0.5,
+            aspect=40, pad=0.01, extend="both",
+        )  # fmt: skip
+        cb.set_label("sheet edge length / rest length")
+    h, labels = _scene_legend(log, mesh is not None)
+    fig.legend(h, labels, loc="outside lower center", ncol=min(len(h), 8), handlelength=1.6)
+    fig.suptitle(style.caption(log, "top view"))
     return fig
 
 
-def errors_figure(log: RunLog) -> Figure:
-    """γ [m²], ‖e_g‖ [m], e_s and e_θ [rad] against time."""
+def time_break(log: RunLog, fraction: float = 0.1, step: float = 10.0) -> float | None:
+    """End [s] of the transient: the last time any of γ, ‖e_g‖, |e_s|, |e_θ| or a robot speed
+    exceeds ``fraction`` of its maximum, rounded up to ``step``; ``None`` when that leaves less
+    than a quarter of the run after it (a plain time axis then shows the transient)."""
     t = log["t"]
-    fig = _figure(6.4, 6.0)
-    axes = fig.subplots(4, 1, sharex=True)
+    mags = [_magnitude(log, n) for n in ("gamma", "e_g", "e_s", "e_theta")]
+    mags.append(np.linalg.norm(log["V"], axis=1).max(axis=1))
+    end = 0.0
+    for m in mags:
+        out = np.flatnonzero(m > fraction * np.max(m)) if np.max(m) > 0 else np.array([], int)
+        if out.size:
+            end = max(end, float(t[out[-1]]))
+    tb = step * math.ceil(max(end, step) / step)
+    return tb if tb <= 0.75 * float(t[-1]) else None
+
+
+def _magnitude(log: RunLog, name: str) -> np.ndarray:
+    x = np.asarray(log[name], dtype=float)
+    return np.linalg.norm(x, axis=1) if x.ndim == 2 else np.abs(x)
+
+
+def _time_grid(fig: Figure, nrows: int, t_b: float | None, **kwargs):
+    """A gridspec of ``nrows`` time-axis rows: one column, or two (3 : 1) for a broken axis."""
+    if t_b is None:
+        return fig.add_gridspec(nrows, 1, **kwargs)
+    return fig.add_gridspec(nrows, 2, width_ratios=[3, 1], wspace=0.03, **kwargs)
+
+
+class _TimeAxes:
+    """Row ``row`` of a :func:`_time_grid`: a time axis in one part, or in two parts
+    ``[0, t_b]`` and ``[t_b, T]`` (compressed, after break marks) sharing y; ``plot`` draws
+    into both."""
+
+    def __init__(self, fig: Figure, gs, row: int, t: np.ndarray, t_b: float | None, sharex=None):
+        self.t_end = float(t[-1])
+        self.t_b = t_b
+        if t_b is None:
+            self.axes = [fig.add_subplot(gs[row, 0], sharex=sharex.axes[0] if sharex else None)]
+        else:
+            a = fig.add_subplot(gs[row, 0], sharex=sharex.axes[0] if sharex else None)
+            b = fig.add_subplot(gs[row, 1], sharey=a, sharex=sharex.axes[1] if sharex else None)
+            self.axes = [a, b]
+            a.spines["right"].set_visible(False)
+            b.spines["left"].set_visible(False)
+            b.tick_params(left=False, labelleft=False)
+            for ax, xs, w in ((a, 1.0, 0.008), (b, 0.0, 0.024)):  # break marks on both spines
+                kw = dict(transform=ax.transAxes, color="k", lw=0.8, clip_on=False)
+                ax.plot([xs - w, xs + w], [-0.03, 0.03], **kw)
+                ax.plot([xs - w, xs + w], [0.97, 1.03], **kw)
+
+    def plot(self, t, y, *args, **kwargs):
+        lines = [ax.plot(t, y, *args, **kwargs)[0] for ax in self.axes]
+        return lines[0]
+
+    def finish(self, ylabel: str, xlabel: bool) -> None:
+        a = self.axes[0]
+        a.set_ylabel(ylabel)
+        if self.t_b is None:
+            a.set_xlim(0.0, self.t_end)
+        else:
+            a.set_xlim(0.0, self.t_b)
+            self.axes[1].set_xlim(self.t_b, self.t_end)
+        for ax in self.axes:
+            ax.tick_params(labelbottom=xlabel)
+        if xlabel:
+            a.set_xlabel("t [s]" if self.t_b is None else f"t [s] (broken at {self.t_b:g} s)")
+
+    def axhline(self, y, **kwargs):
+        for ax in self.axes:
+            ax.axhline(y, **kwargs)
+
+
+def _drift(log: RunLog, name: str) -> np.ndarray:
+    x = np.asarray(log[name], dtype=float)
+    d = x - x[0]
+    return np.linalg.norm(d, axis=1) if x.ndim == 2 else np.abs(d)
+
+
+@_styled
+def errors_figure(log: RunLog) -> Figure:
+    """Formation errors against time.
+
+    Fig. 1 runs (``initial.scenario``): the commanded variable on a linear axis, and the drift
+    ``|v(t) − v(0)|`` of the three others on a log axis (values below :data:`DRIFT_FLOOR` drawn
+    at it), so "only the commanded variable changes" reads at a glance. Otherwise γ [m²],
+    ‖e_g‖ [m], e_s and e_θ [rad] on a broken time axis (:func:`time_break`).
+    """
+    t = log["t"]
+    scenario = (log.config.get("initial", {}) or {}).get("scenario")
+    law = "coupled law (no $U_u$)" if log.config.get("coupled") else "uncoupled law"
+    if scenario in COMMANDED:
+        cmd = COMMANDED[scenario]
+        fig = _figure(style.COL2, 2.7)
+        ax_c, ax_d = fig.subplots(1, 2)
+        name, unit = _LABEL[cmd]
+        y = _magnitude(log, cmd) if cmd == "e_g" else log[cmd]
+        ax_c.plot(t, y, color="k", lw=1.3, label=f"{name} (commanded)")
+        ax_c.set_ylabel(f"{name} [{unit}]" if unit else name)
+        ax_c.set_title(f"commanded: {name} (linear axis)")
+        ax_c.legend(loc="upper right")
+        for i, var in enumerate(v for v in ("gamma", "e_g", "e_s", "e_theta") if v != cmd):
+            d = np.maximum(_drift(log, var), DRIFT_FLOOR)
+            lab, u = _LABEL[var]
+            ax_d.semilogy(t, d, color=style.colour(i), label=f"|Δ{lab}|" + (f" [{u}]" if u else ""))
+        top = max(1.0, 3.0 * max(float(np.max(_drift(log, v))) for v in _LABEL if v != cmd))
+        ax_d.set_ylim(DRIFT_FLOOR / 3, top)
+        # a fixed range: round-off (~1e-16) reads as the floor it is, not as a noisy signal
+        ax_d.axhspan(DRIFT_FLOOR / 3, ROUND_OFF, color="0.85", alpha=0.6, lw=0)
+        note = f"round-off (< {ROUND_OFF:g}); zeros drawn at {DRIFT_FLOOR:g}"
+        ax_d.text(0.99, ROUND_OFF / 3, note, transform=ax_d.get_yaxis_transform(), ha="right",
+                  va="top", fontsize=6.5, color="0.3")  # fmt: skip
+        ax_d.axhline(DRIFT_TOL, color="k", ls=":", lw=0.9, label=f"report tolerance {DRIFT_TOL:g}")
+        ax_d.set_ylabel(r"$|v(t) - v(0)|$")
+        ax_d.set_title("uncommanded: drift from t = 0 (log axis)")
+        ax_d.legend(loc="center left", ncol=2)
+        for ax in (ax_c, ax_d):
+            ax.set_xlabel("t [s]")
+            ax.set_xlim(0.0, float(t[-1]))
+        fig.suptitle(style.caption(log, f"control errors, {law}"))
+        return fig
+    fig = _figure(style.COL2, 5.2)
+    t_b = time_break(log)
+    gs = _time_grid(fig, 4, t_b)
     series = (
         (log["gamma"], r"$\gamma$ [m$^2$]"),
-        (np.linalg.norm(log["e_g"], axis=1), r"$\|e_g\|$ [m]"),
+        (_magnitude(log, "e_g"), r"$\|e_g\|$ [m]"),
         (log["e_s"], r"$e_s$"),
         (log["e_theta"], r"$e_\theta$ [rad]"),
     )
-    for ax, (y, label) in zip(axes, series):
-        ax.plot(t, y, lw=1.2)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{log.experiment}: control errors")
+    prev = None
+    for row, (y, label) in enumerate(series):
+        ta = _TimeAxes(fig, gs, row, t, t_b, sharex=prev)
+        ta.plot(t, y, color=style.colour(row), lw=1.2)
+        ta.axhline(0.0, color="k", lw=0.5, alpha=0.5)
+        ta.finish(label, xlabel=row == 3)
+        prev = ta
+    fig.suptitle(style.caption(log, f"control errors, {law}"))
     return fig
 
 
+@_styled
 def velocities_figure(log: RunLog) -> Figure:
-    """Unicycle linear v [m/s] and angular ω [rad/s] commands of each robot against time."""
+    """Unicycle linear v [m/s] and angular ω [rad/s] commands of each robot (broken time axis)."""
     t, dxu = log["t"], log["dxu"]
-    fig = _figure(6.4, 4.4)
-    ax_v, ax_w = fig.subplots(2, 1, sharex=True)
+    fig = _figure(style.COL2, 3.6)
+    t_b = time_break(log)
+    gs = _time_grid(fig, 2, t_b)
+    tv = _TimeAxes(fig, gs, 0, t, t_b)
+    tw = _TimeAxes(fig, gs, 1, t, t_b, sharex=tv)
+    lines = []
     for i in range(dxu.shape[2]):
-        ax_v.plot(t, dxu[:, 0, i], lw=0.9, label=f"robot {i}")
-        ax_w.plot(t, dxu[:, 1, i], lw=0.9)
-    ax_v.set_ylabel("v [m/s]")
-    ax_w.set_ylabel(r"$\omega$ [rad/s]")
-    ax_w.set_xlabel("t [s]")
-    ax_v.legend(fontsize=7, ncol=3)
-    for ax in (ax_v, ax_w):
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{log.experiment}: unicycle velocities")
+        lines.append(tv.plot(t, dxu[:, 0, i], lw=0.9, color=style.colour(i)))
+        tw.plot(t, dxu[:, 1, i], lw=0.9, color=style.colour(i))
+    tv.finish("v [m/s]", xlabel=False)
+    tw.finish(r"$\omega$ [rad/s]", xlabel=True)
+    fig.legend(lines, [f"robot {i}" for i in range(len(lines))], loc="outside right center", ncol=1)
+    fig.suptitle(style.caption(log, "unicycle velocities"))
     return fig
 
 
+def obstacle_threshold(log: RunLog) -> float:
+    """The Fig. 3 threshold [m]: the smallest obstacle radius of the run (from its log, else its
+    config's ``obstacles``)."""
+    if "obstacle_radii" in log and np.size(log["obstacle_radii"]):
+        return float(np.min(log["obstacle_radii"]))
+    radii = [float(o["radius_m"]) for o in log.config.get("obstacles", [])]
+    if not radii:
+        raise ConfigError(f"run {log.experiment!r} has no obstacles: no distance threshold")
+    return min(radii)
+
+
+@_styled
 def obstacle_distance_figure(log: RunLog) -> Figure:
     """Minimum mesh-node-to-obstacle-centre distance [m] with the obstacle radius line."""
     t, d = log["t_sheet_metric"], log["sheet_obstacle_distance"]
-    r = float(np.min(log["obstacle_radii"]))
-    fig = _figure(6.4, 3.0)
-    ax = fig.subplots()
-    ax.plot(t, d, lw=1.2, label="min node–obstacle distance")
-    ax.axhline(r, color="#a00000", ls="--", label=f"obstacle radius {r:.2f} m")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("distance [m]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.suptitle(f"{log.experiment}: sheet–obstacle distance")
+    r = obstacle_threshold(log)
+    fig = _figure(style.COL2, 2.6)
+    t_b = time_break(log)
+    ta = _TimeAxes(fig, _time_grid(fig, 1, t_b), 0, log["t"], t_b)
+    ta.plot(t, d, lw=1.2, color=_OI["blue"], label="min node–obstacle distance")
+    ta.axhline(r, color=_OI["vermillion"], ls="--", lw=1.2, label=f"obstacle radius {r:.2f} m")
+    k = int(np.argmin(d))
+    lo, hi = min(r, float(d[k])), float(np.max(d))
+    span = max(hi - lo, 1e-3)
+    for ax in ta.axes:
+        ax.axhspan(lo - 0.5 * span, r, color=_OI["vermillion"], alpha=0.08, lw=0)
+        ax.plot(t[k], d[k], "v", color="k", ms=5, zorder=5)
+    ta.axes[0].set_ylim(lo - 0.12 * span, hi + 0.08 * span)
+    ta.axes[0].annotate(
+        f"min {d[k]:.3f} m at t = {t[k]:.1f} s",
+        (t[k], d[k]),
+        xytext=(8, 10),
+        textcoords="offset points",
+        fontsize=7,
+    )
+    ta.finish("distance [m]", xlabel=True)
+    ta.axes[0].legend(loc="upper left")
+    fig.suptitle(style.caption(log, "sheet–obstacle distance"))
     return fig
 
 
-def animation(log: RunLog, path: str | Path, *, max_frames: int = 60, fps: int = 8) -> Path:
-    """Write a GIF of the top view over the logged sheet frames (at most ``max_frames``).
+@_styled
+def coupled_overlay_figure(uncoupled: RunLog, coupled: RunLog, variable: str = "e_s") -> Figure:
+    """``variable`` against time for the uncoupled law and the coupled law (no U_u), the runs
+    of one scenario: linear values on the left, |v(t) − v(0)| on a log axis on the right; the
+    caption gives both maximum drifts and their ratio."""
+    if variable not in _LABEL:
+        raise ConfigError(f"coupled_overlay_figure: variable must be one of {list(_LABEL)}")
+    if uncoupled.experiment != coupled.experiment:
+        raise ConfigError(
+            f"coupled_overlay_figure: runs of different experiments "
+            f"({uncoupled.experiment!r}, {coupled.experiment!r})"
+        )
+    if bool(uncoupled.config.get("coupled")) or not bool(coupled.config.get("coupled")):
+        raise ConfigError(
+            "coupled_overlay_figure: expected (uncoupled, coupled) runs, got coupled = "
+            f"{uncoupled.config.get('coupled')!r}, {coupled.config.get('coupled')!r}"
+        )
+    name, unit = _LABEL[variable]
+    du, dc = _drift(uncoupled, variable), _drift(coupled, variable)
+    mu, mc = float(np.max(du)), float(np.max(dc))
+    ratio = mc / mu if mu > 0 else math.inf
+    fig = _figure(style.COL2, 2.9)
+    ax_l, ax_r = fig.subplots(1, 2)
+    specs = (
+        (uncoupled, du, "uncoupled (with $U_u$)", style.colour(0), "-"),
+        (coupled, dc, "coupled (no $U_u$)", style.colour(3), "--"),
+    )
+    for log, d, lab, col, ls in specs:
+        y = _magnitude(log, variable) if variable == "e_g" else log[variable]
+        ax_l.plot(log["t"], y, color=col, ls=ls, lw=1.3, label=lab)
+        ax_r.semilogy(log["t"], np.maximum(d, DRIFT_FLOOR), color=col, ls=ls, lw=1.3, label=lab)
+    ax_l.set_ylabel(f"{name} [{unit}]" if unit else name)
+    ax_r.set_ylabel(f"|{name}(t) − {name}(0)|")
+    ax_l.legend(loc="best")
+    for ax in (ax_l, ax_r):
+        ax.set_xlabel("t [s]")
+        ax.set_xlim(0.0, float(uncoupled["t"][-1]))
+    fig.suptitle(
+        style.caption(uncoupled, f"{name}: uncoupled vs coupled law")
+        + f"\nmax drift {mu:.2e} (uncoupled) vs {mc:.2e} (coupled): "
+        f"{ratio:.0f}× larger without $U_u$"
+    )
+    return fig
 
-    The artists (mesh edges, paths, robots, obstacles) are created once and updated per frame.
+
+def animation(
+    log: RunLog,
+    path: str | Path,
+    *,
+    max_frames: int = 60,
+    fps: int = 8,
+    mp4: bool = True,
+    size_px: tuple[int, int] = (960, 560),
+) -> list[Path]:
+    """Write ``path`` (a GIF) and, with ``mp4`` and imageio-ffmpeg installed, the same frames as
+    an MP4 beside it; return the files written.
+
+    ``max_frames`` frames (evenly spaced over the logged sheet frames) of ``size_px`` pixels
+    (width, height; multiples of 16 suit H.264), each with its time stamp. The artists are made
+    once and updated per frame; each frame is rendered once (Agg) and given to both encoders
+    (Pillow for the GIF, one palette for all frames; imageio-ffmpeg for the MP4).
     """
-    from matplotlib.animation import PillowWriter
-    from matplotlib.collections import LineCollection
+    from PIL import Image
 
+    w_px, h_px = (int(v) for v in size_px)
+    if w_px < 16 or h_px < 16:
+        raise ConfigError(f"animation: size_px must be at least 16 x 16 pixels, got {size_px!r}")
+    if max_frames < 1:
+        raise ConfigError(f"animation: max_frames must be >= 1, got {max_frames!r}")
     tf, ts = log["t_sheet"], log["t"]
     frames = np.unique(np.linspace(0, len(tf) - 1, min(max_frames, len(tf))).astype(int))
-    # no layout engine: it would re-measure every text on every frame
-    fig = _figure(5.6, 3.8, layout=None)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.13, top=0.92)
-    ax = fig.subplots()
-    edges = log["mesh_edges"]
-    nodes = log["sheet_nodes"]
-    P = log["P"]
-    mesh = LineCollection([], colors=_MESH, linewidths=0.4)
-    ax.add_collection(mesh)
-    paths = [ax.plot([], [], lw=0.8, color="0.3")[0] for _ in range(P.shape[2])]
-    (robots,) = ax.plot([], [], "o", ms=4, color="#d62728")
-    circles = []
-    if "obstacle_centers" in log:
-        for r in log["obstacle_radii"]:
-            circles.append(ax.add_patch(Circle((0, 0), r, fc="#f2a0a0", ec="#a00000", alpha=0.7)))
-    if log.config.get("kind") == "robotarium":
-        x0, x1, y0, y1 = ARENA
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1))
-    else:
-        xy = np.concatenate([nodes[:, :2].reshape(-1), P.reshape(-1)])
-        lo, hi = float(np.min(xy)), float(np.max(xy))
-        x0 = y0 = lo - 0.1
-        x1 = y1 = hi + 0.1
-    ax.set_xlim(x0 - 0.05, x1 + 0.05)
-    ax.set_ylim(y0 - 0.05, y1 + 0.05)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    title = ax.set_title("")
-
-    def draw(f: int):
-        n = nodes[f]
-        k = _nearest(ts, float(tf[f]))
-        mesh.set_segments(np.stack([n[:2, edges[:, 0]].T, n[:2, edges[:, 1]].T], axis=1))
-        for i, line in enumerate(paths):
-            line.set_data(P[: k + 1, 0, i], P[: k + 1, 1, i])
-        robots.set_data(P[k, 0], P[k, 1])
-        for circ, c in zip(circles, log["obstacle_centers"][k].T if circles else ()):
-            circ.set_center(c)
-        title.set_text(f"{log.experiment}  t = {ts[k]:.1f} s")
-        return ()
-
+    dpi = 100
+    with style.rc(**{"font.size": 12, "axes.labelsize": 12, "xtick.labelsize": 11,
+                     "ytick.labelsize": 11, "legend.fontsize": 10}):  # fmt: skip
+        # no layout engine: it would re-measure every text on every frame
+        fig = _figure(w_px / dpi, h_px / dpi, layout=None)
+        fig.subplots_adjust(left=0.08, right=0.80, bottom=0.11, top=0.90)
+        ax = fig.subplots()
+        nodes, P = log["sheet_nodes"], log["P"]
+        stretch = _robotarium(log) and "mesh_rest_nodes" in log
+        norm = Normalize(*STRETCH_RANGE)
+        if stretch:
+            mesh = LineCollection([], cmap=style.STRETCH_CMAP, norm=norm, linewidths=0.8)
+        else:
+            mesh = LineCollection([], colors=_MESH, linewidths=0.6)
+        ax.add_collection(mesh)
+        paths = [ax.plot([], [], lw=1.0, color=_PATH)[0] for _ in range(P.shape[2])]
+        ax.plot(P[0, 0], P[0, 1], "o", ms=6, mfc="none", mec="k")
+        (robots,) = ax.plot([], [], "o", ms=7, color="k")
+        pt = target_points(log)
+        if pt is not None:
+            ax.plot(pt[0], pt[1], "x", ms=9, mew=2, color=_TARGET)
+        circles = []
+        if "obstacle_centers" in log:
+            C = log["obstacle_centers"]
+            for j, r in enumerate(log["obstacle_radii"]):
+                if np.ptp(C[:, :, j], axis=0).max() > 1e-9:
+                    ax.plot(C[:, 0, j], C[:, 1, j], ls="--", lw=1.0, color=_OBST)
+                circles.append(
+                    ax.add_patch(Circle((0, 0), r, fc=_OBST, ec="k", alpha=0.45, hatch="//"))
+                )
+        if _robotarium(log):
+            a = ARENA
+            ax.add_patch(Rectangle((a[0], a[2]), a[1] - a[0], a[3] - a[2], fill=False, ec="k"))
+        x0, x1, y0, y1 = _view_limits(log)
+        # widen the shorter side so that the view fills the axes box at equal aspect
+        box = ax.get_position()
+        box_aspect = (box.height * h_px) / (box.width * w_px)
+        if (y1 - y0) / (x1 - x0) < box_aspect:
+            grow = 0.5 * ((x1 - x0) * box_aspect - (y1 - y0))
+            y0, y1 = y0 - grow, y1 + grow
+        else:
+            grow = 0.5 * ((y1 - y0) / box_aspect - (x1 - x0))
+            x0, x1 = x0 - grow, x1 + grow
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        h, labels = _scene_legend(log, stretch)
+        fig.legend(h, labels, loc="upper left", bbox_to_anchor=(0.81, 0.90), borderaxespad=0)
+        if stretch:
+            cax = fig.add_axes((0.83, 0.12, 0.025, 0.30))
+            fig.colorbar(mesh, cax=cax, extend="both").set_label("stretch")
+        fig.suptitle(style.caption(log), fontsize=11)
+        stamp = ax.text(
+            0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=14, fontweight="bold",
+            bbox=dict(fc="white", ec="0.5", alpha=0.9),
+        )  # fmt: skip
+        edges = log["mesh_edges"]
+        rest = log["mesh_rest_nodes"] if stretch else None
+        rest_len = (
+            np.linalg.norm(rest[:, edges[:, 0]] - rest[:, edges[:, 1]], axis=0) if stretch else None
+        )
+        images = []
+        canvas = fig.canvas
+        for f in frames:
+            n = nodes[int(f)]
+            k = _nearest(ts, float(tf[int(f)]))
+            mesh.set_segments(_segments(log, n))
+            if stretch:
+                mesh.set_array(
+                    np.linalg.norm(n[:, edges[:, 0]] - n[:, edges[:, 1]], axis=0) / rest_len
+                )
+            for i, line in enumerate(paths):
+                line.set_data(P[: k + 1, 0, i], P[: k + 1, 1, i])
+            robots.set_data(P[k, 0], P[k, 1])
+            for j, circ in enumerate(circles):
+                circ.set_center(log["obstacle_centers"][k, :, j])
+            stamp.set_text(f"t = {ts[k]:6.1f} s")
+            canvas.draw()
+            images.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # Pillow writes the file in one go at the end, to a hidden temporary (its ".gif" suffix
-    # selects the format) that replaces ``path`` only once complete.
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.gif")
+    # one palette for every frame, from the first, middle and last frames (no flicker)
+    sample = Image.fromarray(np.concatenate([images[0], images[len(images) // 2], images[-1]]))
+    palette = sample.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+    pil = [Image.fromarray(im).quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+
+    def write_gif(fh):
+        pil[0].save(
+            fh, format="GIF", save_all=True, append_images=pil[1:], duration=int(1000 / fps),
+            loop=0, optimize=False, disposal=1,
+        )  # fmt: skip
+
+    atomic_write(path, write_gif)
+    out = [path]
+    if mp4:
+        written = _write_mp4(images, path.with_suffix(".mp4"), fps)
+        if written is not None:
+            out.append(written)
+    return out
+
+
+def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
+    """H.264 MP4 of ``images`` (RGB, equal sizes) through imageio-ffmpeg; ``None`` when the
+    optional ``video`` extra (imageio, imageio-ffmpeg) is not installed."""
+    try:
+        import imageio.v2 as iio
+        import imageio_ffmpeg  # noqa: F401  (the ffmpeg plugin's binary)
+    except ImportError:
+        return None
+    # ffmpeg picks the container from the suffix: the temporary keeps ".mp4"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.mp4")
     os.close(fd)
     try:
-        writer = PillowWriter(fps=fps)
-        with writer.saving(fig, tmp, dpi=60):  # one draw per frame (grab_frame)
-            for f in frames:
-                draw(int(f))
-                writer.grab_frame()
+        with iio.get_writer(
+            tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7, macro_block_size=1,
+            pixelformat="yuv420p", ffmpeg_log_level="error",
+        ) as writer:  # fmt: skip
+            for im in images:
+                writer.append_data(im)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -242,14 +706,15 @@ def animation(log: RunLog, path: str | Path, *, max_frames: int = 60, fps: int =
 
 
 def make_figures(log: RunLog, directory: str | Path, *, gif: bool = False) -> list[Path]:
-    """Every panel that applies to ``log`` (PNG + PDF), and the GIF for Robotarium runs."""
+    """Every panel that applies to ``log`` (PNG + PDF), and the GIF (+ MP4) for Robotarium runs."""
     out: list[Path] = []
-    out += save(top_view_figure(log), directory, "top_view")
-    out += save(errors_figure(log), directory, "errors")
-    if "dxu" in log:
-        out += save(velocities_figure(log), directory, "velocities")
-    if "sheet_obstacle_distance" in log:
-        out += save(obstacle_distance_figure(log), directory, "obstacle_distance")
-    if gif and log.config.get("kind") == "robotarium":
-        out.append(animation(log, Path(directory) / "animation.gif"))
+    with style.rc():
+        out += save(top_view_figure(log), directory, "top_view")
+        out += save(errors_figure(log), directory, "errors")
+        if "dxu" in log:
+            out += save(velocities_figure(log), directory, "velocities")
+        if "sheet_obstacle_distance" in log:
+            out += save(obstacle_distance_figure(log), directory, "obstacle_distance")
+    if gif and _robotarium(log):
+        out += animation(log, Path(directory) / "animation.gif")
     return out
