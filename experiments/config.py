@@ -162,6 +162,13 @@ _DI_INITIAL = {
         default=[[1.0, 0.0], [0.0, 1.0]],
         doc="shape scenario: affine map applied to P_db before removing its similarity part",
     ),
+    "offsets": _f(
+        "points",
+        default=None,
+        nullable=True,
+        doc="shape scenario: N [dx, dy] displacements [m] added to D P_db (after "
+        "`deformation`) before removing the similarity part; null = none",
+    ),
 }
 
 _DI: dict[str, Any] = {
@@ -378,6 +385,9 @@ def _check_consistency(where: str, data: dict[str, Any]) -> None:
     shape = data["target"]["shape"]
     if shape is not None and len(shape) != n:
         raise _err(where, "target.shape", f"expected n_robots = {n} points, got {len(shape)}")
+    offsets = (data.get("initial", {}) or {}).get("offsets")
+    if offsets is not None and len(offsets) != n:
+        raise _err(where, "initial.offsets", f"expected n_robots = {n} points, got {len(offsets)}")
     if data["duration_s"] < data["dt_s"]:
         raise _err(where, "duration_s", f"must be >= dt_s = {data['dt_s']}")
     for i, obs in enumerate(data.get("obstacles", [])):

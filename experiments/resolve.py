@@ -122,8 +122,9 @@ def single_variable_start(
     """P(0) (2, N) [m] that differs from P_T = s_d R(θ_d) P_db + g_d 1ᵀ in one variable only.
 
     Method-notes §E.1: rotation ``R(θ_d + θ0) s_d P_db``, scale ``s0 s_d R(θ_d) P_db``,
-    translation ``P_T + Δg 1ᵀ``, shape ``s_d R(θ_d) H'⁻¹ D P_db`` with ``H'`` the similarity
-    (eq. 4) of the deformed shape ``D P_db``, so that H(0) = s_d R(θ_d) and γ(0) > 0.
+    translation ``P_T + Δg 1ᵀ``, shape ``s_d R(θ_d) H'⁻¹ (D P_db + Oᵀ)`` with ``O`` the optional
+    ``offsets`` (N, 2) [m] and ``H'`` the similarity (eq. 4) of that deformed shape, so that
+    H(0) = s_d R(θ_d) and γ(0) > 0.
     """
     Pdb = _centred(np.asarray(Pd, float))
     g_d = np.asarray(target["g_d"], float)[:, None]
@@ -137,6 +138,8 @@ def single_variable_start(
         return s_d * rotation(th_d) @ Pdb + g_d + np.asarray(initial["delta_g"], float)[:, None]
     D = np.asarray(initial["deformation"], float)
     deformed = D @ Pdb
+    if initial.get("offsets") is not None:  # a non-affine part (E_gamma modes, not E_GH)
+        deformed = _centred(deformed + np.asarray(initial["offsets"], float).T)  # g(0) = g_d
     H = _similarity(deformed, Pdb)
     if abs(np.linalg.det(H)) < 1e-12:
         raise ConfigError("initial.deformation: the deformed shape has no similarity part (s = 0)")

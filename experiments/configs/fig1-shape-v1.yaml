@@ -56,7 +56,16 @@ sheet:
     gravity: 9.81
     integrator: implicit
 initial:
-  # gamma only: P(0) = H'^-1 D P_db + g_d with D a 1.25/0.8 stretch, so H(0) = I, g(0) = g_d
-  # (method-notes E.1); the scenario-to-letter mapping (a)-(d) is the notes' best guess.
+  # gamma only: P(0) = H'^-1 (P_db + O^T) + g_d with H' the similarity of P_db + O^T, so H(0) = I,
+  # g(0) = g_d (method-notes E.1); the scenario-to-letter mapping (a)-(d) is the notes' best guess.
+  # O is purely non-affine (each row of O sums to 0 and is orthogonal to x and y of P_db): the
+  # side midpoints pulled in by 0.15 m, the corners pushed out by 0.075 m (an hourglass). Such a
+  # start lies in the E_gamma modes (G P_db = H P_db = P_db, U_H and U_G both act on it), which
+  # with the paper's gains bring gamma from 0.034 to 0.0016 m^2 in 10 s (-95 %): visibly converged
+  # in the top view. An affine stretch (G != H) lies instead in the slow E_GH mode (pole
+  # -0.021 1/s, tau ~ 47 s): gamma falls only 0.053 -> 0.035 m^2 in 10 s; that start is kept as
+  # experiments/configs/fig1-shape-affine-v1.yaml. Midpoints in rather than out: pushing a grasped
+  # midpoint out pulls on one node and stretches its edges to 1.84 x rest at t = 0 (1.41 this way).
   scenario: shape
-  deformation: [[1.25, 0.0], [0.0, 0.8]]
+  deformation: [[1.0, 0.0], [0.0, 1.0]]
+  offsets: [[-0.075, 0.0], [0.075, 0.0], [-0.15, 0.0], [0.075, 0.0], [-0.075, 0.0], [0.15, 0.0]]

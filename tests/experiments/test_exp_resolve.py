@@ -160,3 +160,47 @@ def test_zero_gain_is_refused_at_load_naming_the_file_and_key():
     with pytest.raises(ConfigError, match=r"fig2-transport-v1\.yaml: gains\.k1g: .*> 0"):
         load_config(path, ["gains.k1g=0"])
     assert load_config(path, ["gains.alphaG=0"]).data["gains"]["alphaG"] == 0.0
+
+
+def test_shape_start_with_non_affine_offsets_known_gamma():
+    # O orthogonal to every affine map of SQUARE6 (rows sum to 0, orthogonal to x and y): the
+    # similarity of P_db + O^T is the identity, so gamma = 1/2 s_d^2 sum |O|^2 exactly.
+    O = np.array([[-0.075, 0], [0.075, 0], [-0.15, 0], [0.075, 0], [-0.075, 0], [0.15, 0]])
+    Pb = SQUARE6 - SQUARE6.mean(1, keepdims=True)
+    assert np.allclose(O.T @ np.vstack([Pb, np.ones(6)]).T, 0.0)
+    fv = _vars(_start("shape", offsets=O.tolist()))
+    assert fv.gamma == pytest.approx(0.5 * 1.2**2 * np.sum(O**2), rel=1e-12)
+    assert fv.s == pytest.approx(1.2, rel=1e-12)
+    assert fv.theta == pytest.approx(0.4, abs=1e-12)
+    np.testing.assert_allclose(fv.g, TARGET["g_d"], atol=1e-14)
+
+
+def test_shape_start_offsets_keep_only_gamma_for_any_displacement():
+    rng = np.random.default_rng(3)
+    O = 0.1 * rng.standard_normal((6, 2))
+    fv = _vars(_start("shape", deformation=[[1.1, 0.1], [0.0, 0.9]], offsets=O.tolist()))
+    assert fv.s == pytest.approx(1.2, rel=1e-12) and fv.theta == pytest.approx(0.4, abs=1e-12)
+    np.testing.assert_allclose(fv.g, TARGET["g_d"], atol=1e-14)
+    assert fv.gamma > 0
+
+
+def test_offsets_must_have_one_point_per_robot(tmp_path):
+    import yaml
+
+    raw = yaml.safe_load(EXPERIMENTS["fig1-shape-v1"].config.read_text())
+    raw["initial"]["offsets"] = [[0.0, 0.0]] * 5
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="initial.offsets: expected n_robots = 6 points, got 5"):
+        load_config(path)
+
+
+def test_shape_affine_second_case_config_loads_and_differs_only_in_the_start():
+    from experiments.registry import CONFIG_DIR
+
+    affine = load_config(CONFIG_DIR / "fig1-shape-affine-v1.yaml").data
+    main = load_config(EXPERIMENTS["fig1-shape-v1"].config).data
+    assert affine["initial"]["deformation"] == [[1.25, 0.0], [0.0, 0.8]]
+    assert affine["initial"]["offsets"] is None
+    for key in ("gains", "target", "sheet", "dt_s", "duration_s", "integrator"):
+        assert affine[key] == main[key], key
