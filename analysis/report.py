@@ -7,11 +7,22 @@ experiment id, and the coupled comparison runs (Fig. 1 without U_u) by the same 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from analysis.metrics import COMMANDED
 
-__all__ = ["FIG1_IDS", "NEAR_ZERO", "PAPER_SETUP", "build_report", "claims", "setup_rows"]
+__all__ = [
+    "CLAIM_IDS",
+    "FIG1_IDS",
+    "FIGURES",
+    "NEAR_ZERO",
+    "PAPER_SETUP",
+    "build_report",
+    "claims",
+    "coupled_overlays",
+    "setup_rows",
+]
 
 FIG1_IDS = ("fig1-shape-v1", "fig1-translation-v1", "fig1-rotation-v1", "fig1-scale-v1")
 _DRIFT_KEYS = {
@@ -78,120 +89,229 @@ def _not_near_zero(doc: Mapping[str, Any], e_g_bound: float) -> list[str]:
     return out
 
 
-def claims(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str, str]]:
-    """Rows ``(claim, paper, measured, verdict/reason)`` for the runs present in ``results``."""
-    rows: list[tuple[str, str, str, str]] = []
+CLAIM_IDS = ("C1.1", "C1.2", "C1.3", "C1.4", "C1.5", "C1.6", "C1.7",
+             "C2.1", "C2.2", "C3.1", "C3.2", "C3.3", "C3.4")  # fmt: skip
+"""The ids of the paper's claims checked by the report (docs/experiments.md lists them)."""
+
+#: Tolerance of the Fig. 1(c) e_s value: same sign and within 25 % of the paper's −2.3e-3.
+E_S_PAPER, E_S_REL_TOL = -2.3e-3, 0.25
+#: Largest edge stretch (length / rest length) counted as "no undesired deformation": the
+#: upper end of the D_max/rest ratios of method-notes §A.5 (1.1–1.3).
+STRETCH_LIMIT = 1.3
+#: Fig. 3 control cycle with CBFs, paper: 4 ms on an i7 3.2 GHz [ms].
+CYCLE_MS = 4.0
+_SCENARIO_IDS = dict(zip(FIG1_IDS, ("C1.1", "C1.2", "C1.3", "C1.4"), strict=True))
+
+
+def _row(cid, claim, paper, tolerance, measured, ok, note=""):
+    return {
+        "id": cid,
+        "figure": cid[1],
+        "claim": claim,
+        "paper": paper,
+        "tolerance": tolerance,
+        "measured": measured,
+        "ok": ok,
+        "note": note,
+    }
+
+
+def _obstacle_radius(doc: Mapping[str, Any]) -> float | None:
+    """The Fig. 3 threshold [m]: the smallest obstacle radius of the run's config."""
+    radii = [o.get("radius_m") for o in doc["config"].get("obstacles", []) or []]
+    radii = [float(r) for r in radii if r is not None]
+    return min(radii) if radii else None
+
+
+def claims(
+    results: Mapping[str, Mapping[str, Any]],
+    coupled: Mapping[str, Mapping[str, Any]] | None = None,
+    start_stretch: Mapping[str, float] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per claim of the paper (:data:`CLAIM_IDS`) whose run is in ``results``.
+
+    ``coupled``: the coupled-law runs by id (C1.7); ``start_stretch``: the largest edge stretch
+    at t = 0 of each Fig. 1 run by id (C1.6; read from the run logs by :func:`build_report`).
+
+    Each row: ``id``, ``figure`` ("1", "2", "3"), ``claim``, ``paper``, ``tolerance``,
+    ``measured``, ``ok`` (True ✓ / False ✗: the measured value against the tolerance) and
+    ``note`` (why it differs, or what the tolerance rests on).
+    """
+    coupled = coupled or {}
+    rows: list[dict[str, Any]] = []
     for eid in FIG1_IDS:
         doc = results.get(eid)
         if doc is None:
             continue
         scen = _scenario(doc)
         var, drift = _max_drift(doc)
-        ok = drift is not None and drift < UNCOUPLED_LEVEL
         rows.append(
-            (
-                f"Fig. 1 {eid}: only {_LABEL.get(COMMANDED.get(scen, ''), '?')} changes",
-                "only the controlled variable changes",
+            _row(
+                _SCENARIO_IDS[eid],
+                f"{eid}: only {_LABEL.get(COMMANDED.get(scen, ''), '?')} changes",
+                "only the controlled variable changes in each case",
+                f"every other variable's max_t |v(t) − v(0)| < {UNCOUPLED_LEVEL:g}",
                 f"largest other drift: {_LABEL.get(var, '?')} {_fmt(drift)}",
-                "matches" if ok else f"differs: drift ≥ {UNCOUPLED_LEVEL:g}",
+                drift is not None and drift < UNCOUPLED_LEVEL,
+                "see errors.png (log axis)",
             )
         )
     rot = results.get("fig1-rotation-v1")
     if rot is not None:
         at10, emin = _m(rot, "e_s_at_10s"), _m(rot, "e_s_min")
+        ok = at10 is not None and abs(at10 - E_S_PAPER) <= E_S_REL_TOL * abs(E_S_PAPER)
         rows.append(
-            (
-                "Fig. 1(c): e_s drift of the discrete-time rotation",
+            _row(
+                "C1.5",
+                "fig1-rotation-v1: e_s drift of the discrete-time rotation control",
                 "e_s = −2.3e-3 at t = 10 s",
-                f"e_s(10 s) = {_fmt(at10)}, min e_s = {_fmt(emin)}",
-                "sign and order match; the paper's −2.3e-3 matches the minimum, not the value "
-                "at 10 s: with the paper's gains and semi-implicit Euler no initial rotation "
-                "< π gives −2.3e-3 at 10 s (the initial θ, shape and integrator are not given; "
-                "method-notes E.1)",
+                f"within {E_S_REL_TOL:.0%} of −2.3e-3 at t = 10 s",
+                f"e_s(10 s) = {_fmt(at10)}; min e_s = {_fmt(emin)}",
+                ok,
+                "sign and order match and the minimum matches; the value at 10 s does not: with "
+                "the paper's gains and semi-implicit Euler no initial rotation < π gives −2.3e-3 "
+                "at 10 s (initial θ, shape and integrator are not published; method-notes E.1)",
             )
         )
-    for eid in FIG1_IDS:
-        doc = results.get(eid)
-        if doc is not None:
-            rows.append(
-                (
-                    f"Fig. 1 {eid}: sheet without undesired deformations",
-                    "qualitative",
-                    f"max edge stretch {_fmt(_m(doc, 'max_stretch_ratio'))}",
-                    "see top_view.png (the stretch is set by the start the scenario imposes)",
-                )
+    fig1 = [e for e in FIG1_IDS if e in results]
+    if fig1:
+        worst, fails, parts = None, [], []
+        for eid in fig1:
+            peak = _m(results[eid], "max_stretch_ratio")
+            start = (start_stretch or {}).get(eid)
+            limit = max(STRETCH_LIMIT, start) if start is not None else STRETCH_LIMIT
+            if peak is None or peak > limit + 1e-9:
+                fails.append(eid)
+            worst = peak if worst is None or (peak is not None and peak > worst) else worst
+            parts.append(
+                f"{eid.split('-')[1]} {_fmt(peak)}"
+                + (f" (t = 0: {_fmt(start)})" if start is not None else "")
             )
+        rows.append(
+            _row(
+                "C1.6",
+                "Fig. 1: the sheet evolves without undesired deformations",
+                "undesired deformations are avoided (qualitative)",
+                f"max edge length / rest length ≤ {STRETCH_LIMIT:g}, or ≤ its value at t = 0 "
+                "when the start imposes more",
+                "max edge stretch: " + ", ".join(parts),
+                not fails,
+                ("over the limit: " + ", ".join(fails) + "; " if fails else "")
+                + f"{STRETCH_LIMIT:g} is the top of the D_max/rest range of method-notes A.5; "
+                "the controller must not stretch the sheet beyond it or beyond the start; "
+                "see top_view.png",
+            )
+        )
+    crot = coupled.get("fig1-rotation-v1")
+    if rot is not None and crot is not None:
+        du, dc = _m(rot, "max_drift_e_s"), _m(crot, "max_drift_e_s")
+        ratio = dc / du if du and dc is not None else None
+        rows.append(
+            _row(
+                "C1.7",
+                "fig1-rotation-v1: U_u is what keeps s constant while θ changes",
+                "uncoupling needs U_u (Sect. III; Theorem 1)",
+                "coupled law's e_s drift > the uncoupled law's",
+                f"max e_s drift {_fmt(du)} (U_u) vs {_fmt(dc)} (no U_u): "
+                + (f"{ratio:.0f}×" if ratio is not None else "—"),
+                ratio is not None and ratio > 1.0,
+                "coupled_vs_uncoupled.png",
+            )
+        )
     fig2 = results.get("fig2-transport-v1")
     if fig2 is not None:
-        finals = (
-            f"γ {_fmt(_m(fig2, 'gamma_final'))} m², ‖e_g‖ {_fmt(_m(fig2, 'e_g_final_m'))} m, "
-            f"e_s {_fmt(_m(fig2, 'e_s_final'))}, e_θ {_fmt(_m(fig2, 'e_theta_final_rad'))} rad"
-        )
         bad = _not_near_zero(fig2, e_g_bound=0.01)
         rows.append(
-            (
-                "Fig. 2: P_T reached at 165 s",
-                "near-zero errors",
-                finals,
-                "differs: " + ", ".join(bad) if bad else "matches (simulated: no real-setup noise)",
+            _row(
+                "C2.1",
+                "Fig. 2: P_T reached with near-zero errors",
+                "near-zero errors at 165 s",
+                _bounds(0.01),
+                _finals(fig2),
+                not bad,
+                ("outside: " + ", ".join(bad))
+                if bad
+                else "noise-free harness run; `--noise` is measured separately (docs)",
             )
         )
         errs = [_m(fig2, k) for k in ("collisions", "boundary_violations", "actuator_violations")]
         rows.append(
-            (
-                "Fig. 2: runs on the Robotarium",
-                "no errors (accepted run)",
-                f"collisions {errs[0]}, boundary {errs[1]}, actuator {errs[2]}",
-                "matches" if all(e == 0 for e in errs) else "differs",
+            _row(
+                "C2.2",
+                "Fig. 2: an accepted Robotarium run",
+                "runs on the Robotarium",
+                "0 collisions, 0 boundary, 0 actuator errors",
+                f"collisions {_fmt(errs[0])}, boundary {_fmt(errs[1])}, actuator {_fmt(errs[2])}",
+                all(e == 0 for e in errs),
             )
         )
     fig3 = results.get("fig3-obstacles-v1")
     if fig3 is not None:
-        finals = (
-            f"γ {_fmt(_m(fig3, 'gamma_final'))} m², ‖e_g‖ {_fmt(_m(fig3, 'e_g_final_m'))} m, "
-            f"e_s {_fmt(_m(fig3, 'e_s_final'))}, e_θ {_fmt(_m(fig3, 'e_theta_final_rad'))} rad"
-        )
         bad = _not_near_zero(fig3, e_g_bound=0.05)
-        verdict = (
-            "differs: " + ", ".join(bad)
-            if bad
-            else "matches; ‖e_g‖ is the slowest mode (k1g = 0.01: pole −0.038 1/s, τ ≈ 26 s)"
-        )
         rows.append(
-            ("Fig. 3: errors settle near zero", "stationary near-zero values", finals, verdict)
+            _row(
+                "C3.1",
+                "Fig. 3: the errors settle to a stationary near-zero value",
+                "stationary near-zero values",
+                _bounds(0.05),
+                _finals(fig3),
+                not bad,
+                ("outside: " + ", ".join(bad))
+                if bad
+                else "‖e_g‖ is the slowest mode (k1g = 0.01: pole −0.038 1/s, τ ≈ 26 s)",
+            )
         )
-        dmin = _m(fig3, "min_obstacle_distance_m")
+        dmin, r = _m(fig3, "min_obstacle_distance_m"), _obstacle_radius(fig3)
         rows.append(
-            (
-                "Fig. 3: min mesh-node-to-obstacle distance",
-                "> 0.16 m throughout",
+            _row(
+                "C3.2",
+                "Fig. 3: min mesh-node-to-obstacle-centre distance",
+                "always above 0.16 m, the obstacles' radius",
+                f"> {_fmt(r)} m (the run's smallest obstacle radius)",
                 f"{_fmt(dmin, 4)} m",
-                "matches" if dmin is not None and dmin > 0.16 else "differs",
+                dmin is not None and r is not None and dmin > r,
+                "see obstacle_distance.png",
             )
         )
-        errs = [
-            _m(fig3, k)
-            for k in ("collisions", "boundary_violations", "obstacle_hits", "qp_infeasible_count")
-        ]
+        keys = ("collisions", "boundary_violations", "obstacle_hits", "qp_infeasible_count")
+        errs = [_m(fig3, k) for k in keys]
         rows.append(
-            (
-                "Fig. 3: safe run",
-                "no collisions (implied)",
-                f"collisions {errs[0]}, boundary {errs[1]}, robot–obstacle {errs[2]}, "
-                f"infeasible QPs {errs[3]}",
-                "matches" if all(e == 0 for e in errs) else "differs",
+            _row(
+                "C3.3",
+                "Fig. 3: no collisions",
+                "no collisions between the object and the obstacles",
+                "0 collisions, 0 boundary, 0 robot–obstacle",
+                f"collisions {_fmt(errs[0])}, boundary {_fmt(errs[1])}, "
+                f"robot–obstacle {_fmt(errs[2])}; infeasible QPs {_fmt(errs[3])}",
+                all(e == 0 for e in errs[:3]),
             )
         )
-        cyc = fig3.get("timing", {}).get("control_cycle_ms", {})
+        cyc = fig3.get("timing", {}).get("control_cycle_ms", {}) or {}
+        med = cyc.get("median")
         rows.append(
-            (
-                "Fig. 3: control cycle incl. CBFs",
+            _row(
+                "C3.4",
+                "Fig. 3: computation time per control cycle incl. CBFs",
                 "4 ms (i7 3.2 GHz)",
-                f"median {_fmt(cyc.get('median'))} ms, p95 {_fmt(cyc.get('p95'))} ms",
-                "different machine (shared 2-core runner); the controller + QP per cycle",
+                f"median ≤ {CYCLE_MS:g} ms",
+                f"median {_fmt(med)} ms, p95 {_fmt(cyc.get('p95'))} ms",
+                med is not None and med <= CYCLE_MS,
+                "another machine (shared 2-core runner); controller + QP build + solve",
             )
         )
     return rows
+
+
+def _bounds(e_g_bound: float) -> str:
+    parts = [f"|{label}| < {bound:g}" for _key, bound, label in NEAR_ZERO]
+    return ", ".join([parts[0].replace("|γ|", "γ"), f"‖e_g‖ < {e_g_bound:g} m", *parts[1:]])
+
+
+def _finals(doc: Mapping[str, Any]) -> str:
+    return (
+        f"γ {_fmt(_m(doc, 'gamma_final'))} m², ‖e_g‖ {_fmt(_m(doc, 'e_g_final_m'))} m, "
+        f"e_s {_fmt(_m(doc, 'e_s_final'))}, e_θ {_fmt(_m(doc, 'e_theta_final_rad'))} rad"
+    )
 
 
 #: The paper's setup values (Sect. V; method-notes "Quantitative claims").
@@ -292,48 +412,154 @@ def _coupled_table(
     return lines
 
 
+#: Figures of each experiment folder, in report order (name, what it shows).
+FIGURES = (
+    ("top_view.png", "top view"),
+    ("errors.png", "control errors"),
+    ("velocities.png", "unicycle velocities"),
+    ("obstacle_distance.png", "sheet–obstacle distance"),
+    ("coupled_vs_uncoupled.png", "e_s, uncoupled vs coupled law"),
+    ("animation.gif", "animation (GIF)"),
+    ("animation.mp4", "animation (MP4)"),
+)
+_FIG_IDS = {
+    "1": FIG1_IDS,
+    "2": ("fig2-transport-v1",),
+    "3": ("fig3-obstacles-v1",),
+}
+_FIG_TITLES = {
+    "1": "Fig. 1: uncoupled control of γ, g, θ and s (simulation)",
+    "2": "Fig. 2: transport without obstacles (Robotarium, no CBFs)",
+    "3": "Fig. 3: transport around a static and a moving obstacle (Robotarium, CBFs)",
+}
+MARK = {True: "✓", False: "✗"}
+
+
+def _cell(x: Any) -> str:
+    """Table cell text: ``|`` escaped, newlines folded (GitHub-flavoured Markdown tables)."""
+    return str(x).replace("|", "\\|").replace("\n", " ")
+
+
+def coupled_overlays(out: str | Path) -> list[Path]:
+    """Render ``<id>/coupled_vs_uncoupled.{png,pdf}`` (e_s of the uncoupled and the coupled
+    law, :func:`analysis.figures.coupled_overlay_figure`) for every Fig. 1 id whose two saved
+    run logs exist under ``out/<id>`` and ``out/coupled/<id>``; return the files written.
+    Only the rotation case moves e_s; the other scenarios are drawn only for it."""
+    from analysis.figures import coupled_overlay_figure, save
+    from analysis.runlog import RunLog
+
+    out = Path(out)
+    paths: list[Path] = []
+    eid = "fig1-rotation-v1"
+    a, b = out / eid, out / "coupled" / eid
+    if (a / "run.json").is_file() and (b / "run.json").is_file():
+        fig = coupled_overlay_figure(RunLog.load(a), RunLog.load(b), "e_s")
+        paths += save(fig, a, "coupled_vs_uncoupled")
+    return paths
+
+
+def _start_stretch(out: Path, results: Mapping[str, Any]) -> dict[str, float]:
+    """Largest edge stretch at the first sheet update of each saved Fig. 1 run log."""
+    from analysis.runlog import RunLog
+
+    found = {}
+    for eid in FIG1_IDS:
+        if eid in results and (out / eid / "run.json").is_file():
+            log = RunLog.load(out / eid)
+            if "sheet_max_stretch" in log and len(log["sheet_max_stretch"]):
+                found[eid] = float(log["sheet_max_stretch"][0])
+    return found
+
+
+def _figure_links(fig: str, results: Mapping[str, Any], out: Path | None) -> list[str]:
+    """Markdown links to the figures of figure ``fig`` (only existing files when ``out``)."""
+    links = []
+    for eid in _FIG_IDS[fig]:
+        if eid not in results:
+            continue
+        items = []
+        for name, what in FIGURES:
+            rel = f"{eid}/{name}"
+            if out is not None:
+                if not (out / rel).is_file():
+                    continue
+            elif name.startswith(("coupled", "animation", "velocities", "obstacle")):
+                continue  # without the folder: only the panels every run has
+            items.append(f"[{what}]({rel})")
+        if items:
+            links.append(f"- `{eid}`: " + " · ".join(items))
+    return links
+
+
 def build_report(
     results: Mapping[str, Mapping[str, Any]],
     coupled: Mapping[str, Mapping[str, Any]] | None = None,
     *,
     wall_s: float | None = None,
     jobs: int | None = None,
+    out: str | Path | None = None,
 ) -> str:
-    """The Markdown text of ``report.md``."""
+    """The Markdown text of ``report.md``.
+
+    One section per paper figure: links to its figures, then one table with a row per claim
+    (:func:`claims`): the paper's statement, the tolerance, the measured value and ✓/✗. With
+    ``out`` (the reproduce folder) the coupled-vs-uncoupled overlay is rendered first from the
+    saved run logs (:func:`coupled_overlays`) and only existing figures are linked.
+    """
+    coupled = coupled or {}
+    out_dir = Path(out) if out is not None else None
+    start_stretch: dict[str, float] = {}
+    if out_dir is not None:
+        coupled_overlays(out_dir)
+        start_stretch = _start_stretch(out_dir, results)
     lines = ["# Reproduction report", ""]
     lines.append(
-        "Each quantitative claim of the paper (Herguedas et al., RA-L 2023) beside the value "
-        "measured by `harness reproduce`; figures are in each experiment's folder."
+        "Each claim of the paper (Herguedas et al., RA-L 2023) beside the value measured by "
+        "`harness reproduce`, flagged ✓ (within the stated tolerance) or ✗ (outside it, with "
+        "the reason). Claim ids are those of docs/experiments.md."
     )
     lines.append("")
     if wall_s is not None:
         lines.append(f"Wall time of this reproduction: {wall_s:.1f} s ({jobs or 1} process(es)).")
         lines.append("")
-    lines += [
-        "## Claims",
-        "",
-        "| claim | paper | measured | verdict / reason |",
-        "|---|---|---|---|",
-    ]
-    for claim, paper, measured, verdict in claims(results):
-        lines.append(f"| {claim} | {paper} | {measured} | {verdict} |")
+    rows = claims(results, coupled, start_stretch)
+    for fig in ("1", "2", "3"):
+        fig_rows = [r for r in rows if r["figure"] == fig]
+        links = _figure_links(fig, results, out_dir)
+        if not fig_rows and not links:
+            continue
+        lines += [f"## {_FIG_TITLES[fig]}", ""]
+        if links:
+            lines += ["Figures:", "", *links, ""]
+        if fig_rows:
+            lines += [
+                "| id | claim | paper | tolerance | measured | | note |",
+                "|---|---|---|---|---|:-:|---|",
+            ]
+            for r in fig_rows:
+                cells = [r[k] for k in ("id", "claim", "paper", "tolerance", "measured")]
+                cells += [MARK[bool(r["ok"])], r["note"]]
+                lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+            lines.append("")
     setup = setup_rows(results)
     if setup:
-        lines += ["", "## Setup: the paper's values beside the configs", ""]
+        lines += ["## Setup: the paper's values beside the configs", ""]
         lines += ["| item | paper | config | |", "|---|---|---|---|"]
-        lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in setup]
+        lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in setup]
+        lines.append("")
     if coupled:
-        lines += ["", "## Coupled vs uncoupled (Fig. 1)", ""]
+        lines += ["## Coupled vs uncoupled (Fig. 1)", ""]
         lines.append(
             "Largest deviation of each variable the scenario does not command, "
-            "max_t |v(t) − v(0)|, with the full law (U_u) and without U_u (coupled=True)."
+            "max_t \\|v(t) − v(0)\\|, with the full law (U_u) and without U_u (coupled=True)."
         )
         lines.append("")
         lines += _coupled_table(results, coupled)
-    lines += ["", "## Metrics", "", "| experiment | metric | value |", "|---|---|---:|"]
+        lines.append("")
+    lines += ["## Metrics", "", "| experiment | metric | value |", "|---|---|---:|"]
     for eid, doc in results.items():
         for key, value in doc["metrics"].items():
-            if value is not None:
-                lines.append(f"| {eid} | {key} | {_fmt(value, 4)} |")
+            if value is not None and not isinstance(value, (dict, list)):
+                lines.append(f"| {eid} | {key} | {_cell(_fmt(value, 4))} |")
     lines.append("")
     return "\n".join(lines)

@@ -229,7 +229,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
     coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
     n_procs = max(1, min(_jobs(args) or os.cpu_count() or 1, len(jobs)))
-    text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
+    text = build_report(primary, coupled, wall_s=wall, jobs=n_procs, out=out)
     write_text(out / "report.md", text)
     summary = {eid: doc["metrics"] for eid, doc in primary.items()}
     write_text(out / "metrics.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
