@@ -240,7 +240,7 @@ def _draw_scene(ax, log: RunLog, t: float, norm: Normalize | None) -> LineCollec
     return mesh if stretch is not None else None
 
 
-def _scene_legend(log: RunLog, stretch: bool) -> tuple[list, list[str]]:
+def _scene_legend(log: RunLog, stretch: bool, hatch: str = "//") -> tuple[list, list[str]]:
     h = [
         Line2D([], [], ls="", marker="o", ms=4.5, color="k"),
         Line2D([], [], ls="", marker="o", ms=4, mfc="none", mec="k"),
@@ -251,7 +251,8 @@ def _scene_legend(log: RunLog, stretch: bool) -> tuple[list, list[str]]:
     sheet = "sheet (stretch)" if stretch else "sheet"
     labels = ["robots", "start", "paths", "target $P_T$", sheet]
     if "obstacle_centers" in log:
-        h += [Patch(fc=_OBST, ec="k", alpha=0.45, hatch="//"), Line2D([], [], ls="--", color=_OBST)]
+        h += [Patch(fc=_OBST, ec="k", alpha=0.45, hatch=hatch)]
+        h += [Line2D([], [], ls="--", color=_OBST)]
         labels += ["obstacles", "obstacle path"]
     if _robotarium(log):
         h.append(Patch(fill=False, ec="k"))
@@ -565,11 +566,10 @@ def animation(
 
     ``max_frames`` frames (evenly spaced over the logged sheet frames) of ``size_px`` pixels
     (width, height; multiples of 16 suit H.264), each with its time stamp. The artists are made
-    once and updated per frame; each frame is rendered once (Agg) and given to both encoders
-    (Pillow for the GIF, one palette for all frames; imageio-ffmpeg for the MP4).
+    once; the static ones are rendered once and each frame blits the moving ones (sheet, paths,
+    robots, obstacles, stamp) over them; each frame is given to both encoders (Pillow for the
+    GIF, one palette for all frames; imageio-ffmpeg for the MP4).
     """
-    from PIL import Image
-
     w_px, h_px = (int(v) for v in size_px)
     if w_px < 16 or h_px < 16:
         raise ConfigError(f"animation: size_px must be at least 16 x 16 pixels, got {size_px!r}")
@@ -604,9 +604,8 @@ def animation(
             for j, r in enumerate(log["obstacle_radii"]):
                 if np.ptp(C[:, :, j], axis=0).max() > 1e-9:
                     ax.plot(C[:, 0, j], C[:, 1, j], ls="--", lw=1.0, color=_OBST)
-                circles.append(
-                    ax.add_patch(Circle((0, 0), r, fc=_OBST, ec="k", alpha=0.45, hatch="//"))
-                )
+                # no hatch here: Agg redraws hatching slowly, once per frame
+                circles.append(ax.add_patch(Circle((0, 0), r, fc=_OBST, ec="k", alpha=0.55)))
         if _robotarium(log):
             a = ARENA
             ax.add_patch(Rectangle((a[0], a[2]), a[1] - a[0], a[3] - a[2], fill=False, ec="k"))
@@ -625,7 +624,7 @@ def animation(
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        h, labels = _scene_legend(log, stretch)
+        h, labels = _scene_legend(log, stretch, hatch="")
         fig.legend(h, labels, loc="upper left", bbox_to_anchor=(0.81, 0.90), borderaxespad=0)
         if stretch:
             cax = fig.add_axes((0.83, 0.12, 0.025, 0.30))
@@ -640,8 +639,15 @@ def animation(
         rest_len = (
             np.linalg.norm(rest[:, edges[:, 0]] - rest[:, edges[:, 1]], axis=0) if stretch else None
         )
-        images = []
+        # blitting: the static artists (axes, legend, colour bar, P_T, paths of the obstacles)
+        # are rendered once; each frame restores them and draws only the moving artists
+        moving = [*circles, mesh, *paths, robots, stamp]
+        for artist in moving:
+            artist.set_animated(True)
         canvas = fig.canvas
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        images = []
         for f in frames:
             n = nodes[int(f)]
             k = _nearest(ts, float(tf[int(f)]))
@@ -656,14 +662,13 @@ def animation(
             for j, circ in enumerate(circles):
                 circ.set_center(log["obstacle_centers"][k, :, j])
             stamp.set_text(f"t = {ts[k]:6.1f} s")
-            canvas.draw()
+            canvas.restore_region(background)
+            for artist in moving:
+                ax.draw_artist(artist)
             images.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # one palette for every frame, from the first, middle and last frames (no flicker)
-    sample = Image.fromarray(np.concatenate([images[0], images[len(images) // 2], images[-1]]))
-    palette = sample.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
-    pil = [Image.fromarray(im).quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    pil = _paletted(images)
 
     def write_gif(fh):
         pil[0].save(
@@ -677,6 +682,29 @@ def animation(
         written = _write_mp4(images, path.with_suffix(".mp4"), fps)
         if written is not None:
             out.append(written)
+    return out
+
+
+def _paletted(images: list[np.ndarray]) -> list:
+    """The RGB frames as palette images sharing one 128-colour palette (no flicker between
+    frames), made from the first, middle and last frames. Pixels are mapped through a 32³
+    lookup table of the palette (5 bits per channel), not quantized one frame at a time."""
+    from PIL import Image
+
+    sample = Image.fromarray(np.concatenate([images[0], images[len(images) // 2], images[-1]]))
+    palette = sample.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+    centres = (np.arange(32, dtype=np.uint8) << 3) + 4
+    grid = np.stack(np.meshgrid(centres, centres, centres, indexing="ij"), axis=-1)
+    lut_img = Image.fromarray(grid.reshape(128, 256, 3)).quantize(
+        palette=palette, dither=Image.Dither.NONE
+    )
+    lut = np.asarray(lut_img, dtype=np.uint8).reshape(32, 32, 32)
+    out = []
+    for im in images:
+        q = im >> 3
+        frame = Image.fromarray(lut[q[..., 0], q[..., 1], q[..., 2]], mode="P")
+        frame.putpalette(palette.getpalette())
+        out.append(frame)
     return out
 
 
@@ -695,6 +723,7 @@ def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
         with iio.get_writer(
             tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7, macro_block_size=1,
             pixelformat="yuv420p", ffmpeg_log_level="error",
+            ffmpeg_params=["-preset", "veryfast"],
         ) as writer:  # fmt: skip
             for im in images:
                 writer.append_data(im)
