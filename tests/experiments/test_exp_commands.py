@@ -102,7 +102,9 @@ def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(commands, "reproduce_jobs", short)
     assert main(["reproduce", "--out", str(tmp_path), "--jobs", "1", "--no-gif"]) == 0
     report = (tmp_path / "report.md").read_text()
-    assert "| Fig. 3: min mesh-node-to-obstacle distance | > 0.16 m throughout |" in report
+    assert "| C3.2 | Fig. 3: min mesh-node-to-obstacle-centre distance |" in report
+    assert (tmp_path / "fig1-rotation-v1" / "coupled_vs_uncoupled.png").is_file()
+    assert "(fig1-rotation-v1/coupled_vs_uncoupled.png)" in report
     assert "## Coupled vs uncoupled (Fig. 1)" in report
     assert (tmp_path / "coupled" / "fig1-rotation-v1" / "metrics.json").is_file()
     assert (tmp_path / "fig3-obstacles-v1" / "obstacle_distance.png").is_file()
