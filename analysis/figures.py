@@ -254,10 +254,17 @@ def _scene_legend(log: RunLog, stretch: bool, hatch: str = "//") -> tuple[list, 
         h += [Patch(fc=_OBST, ec="k", alpha=0.45, hatch=hatch)]
         h += [Line2D([], [], ls="--", color=_OBST)]
         labels += ["obstacles", "obstacle path"]
-    if _robotarium(log):
+    if _robotarium(log) and _arena_in_view(_view_limits(log)):
         h.append(Patch(fill=False, ec="k"))
         labels.append("arena")
     return h, labels
+
+
+def _arena_in_view(limits: tuple[float, float, float, float]) -> bool:
+    """Whether an edge of the arena outline lies inside the view ``(x0, x1, y0, y1)`` [m]."""
+    x0, x1, y0, y1 = limits
+    a = ARENA
+    return x0 <= a[0] or x1 >= a[1] or y0 <= a[2] or y1 >= a[3]
 
 
 @_styled

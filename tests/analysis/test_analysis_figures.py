@@ -345,3 +345,12 @@ def test_interrupted_figure_save_keeps_the_previous_file(tmp_path, monkeypatch):
         save(fig, tmp_path, "errors")
     assert (tmp_path / "errors.png").read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["errors.pdf", "errors.png"]
+
+
+def test_arena_outline_is_in_the_legend_only_when_in_view():
+    from analysis.figures import ARENA, _arena_in_view
+
+    x0, y1 = ARENA[0], ARENA[3]
+    assert _arena_in_view((x0 - 0.05, 0.0, -0.5, 0.5))
+    assert _arena_in_view((-0.5, 0.5, -0.5, y1 + 0.01))
+    assert not _arena_in_view((-1.2, 1.3, -0.75, 0.53))  # Fig. 2's view: inside the arena
