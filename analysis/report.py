@@ -1,7 +1,10 @@
-"""``report.md``: each quantitative claim of the paper beside the measured value.
+"""``report.md``: each claim of the paper beside the measured value, flagged ✓ or ✗.
 
-Built from ``metrics.json`` documents (see :mod:`analysis.metrics`) only: the uncoupled runs by
-experiment id, and the coupled comparison runs (Fig. 1 without U_u) by the same id.
+Built from ``metrics.json`` documents (see :mod:`analysis.metrics`): the uncoupled runs by
+experiment id, and the coupled comparison runs (Fig. 1 without U_u) by the same id. With the
+reproduce folder (``build_report(..., out=...)``) it also reads the saved run logs: the
+coupled-vs-uncoupled overlay is rendered from them and C1.6 reads the sheet's stretch at t = 0.
+The claim ids (:data:`CLAIM_IDS`) are those listed in docs/experiments.md.
 """
 
 from __future__ import annotations
