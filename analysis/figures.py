@@ -50,6 +50,7 @@ __all__ = [
     "errors_figure",
     "make_figures",
     "obstacle_distance_figure",
+    "obstacle_threshold",
     "save",
     "snapshot_samples",
     "target_points",
