@@ -308,7 +308,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
         coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
         n_procs = max(1, min(n_procs_arg or os.cpu_count() or 1, len(jobs)))
-        text = build_report(primary, coupled, wall_s=wall, jobs=n_procs)
+        text = build_report(primary, coupled, wall_s=wall, jobs=n_procs, out=stage)
         write_text(stage / "report.md", text)
         summary = {eid: doc["metrics"] for eid, doc in primary.items()}
         write_text(stage / "metrics.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
