@@ -4,16 +4,58 @@ Each timed call is one control step, ``sheet.update(grasp_xy, dt)``, with the ro
 a slow breathing-and-turning path (so the ARAP iterations do real work instead of exiting at
 once): grasp points ``R(θ_k) (s_k P) + t_k`` with ``s_k`` between 0.9 and 1, at most 2 mm per
 step, like robots at the Robotarium's 0.2 m/s cap.
+
+The ARAP rows of one mesh are timed in alternating rounds of one process (:func:`alternating`),
+so that the current default and the previous implementation (``baseline``,
+:mod:`benchmarks._baseline_arap`: one Newton step on SO(3) per iteration and a SuperLU solve)
+see the same machine load; on a shared machine their ratio is the figure to read.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 import numpy as np
 
+from benchmarks._baseline_arap import BaselineArapSheet
 from benchmarks._timing import measure, row
 from robot_models.sheet import ArapSheet, MassSpringSheet, rectangle_mesh
 
-_TARGET_US = {("mass_spring", 20): 1000.0, ("arap", 20): 2000.0}
+_TARGET_US = {("mass_spring", 20): 1000.0, ("arap", 20): 700.0, ("arap", 40): 4000.0}
+
+
+def alternating(
+    fns: dict[str, Callable[[], object]], *, repeat: int, warmup: int, rounds: int = 10
+) -> dict[str, dict]:
+    """Time several callables in alternating rounds; ``{name: measure()-like stats}``.
+
+    Each callable is warmed up ``warmup`` times, then ``rounds`` rounds each run every callable
+    ``repeat // rounds`` times in turn, so that a change of machine load during the run affects
+    all of them alike. Returns the median and p95 over all samples [µs] per name.
+    """
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    per_round = max(1, repeat // rounds)
+    samples = {name: [] for name in fns}
+    clock = time.perf_counter
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            out = samples[name]
+            for _ in range(per_round):
+                t0 = clock()
+                fn()
+                out.append(clock() - t0)
+    stats = {}
+    for name, values in samples.items():
+        us = np.asarray(values) * 1e6
+        stats[name] = {
+            "median_us": float(np.median(us)),
+            "p95_us": float(np.percentile(us, 95)),
+            "n": int(us.size),
+        }
+    return stats
 
 
 def _path(rest: np.ndarray):
@@ -39,46 +81,42 @@ def _stepper(sheet, dt: float):
     return step
 
 
+def _arap_cases(n: int) -> dict[str, ArapSheet]:
+    mesh = rectangle_mesh(0.6, 0.75, n, n)
+    cases = {
+        "polar, 5 it (default)": ArapSheet(mesh, 6),
+        "baseline: newton + splu, 5 it (previous default)": BaselineArapSheet(mesh, 6),
+    }
+    if n == 20:
+        cases["svd, 5 it"] = ArapSheet(mesh, 6, rotation="svd")
+        cases["baseline: svd + splu, 5 it"] = BaselineArapSheet(mesh, 6, rotation="svd")
+    return cases
+
+
 def run(quick: bool = False) -> list[dict]:
     """Benchmark rows for 10×10, 20×20 and 40×40 meshes, both models."""
     repeat, warmup = (30, 5) if quick else (300, 50)
     rows = []
     for n in (10, 20, 40):
         rep = max(10, repeat // 4) if n == 40 else repeat
-        cases = [
-            (
-                "mass_spring",
-                "implicit (default)",
-                MassSpringSheet(rectangle_mesh(1.0, 1.0, n, n), 6),
-                0.01,
-            ),
-            (
-                "arap",
-                "newton, 5 it (default)",
-                ArapSheet(rectangle_mesh(0.6, 0.75, n, n), 6),
-                0.033,
-            ),
-        ]
+        springs = [("implicit (default)", MassSpringSheet(rectangle_mesh(1.0, 1.0, n, n), 6))]
         if n == 20:
-            cases += [
+            springs.append(
                 (
-                    "mass_spring",
                     "symplectic, k=100",
                     MassSpringSheet(rectangle_mesh(1.0, 1.0, n, n), 6, integrator="symplectic"),
-                    0.01,
-                ),
-                (
-                    "arap",
-                    "svd, 5 it",
-                    ArapSheet(rectangle_mesh(0.6, 0.75, n, n), 6, rotation="svd"),
-                    0.033,
-                ),
-            ]
-        for model, impl, sheet, dt in cases:
-            stats = measure(_stepper(sheet, dt), repeat=rep, warmup=warmup)
-            case = f"{n}x{n} update, dt={dt:g} s"
-            target = _TARGET_US.get((model, n)) if impl.endswith("(default)") else None
-            rows.append(row(f"sheet.{model}", case, impl, stats, target))
+                )
+            )
+        for impl, sheet in springs:
+            stats = measure(_stepper(sheet, 0.01), repeat=rep, warmup=warmup)
+            target = _TARGET_US.get(("mass_spring", n)) if impl.endswith("(default)") else None
+            rows.append(row("sheet.mass_spring", f"{n}x{n} update, dt=0.01 s", impl, stats, target))
+        cases = _arap_cases(n)
+        fns = {impl: _stepper(sheet, 0.033) for impl, sheet in cases.items()}
+        stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5 if quick else 10)
+        for impl, st in stats.items():
+            target = _TARGET_US.get(("arap", n)) if impl.endswith("(default)") else None
+            rows.append(row("sheet.arap", f"{n}x{n} update, dt=0.033 s", impl, st, target))
     return rows
 
 

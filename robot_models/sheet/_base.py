@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -14,20 +16,24 @@ from .mesh import GRASP_LAYOUTS, SheetMesh
 def _rigid_fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares planar rotation ``Q (2, 2)`` and shift ``t (2,)``: ``dst ≈ Q src + t``.
 
-    ``src``, ``dst`` are ``(2, N)`` point sets [m] (2D Procrustes without scaling).
+    ``src``, ``dst`` are ``(2, N)`` point sets [m] (2D Procrustes without scaling): with the
+    centred sets a, b, ``Q = R(θ)`` with ``(cos θ, sin θ) ∝ (Σ a·b, Σ a × b)``. Called once per
+    sheet update, so it is written with few numpy calls.
     """
-    cs = src.mean(axis=1, keepdims=True)
-    cd = dst.mean(axis=1, keepdims=True)
-    a, b = src - cs, dst - cd
-    dot = float(np.sum(a * b))
-    cross = float(np.sum(a[0] * b[1] - a[1] * b[0]))
-    if dot == 0.0 and cross == 0.0:
+    n = src.shape[1]
+    cs = src.sum(axis=1) / n
+    cd = dst.sum(axis=1) / n
+    a = src - cs[:, None]
+    b = dst - cd[:, None]
+    dot = float(a[0] @ b[0] + a[1] @ b[1])
+    cross = float(a[0] @ b[1] - a[1] @ b[0])
+    norm = math.hypot(dot, cross)
+    if norm == 0.0:
         q = np.eye(2)
     else:
-        th = np.arctan2(cross, dot)
-        c, s = np.cos(th), np.sin(th)
+        c, s = dot / norm, cross / norm
         q = np.array([[c, -s], [s, c]])
-    return q, (cd - q @ cs).ravel()
+    return q, cd - q @ cs
 
 
 def _option_names(setup) -> list[str]:

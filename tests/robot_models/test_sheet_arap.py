@@ -277,8 +277,8 @@ def test_best_rotations_bad_input():
         best_rotations(np.eye(3))
     with pytest.raises(ShapeError, match=r"r0 must have shape \(2, 3, 3\)"):
         best_rotations(np.zeros((2, 3, 3)), np.zeros((3, 3, 3)), method="newton")
-    with pytest.raises(RangeError, match="method must be one of 'newton', 'svd'"):
-        best_rotations(np.zeros((2, 3, 3)), method="polar")
+    with pytest.raises(RangeError, match="method must be one of 'polar', 'newton', 'svd'"):
+        best_rotations(np.zeros((2, 3, 3)), method="quaternion")
 
 
 _RIGID_MESH = rectangle_mesh(0.45, 0.56, 6, 7)
@@ -298,3 +298,135 @@ def test_rigid_motion_property(th, tx, ty, n):
     x = a.update(_rot(th) @ p + t, 0.033)
     np.testing.assert_allclose(x, _moved(a.rest_nodes, th, t), atol=1e-8)
     assert max_stretch_ratio(_RIGID_MESH, x) == pytest.approx(1.0, abs=1e-9)
+
+
+# ---------------------------------------------------------------- closed-form (planar) local step
+_flat_mats = arrays(np.float64, (2, 3), elements=st.floats(-2, 2, allow_subnormal=False))
+
+
+@given(rows=_flat_mats, general=arrays(np.float64, (3,), elements=st.floats(-2, 2)))
+def test_polar_rotations_match_svd(rows, general):
+    s = np.zeros((2, 3, 3))
+    s[0, :2] = rows  # flat covariance: S_k[2] = 0 (the closed form)
+    s[1, :2] = rows
+    s[1, 2] = general  # a general one: the SVD fallback
+    sv = np.linalg.svd(s[0], compute_uv=False)
+    r_svd = best_rotations(s, method="svd")
+    r_pol = best_rotations(s, method="polar")
+    for r in r_pol:
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
+    if sv[1] < 1e-3 * max(sv[0], 1e-12):
+        # rank < 2: not unique, but still a maximizer
+        assert np.trace(r_pol[0] @ s[0]) == pytest.approx(np.trace(r_svd[0] @ s[0]), abs=1e-9)
+    else:
+        np.testing.assert_allclose(r_pol[0], r_svd[0], atol=1e-9)
+    sv1 = np.linalg.svd(s[1], compute_uv=False)
+    if sv1[1] >= 1e-3 * max(sv1[0], 1e-12):
+        np.testing.assert_allclose(r_pol[1], r_svd[1], atol=1e-9)
+
+
+def test_polar_rotation_known_answers_and_degenerate_input():
+    th = 0.7
+    q = np.array([[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0], [0, 0, 1]])
+    tilt = np.array([[1.0, 0, 0], [0, np.cos(0.3), -np.sin(0.3)], [0, np.sin(0.3), np.cos(0.3)]])
+    want = tilt @ q
+    a = want @ np.diag([2.0, 0.5, 0.0])  # A = R diag(σ): the optimum is R, whatever σ > 0
+    s = np.stack([a.T, np.diag([1.0, 1.0, 0.0]), np.diag([1.0, -1.0, 0.0])])
+    r = best_rotations(s, method="polar")
+    np.testing.assert_allclose(r[0], want, atol=1e-14)
+    np.testing.assert_allclose(r[1], np.eye(3), atol=1e-15)
+    # A = diag(1, −1, 0): a rotation by π about x turns e_y into −e_y (tr = 2, the bound σ₁ + σ₂)
+    assert np.trace(r[2] @ s[2]) == pytest.approx(2.0, abs=1e-14)
+    # rank 1 and zero covariances go to the SVD: proper rotations, no NaN, no warning
+    deg = np.zeros((3, 3, 3))
+    deg[1, 0, :] = [1.0, 2.0, 0.0]
+    deg[2, :2, :2] = [[1.0, 1.0], [1.0, 1.0 + 1e-9]]  # nearly rank 1: σ₂/σ₁ ≈ 2.5e-10
+    with np.errstate(all="raise"):
+        r = best_rotations(deg, method="polar")
+    assert np.all(np.isfinite(r))
+    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-12)
+    np.testing.assert_allclose(r, best_rotations(deg, method="svd"), atol=1e-12)
+
+
+def _moving_path(rest, steps):
+    for k in range(steps):
+        ph = 2 * np.pi * k / 120
+        s = 1.0 - 0.1 * (1 - np.cos(ph))
+        yield _rot(0.3 * np.sin(ph)) @ (s * rest) + np.array([[0.2 * np.sin(ph)], [0.0]])
+
+
+@pytest.mark.parametrize("n_robots", [4, 6])
+def test_default_local_step_equals_the_svd_local_step_along_a_path(n_robots):
+    # polar (closed form) and svd are two exact solvers of the same local step: the frames agree
+    # to round-off, while the sheet buckles (nearly rank-1 cells appear at the folds)
+    m = rectangle_mesh(0.45, 0.56, 9, 12)
+    polar = ArapSheet(m, n_robots, sag=0.05, iterations=3)
+    ref = ArapSheet(m, n_robots, sag=0.05, iterations=3, rotation="svd")
+    assert polar.rotation == "polar" and polar._planar
+    for p in _moving_path(polar.rest_grasp_xy, 150):
+        np.testing.assert_allclose(polar.update(p, 0.033), ref.update(p, 0.033), atol=1e-11)
+    np.testing.assert_allclose(polar.rotations, ref.rotations, atol=1e-10)
+    assert sag(m, polar.nodes, reference_z=0.0)[1] > 0.02  # it did buckle
+
+
+def test_global_step_solves_the_laplacian_system():
+    # the banded Cholesky (RCM order) against scipy's sparse direct solve of L_ff
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    m = polygon_mesh([[0, 1, 1, 0.5, 0.5, 0], [0, 0, 0.5, 0.5, 1, 1]], 0.08)
+    a = ArapSheet(m, 6)
+    assert a._band is not None
+    w = arap_weights(m)
+    i, j = m.edges.T
+    lap = sp.coo_matrix((np.r_[-w, -w], (np.r_[i, j], np.r_[j, i])), shape=(m.n_nodes,) * 2)
+    lap = (lap - sp.diags(np.asarray(lap.sum(axis=1)).ravel())).tocsc()
+    f = a._fo
+    rhs = np.random.default_rng(3).standard_normal((3, len(f)))
+    want = spsolve(lap[f][:, f].tocsc(), rhs.T).T
+    np.testing.assert_allclose(a._solve(rhs.copy()), want, rtol=1e-10, atol=1e-12)
+
+
+def test_sparse_map_direct_kernel_matches_the_public_product():
+    import scipy.sparse as sp
+
+    from robot_models.sheet.arap import _SparseMap
+
+    mat = sp.random(40, 30, density=0.2, random_state=1, format="csr")
+    x = np.random.default_rng(1).standard_normal(30)
+    direct = _SparseMap(mat)
+    fallback = _SparseMap(mat)
+    fallback._direct = False
+    base = np.arange(40.0)
+    np.testing.assert_allclose(direct.add_to(x, base.copy()), base + mat @ x, rtol=1e-13)
+    np.testing.assert_allclose(fallback.add_to(x, base.copy()), base + mat @ x, rtol=1e-13)
+
+
+def test_non_flat_rest_mesh_uses_the_svd():
+    from robot_models.sheet.mesh import SheetMesh
+
+    flat = rectangle_mesh(0.4, 0.4, 6, 6)
+    nodes = flat.nodes.copy()
+    nodes[2] = 0.05 * np.sin(3 * nodes[0]) * np.cos(2 * nodes[1])  # a curved rest sheet
+    m = SheetMesh(nodes, flat.triangles, flat.edges, flat.contour, flat.corners, flat.grid_shape)
+    polar = ArapSheet(m, 4, weights="uniform")
+    ref = ArapSheet(m, 4, weights="uniform", rotation="svd")
+    assert not polar._planar
+    for p in _moving_path(polar.rest_grasp_xy, 30):
+        np.testing.assert_allclose(polar.update(p, 0.033), ref.update(p, 0.033), atol=1e-12)
+
+
+def test_update_returns_a_fresh_array_and_does_not_keep_the_input():
+    m = rectangle_mesh(0.45, 0.56, 6, 7)
+    a = ArapSheet(m, 4)
+    p = a.rest_grasp_xy * 0.95
+    x1 = a.update(p, 0.033)
+    x1[:] = 7.0  # the caller's copy
+    p[:] = 0.0  # the caller's input
+    x2 = a.update(a.rest_grasp_xy * 0.95, 0.033)
+    assert np.max(np.abs(x2)) < 1.0
+    np.testing.assert_allclose(a.nodes, x2, atol=0)
+    b = ArapSheet(m, 4)
+    b.update(b.rest_grasp_xy * 0.95, 0.033)
+    np.testing.assert_allclose(b.update(b.rest_grasp_xy * 0.95, 0.033), x2, atol=1e-15)
