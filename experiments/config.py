@@ -117,6 +117,12 @@ _SHEET = {
     "update_every": _f(
         "int", low=1, default=1, doc="update the sheet every this many control steps"
     ),
+    "full_rate_within_m": _f(
+        "float",
+        low=0.0,
+        default=0.0,
+        doc="update the sheet every step while its last node-obstacle distance is below this [m]",
+    ),
     "log_every": _f("int", low=1, default=10, doc="log the sheet nodes every this many steps"),
     "settle_s": _f("float", low=0.0, high=100.0, default=0.0, doc="settling time before t = 0 [s]"),
     "options": _f(

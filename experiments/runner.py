@@ -56,7 +56,8 @@ class HarnessHooks:
         The resolved config.
     sheet
         The sheet model driven by the controlled points (updated every ``sheet.update_every``
-        steps; its nodes logged every ``sheet.log_every`` steps).
+        steps, and every step while its last node–obstacle distance is below
+        ``sheet.full_rate_within_m``; its nodes logged every ``sheet.log_every`` steps).
     rng
         The run's Generator (Robotarium noise).
     show
@@ -104,6 +105,12 @@ class HarnessHooks:
         self._rest_len = mesh.edge_lengths()
         self._nodes = sheet.nodes
         self._last_sheet_k = None
+        # Sheet scheduling: full rate near obstacles, where the Fig. 3 metric is decided.
+        self._full_rate_within = float(config["sheet"].get("full_rate_within_m", 0.0))
+        self._sheet_distance = np.inf  # node–obstacle-centre distance at the last update [m]
+        self._centres_t: float | None = None
+        self._centres = np.zeros((2, 0))
+        self._static_centres = all(len(ob["points"]) == 1 for ob in self._obstacles)
 
     # ------------------------------------------------------------------ Robotarium
     def make_robotarium(self, **kwargs):
@@ -132,26 +139,40 @@ class HarnessHooks:
 
     # ------------------------------------------------------------------ logging
     def _obstacle_centres(self, t: float) -> np.ndarray:
-        if not self._obs_fn:
-            return np.zeros((2, 0))
-        return np.stack([pos(t) for pos, _ in self._obs_fn], axis=1)
+        """Obstacle centres ``(2, K)`` at ``t`` (computed once per step; static ones once)."""
+        if self._centres_t != t and not (self._static_centres and self._centres_t is not None):
+            if self._obs_fn:
+                self._centres = np.stack([pos(t) for pos, _ in self._obs_fn], axis=1)
+            self._centres_t = t
+        return self._centres
+
+    def _sheet_due(self, k: int, snapshot: bool) -> bool:
+        """Whether step ``k`` updates the sheet: its period, a snapshot, or near an obstacle."""
+        return (
+            k % self._sheet_every == 0 or snapshot or self._sheet_distance < self._full_rate_within
+        )
 
     def _update_sheet(self, k: int, t: float, P: np.ndarray) -> None:
-        steps = k if self._last_sheet_k is None else k - self._last_sheet_k
-        if self._last_sheet_k is None:
+        first = self._last_sheet_k is None
+        if first:
             nodes = self.sheet.update(P, self._dt)  # first call places the sheet at rest
         else:
-            nodes = self.sheet.update(P, steps * self._dt)
+            nodes = self.sheet.update(P, (k - self._last_sheet_k) * self._dt)
         self._last_sheet_k = k
+        # the largest node displacement since the previous update [m] (0 at the placement):
+        # bounds how far the node-obstacle distance can have moved between two updates
+        step = nodes - self._nodes
+        motion = 0.0 if first else float(np.sqrt(np.max(np.einsum("ij,ij->j", step, step))))
         self._nodes = nodes
         if self.show and self.robotarium is not None:  # the live figure shows the sheet too
             self.robotarium.draw_sheet(nodes, self.sheet.mesh.triangles)
         ell = np.linalg.norm(nodes[:, self._edge_j] - nodes[:, self._edge_i], axis=0)
-        metrics = {"sheet_max_stretch": np.max(ell / self._rest_len)}
+        metrics = {"sheet_max_stretch": np.max(ell / self._rest_len), "sheet_motion_m": motion}
         if self._radii.size:
             c = self._obstacle_centres(t)
             d = np.hypot(nodes[0][:, None] - c[0][None, :], nodes[1][:, None] - c[1][None, :])
-            metrics["sheet_obstacle_distance"] = np.min(d)
+            self._sheet_distance = float(np.min(d))
+            metrics["sheet_obstacle_distance"] = self._sheet_distance
             metrics["sheet_obstacle_clearance"] = np.min(d - self._radii[None, :])
         self.sheet_metrics.append(t, metrics)
 
@@ -159,7 +180,7 @@ class HarnessHooks:
         """Record step ``k`` (time ``t`` [s]) and update the sheet from the controlled points."""
         P = data["P"]
         snapshot = k in self._snapshot_steps
-        if k % self._sheet_every == 0 or snapshot:
+        if self._sheet_due(k, snapshot):
             self._update_sheet(k, t, P)
         if k % self._frame_every == 0 or snapshot:
             self.sheet_frames.append(t, {"sheet_nodes": self._nodes})

@@ -42,8 +42,12 @@ sheet:
   height_m: 0.75
   nx: 13          # 5 cm spacing
   ny: 16
-  update_every: 3   # sheet updated every 0.1 s (visual layer only; ARAP warm-starts)
-  log_every: 30   # nodes logged every ~1 s (figures, GIF)
+  # Sheet updated every 10 steps (0.33 s): the figures and the GIF use the nodes logged every 30
+  # steps, and the only sheet metric here, the max edge stretch, is the same to 1e-7 as with
+  # updates every 3 steps (1.1256517; ARAP warm-starts, 3 iterations per update); a node moves
+  # <= 4.3 cm between two updates (the largest logged sheet_motion_m). No obstacles.
+  update_every: 10
+  log_every: 30   # nodes logged every ~1 s (figures, GIF); a multiple of update_every
   settle_s: 0.0   # ARAP is quasi-static: no settling needed
   options:
     # 4 corners + the midpoints of the two long (0.75 m) sides (method-notes C.2, inferred).

@@ -41,9 +41,15 @@ sheet:
   height_m: 0.56
   nx: 10          # 5 cm x 4 cm spacing
   ny: 15
-  # The sheet is updated every control step here: its node positions give the paper's Fig. 3
-  # metric (min node-to-obstacle distance), so it is measured at the full 0.033 s rate.
-  update_every: 1
+  # The sheet is updated every 3 steps (0.1 s; the figures need it every 30) and at every
+  # control step while its last node-to-obstacle-centre distance is below 0.30 m, so the paper's
+  # Fig. 3 metric (min node-to-obstacle distance, 0.183 m) is measured at the full 0.033 s rate
+  # wherever it can be decided. Between two updates 3 steps apart a node moves <= 14.5 mm
+  # (the largest logged sheet_motion_m) and an obstacle <= 3 mm, so a skipped step is >= 0.28 m
+  # from every centre. Measured: the same min distance and max stretch to 1e-7 as updating at
+  # every step, with half the updates (2467 instead of 5001).
+  update_every: 3
+  full_rate_within_m: 0.30
   log_every: 30
   settle_s: 0.0
   options:

@@ -1,0 +1,123 @@
+"""The safety filter against its floor: the raw daqp call on the filter's own QP, and growth in N.
+
+For each N the QP comes from the public API only (``SafetyFilter.build`` on a ring of robots
+~0.25 m apart dragged at 0.3 m/s towards a static obstacle while a second one crosses their
+path, as in ``bench_safety``): the rows the filter sends to its solver (``problem.candidate``),
+the box ``lb ≤ x ≤ ub`` and the cost ``½ xᵀ P x + qᵀ x``. The rows timed, in alternating rounds
+of one process (:func:`benchmarks.bench_sheet.alternating`):
+
+- ``filter call``: ``SafetyFilter.filter`` with the default solver (build + solve + checks);
+- ``build only``: ``SafetyFilter.build``;
+- ``floor: raw daqp``: ``daqp.solve`` on the same matrices, pre-built (the box as simple bounds),
+  i.e. the time the solver itself needs. Its solution is checked against the filter's to 1e-4
+  (they differ by 1–3e-5 on this scene: daqp's default primal tolerance is 1e-6).
+
+The last row gives the scaling exponent ``p`` of the filter call from N = 50 to N = 200,
+``t(200)/t(50) = 4^p`` (medians; issue target p ≤ 1.3 with the sensing radius).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from benchmarks._timing import row
+from benchmarks.bench_sheet import alternating
+from formation.safety import Obstacle, SafetyFilter
+
+SIZES = (6, 50, 100, 200)
+
+
+def _bind(fn, *args):
+    return lambda: fn(*args)
+
+
+def _scene(N: int):
+    radius = max(0.3, 0.25 * N / (2 * np.pi))
+    ang = np.linspace(0, 2 * np.pi, N, endpoint=False)
+    P = radius * np.stack([np.cos(ang), np.sin(ang)])
+    V = np.tile([[0.3], [0.0]], (1, N))
+    U = np.tile([[1.0], [0.0]], (1, N))
+    rest = np.hypot(*(P - np.roll(P, -1, axis=1)))[0]
+    obstacles = [
+        Obstacle((radius + 0.33, 0.0), (0.0, 0.0), 0.16),
+        Obstacle((0.0, -radius - 0.4), (0.0, 0.3), 0.16),
+    ]
+    options = dict(d_min=0.15, d_max=1.3 * rest, accel_max=1.0, virtual_agents_per_edge=4)
+    return P, V, U, obstacles, options
+
+
+def _daqp_floor(problem):
+    """``(call, x_check)`` for the raw daqp call on the filter's candidate rows, or None."""
+    try:
+        import daqp
+    except ImportError:  # pragma: no cover - daqp is a core dependency of the filter's tests
+        return None
+    idx = np.flatnonzero(problem.candidate)
+    if idx.size == 0:
+        return None
+    H = np.ascontiguousarray(problem.P, dtype=float)
+    H = H.toarray() if hasattr(H, "toarray") else H
+    f = np.ascontiguousarray(problem.q, dtype=float)
+    A = np.ascontiguousarray(problem.dense_rows(idx), dtype=float)
+    bupper = np.ascontiguousarray(np.concatenate([problem.ub, problem.h[idx]]), dtype=float)
+    blower = np.ascontiguousarray(
+        np.concatenate([problem.lb, np.full(idx.size, -1e30)]), dtype=float
+    )
+    sense = np.zeros(bupper.size, dtype=np.int32)
+
+    def call():
+        return daqp.solve(H, f, A, bupper, blower, sense)
+
+    return call, idx.size
+
+
+def run(quick: bool = False) -> list[dict]:
+    rows: list[dict] = []
+    repeat, warmup = (30, 5) if quick else (200, 20)
+    sizes = (6, 50, 200) if quick else SIZES
+    filter_median = {}
+    for N in sizes:
+        P, V, U, obstacles, options = _scene(N)
+        filt = SafetyFilter(**options)
+        res = filt.filter(P, V, U, obstacles)
+        problem = filt.build(P, V, U, obstacles)
+        args = (P, V, U, obstacles)
+        fns = {
+            "filter call (default solver)": _bind(filt.filter, *args),
+            "build only": _bind(filt.build, *args),
+        }
+        floor = _daqp_floor(problem)
+        n_rows = 0
+        if floor is not None:
+            call, n_rows = floor
+            x, _, exitflag, _ = call()
+            if exitflag >= 1 and res.status == "optimal":  # the same QP: the same solution
+                u = res.u.T.ravel()
+                if not np.allclose(np.asarray(x), u, atol=1e-4):
+                    raise AssertionError(f"N={N}: daqp and the filter disagree")
+            fns[f"floor: raw daqp ({n_rows} rows, {2 * N} vars)"] = call
+        rep = max(20, repeat // 4) if N >= 200 else repeat
+        stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5)
+        filter_median[N] = stats["filter call (default solver)"]["median_us"]
+        case = f"N={N}, status {res.status}, {problem.h.size} rows"
+        for impl, st in stats.items():
+            rows.append(row("safety.floor", case, impl, st))
+    if 50 in filter_median and 200 in filter_median:
+        p = math.log(filter_median[200] / filter_median[50]) / math.log(4.0)
+        rows.append(
+            row(
+                "safety.floor",
+                f"growth N=50→200: N^{p:.2f} (target ≤ N^1.3)",
+                "filter call (default solver), N=200",
+                {"median_us": filter_median[200], "p95_us": float("nan"), "n": 0},
+            )
+        )
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from benchmarks.run import format_table
+
+    print(format_table(run()))
