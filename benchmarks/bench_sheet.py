@@ -32,21 +32,26 @@ def alternating(
 
     Each callable is warmed up ``warmup`` times, then ``rounds`` rounds each run every callable
     ``repeat // rounds`` times in turn, so that a change of machine load during the run affects
-    all of them alike. Returns the median and p95 over all samples [µs] per name.
+    all of them alike. Returns the median and p95 over all samples [µs] per name (wall clock),
+    and ``cpu_median_us``, the median of the same calls in this thread's CPU time, which a
+    shared machine's preemption does not inflate (it is written to the JSON, not the table).
     """
     for fn in fns.values():
         for _ in range(warmup):
             fn()
     per_round = max(1, repeat // rounds)
     samples = {name: [] for name in fns}
-    clock = time.perf_counter
+    cpu = {name: [] for name in fns}
+    clock, cpu_clock = time.perf_counter, time.thread_time
     for _ in range(rounds):
         for name, fn in fns.items():
-            out = samples[name]
+            out, out_cpu = samples[name], cpu[name]
             for _ in range(per_round):
+                c0 = cpu_clock()
                 t0 = clock()
                 fn()
                 out.append(clock() - t0)
+                out_cpu.append(cpu_clock() - c0)
     stats = {}
     for name, values in samples.items():
         us = np.asarray(values) * 1e6
@@ -54,6 +59,7 @@ def alternating(
             "median_us": float(np.median(us)),
             "p95_us": float(np.percentile(us, 95)),
             "n": int(us.size),
+            "cpu_median_us": float(np.median(cpu[name]) * 1e6),
         }
     return stats
 
