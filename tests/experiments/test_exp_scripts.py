@@ -87,7 +87,15 @@ def test_harness_run_logs_obstacles_and_qp():
     np.testing.assert_allclose(log["obstacle_centers"][-1], c)
     # the Robotarium drew/checked the same obstacles as the script computed
     assert log.summary["robotarium_errors"]["obstacle"] == 0
-    assert len(log["sheet_obstacle_distance"]) == n  # the sheet is updated every step in fig3
+    # fig3 updates the sheet every update_every steps, and every step after an update that
+    # found it closer than full_rate_within_m to an obstacle centre (tests/experiments/
+    # test_exp_sheet_schedule.py checks the rule); here it starts far from both obstacles
+    sheet = log.config["sheet"]
+    k = np.round(log["t_sheet_metric"] / log.config["dt_s"]).astype(int)
+    d = log["sheet_obstacle_distance"]
+    assert set(range(0, n, sheet["update_every"])) <= set(k.tolist())
+    extra = ~np.isin(k[1:], np.arange(0, n, sheet["update_every"]))
+    assert np.all(d[:-1][extra] < sheet["full_rate_within_m"])
     # the logged min distance is the node-to-centre minimum of the logged frame
     nodes = log["sheet_nodes"][0]
     c0 = log["obstacle_centers"][0]
