@@ -341,6 +341,10 @@ class ArapSheet(_SheetBase):
     change the result. The first update places the rest sheet by the best-fit rigid motion.
     """
 
+    #: The banded Cholesky is used when its band storage is at most this many times the
+    #: non-zeros of the sparse LU factors (see :meth:`_factorize`).
+    _BAND_FILL = 4.0
+
     def _setup(
         self,
         mesh: SheetMesh,
@@ -499,7 +503,7 @@ class ArapSheet(_SheetBase):
         lp = l_ff[order][:, order].tocoo()
         upper = lp.row <= lp.col
         bw = int(np.max(lp.col[upper] - lp.row[upper]))
-        if (bw + 1) * n_free <= 4 * (lu.L.nnz + lu.U.nnz):
+        if (bw + 1) * n_free <= self._BAND_FILL * (lu.L.nnz + lu.U.nnz):
             ab = np.zeros((bw + 1, n_free))  # LAPACK upper band storage: ab[bw + i − j, j]
             ab[bw + lp.row[upper] - lp.col[upper], lp.col[upper]] = lp.data[upper]
             band, info = lapack.dpbtrf(ab, lower=0)

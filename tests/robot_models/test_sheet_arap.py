@@ -430,3 +430,14 @@ def test_update_returns_a_fresh_array_and_does_not_keep_the_input():
     b = ArapSheet(m, 4)
     b.update(b.rest_grasp_xy * 0.95, 0.033)
     np.testing.assert_allclose(b.update(b.rest_grasp_xy * 0.95, 0.033), x2, atol=1e-15)
+
+
+def test_sparse_lu_fallback_gives_the_same_frames(monkeypatch):
+    m = rectangle_mesh(0.45, 0.56, 9, 12)
+    banded = ArapSheet(m, 6, sag=0.05)
+    monkeypatch.setattr(ArapSheet, "_BAND_FILL", 0.0)  # never banded: scipy splu
+    lu = ArapSheet(m, 6, sag=0.05)
+    assert banded._band is not None and banded._lu is None
+    assert lu._band is None and lu._lu is not None
+    for p in _moving_path(banded.rest_grasp_xy, 40):
+        np.testing.assert_allclose(banded.update(p, 0.033), lu.update(p, 0.033), atol=1e-12)
