@@ -48,6 +48,7 @@ SKIP = [
     (r"^pip install\b", "installs the package into the running environment (.ci/run does it)"),
     (r"^pytest\b", "the test suite itself"),
     (r"^docker\b", "needs Docker; tests/experiments/test_exp_docker.py checks the Dockerfile"),
+    (r"^harness regress$", "CI's .ci/run runs `harness regress` itself, right after the tests"),
     (
         r"^(python3\.10 -m venv|~/robotarium-py310/)",
         "a Python 3.10 interpreter and packages from the network; tests/export runs this check "
