@@ -107,6 +107,7 @@ def evaluate(
     dt: float | None,
     sensing_radius: float | None,
     what: str,
+    obstacle_brake: np.ndarray | None = None,
 ) -> BarrierRows:
     """Rows of every pair in ``spec`` (method-notes §A.2–A.4), in spec order.
 
@@ -134,10 +135,29 @@ def evaluate(
     Vr = XV[:, a] * wa + XV[:, b] * wb - XV[:, c]
     awa, awb = np.abs(wa), np.abs(wb)
     A = awa * brake[a] + awb * brake[b]
+    if obstacle_brake is not None:
+        robot_obs = spec.kind == KINDS.index("obstacle")
+        A = np.where(robot_obs, obstacle_brake[a], A)
+    acc = None
+    if obs.size and np.any(obs.accel > 0.0):
+        # a declared obstacle acceleration bound is reserved out of the braking authority, and
+        # each row holds for every obstacle acceleration within it
+        acc = np.concatenate([np.zeros(N), obs.accel, [0.0]])[c]
+        A = A - acc
+        bad = A <= 0.0
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise FormationError(
+                f"{what}: obstacle {int(c[k]) - N} declares accel_max {acc[k]} m/s², at least "
+                f"the robots' braking bound {A[k] + acc[k]} m/s² there; no braking-distance "
+                "barrier can guarantee clearance from it"
+            )
     radii = np.concatenate([np.zeros(N), obs.radii, [0.0]])
     D = spec.D0 + spec.Dr * radii[c]
     if dt is None:
         h, coef, rhs, scale = pair_terms(Pr, Vr, A, D, spec.gain, exact, spec.sign, what)
+        if acc is not None:
+            rhs = rhs - acc * np.sqrt((coef * coef).sum(axis=0))
         return BarrierRows(
             kind=spec.kind,
             a=a,
@@ -156,6 +176,9 @@ def evaluate(
 
     def two(x):
         return np.concatenate([x, x])
+
+    if acc is not None:
+        rhs = rhs - two(acc) * np.sqrt((coef * coef).sum(axis=0))
 
     return BarrierRows(
         kind=two(spec.kind),

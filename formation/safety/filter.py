@@ -22,19 +22,44 @@ from formation.errors import (
     RobotIdError,
     ShapeError,
 )
+from formation.safety import backup as _backup
 from formation.safety._pairs import PairSpec
 from formation.safety._pairs import evaluate as evaluate_pairs
-from formation.safety.arena import ArenaBarrier
+from formation.safety.arena import _NORMALS, ArenaBarrier
 from formation.safety.collision import RobotCollisionBarrier
 from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
-from formation.safety.problem import BarrierRows, RowInfo, SafetyProblem
+from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
 from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
 from formation.safety.solvers import SOLVERS, QPSolver
 from formation.safety.velocity import VelocityLimitBarrier
 from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
 
-__all__ = ["CBF_FORMS", "DEFAULTS", "POLICIES", "SafetyFilter", "SafetyResult"]
+__all__ = [
+    "CBF_FORMS",
+    "DEFAULTS",
+    "POLICIES",
+    "ObstacleMarginError",
+    "SafetyFilter",
+    "SafetyResult",
+    "SensingRadiusError",
+]
+
+
+class SensingRadiusError(RangeError):
+    """An explicit ``sensing_radius`` smaller than the radius at which no pair can enter the
+    sensed set already in violation (docs/safety.md, *Sensing radius*)."""
+
+
+class ObstacleMarginError(RangeError):
+    """An explicit obstacle ``D_min`` (``obstacle_d_min``, ``sheet_d_min``) not above the
+    radius of an obstacle it is applied to."""
+
+
+#: Control period assumed by the sampled forms when ``sample_time`` is not given [s].
+DEFAULT_SAMPLE_TIME = 0.01
+#: Share of ``accel_max`` used as the braking bound of the default (backup) form.
+BACKUP_BRAKE_SHARE = 0.5
 
 #: Keyword options of :class:`SafetyFilter` and their defaults.
 DEFAULTS: dict[str, Any] = {
@@ -48,24 +73,34 @@ DEFAULTS: dict[str, Any] = {
     "sheet_d_min": None,
     "robot_radius": 0.055,
     "obstacle_margin": 0.03,
-    "virtual_agents_per_edge": 4,
+    "sheet_margin": None,
+    "virtual_agents_per_edge": 0,
     "arena": None,
     "arena_margin": None,
     "collision_gain": 3.0,
     "stretch_gain": 1.0,
-    "cbf_form": "exact",
+    "cbf_form": "backup",
     "sample_time": None,
+    "integrator": "any",
     "solver": "piqp",
     "solver_options": None,
-    "on_infeasible": "raise",
-    "sensing_radius": 1.0,
+    "on_infeasible": "relax",
+    "relax_weight": 1e6,
+    "sensing_radius": "auto",
     "sensing_from": 20,
     "velocity_limit": None,
     "velocity_gain": 10.0,
 }
 
-POLICIES = ("raise", "brake", "keep_last")
-CBF_FORMS = ("exact", "paper_eq29", "sampled")
+POLICIES = ("relax", "raise", "brake", "keep_last")
+CBF_FORMS = ("backup", "exact", "paper_eq29", "sampled")
+INTEGRATORS = ("any", "zoh", "euler")
+#: Row kinds that are hard (never relaxed before the soft ones).
+HARD_KINDS = ("collision", "obstacle", "arena")
+_HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
+_SQP_STEPS = 3
+_BISECT_STEPS = 8
+_CHECK_TOL = 1e-12
 
 _ACTIVE_TOL = 1e-6
 _FEAS_TOL = 1e-6
@@ -85,8 +120,12 @@ class SafetyResult:
     h : (m,) barrier value of every row.
     rows : per-row metadata (:class:`~formation.safety.problem.RowInfo`).
     build_time_s, solve_time_s : [s].
-    fallback : None, or the fallback applied (``"brake"`` or ``"keep_last"``).
+    fallback : None, or the fallback applied (``"brake"`` or ``"keep_last"``) instead of a QP
+        solution.
     problem : the QP that was solved.
+    theta : backup form: the share of the QP answer kept after the exact discrete check
+        (1: the QP answer; 0: the backup brake; in between: moved towards it).
+    relaxed : the soft rows (sheet–obstacle, overstretch, speed) were relaxed (least violation).
     """
 
     u: np.ndarray
@@ -98,11 +137,18 @@ class SafetyResult:
     solve_time_s: float
     fallback: str | None
     problem: SafetyProblem
+    theta: float = 1.0
+    relaxed: bool = False
 
     @property
     def min_h(self) -> float:
         """Smallest barrier value (``inf`` with no rows)."""
         return float(self.h.min()) if self.h.size else math.inf
+
+    @property
+    def worst_hard_h(self) -> float:
+        """Smallest barrier value of the hard rows (robot–robot, obstacle, arena)."""
+        return self.problem.worst_hard_h
 
 
 def _opt_scalar(name, value, **kw):
@@ -182,6 +228,22 @@ class SafetyFilter:
     (None: all pairs); ``velocity_limit`` [m/s] adds speed-limit rows (off by default);
     ``velocity_gain`` [1/s] of those rows.
 
+    Default form ``cbf_form="backup"`` (docs/safety.md): stopping-ball barriers under the
+    discrete condition ``h(x⁺) ≥ (1 - kΔt) h(x)`` for robot pairs, static obstacles and walls,
+    with the braking backup as a certificate (:mod:`formation.safety.backup`); moving obstacles
+    get the sampled rows with their declared ``accel_max`` reserved.  ``sample_time`` Δt [s]
+    (default 0.01 s for ``"backup"``; the Robotarium's is 0.033 s and the experiments pass their
+    ``dt_s``); ``integrator`` ``"any"`` (rows for the exact zero-order hold and the
+    semi-implicit Euler update) | ``"zoh"`` | ``"euler"``; ``brake_accel`` defaults to
+    ``accel_max/2`` there.  ``on_infeasible`` ``"relax"`` (default): slack on the soft rows
+    (sheet–obstacle, overstretch, speed) with weight ``relax_weight``, then least violation of
+    all rows (hard rows 100 × heavier), then the brake.  ``sheet_margin`` [m]: virtual-agent
+    margin δ_s of ``D = r + δ_s`` (default ``obstacle_margin``).  ``sensing_radius``
+    ``"auto"`` (default) computes, at every call, the smallest radius at which no pair can enter
+    in violation (:meth:`required_sensing_radius`); an explicit smaller value raises
+    :class:`SensingRadiusError`.  ``obstacle_d_min``/``sheet_d_min`` not above an obstacle's
+    radius raise :class:`ObstacleMarginError`.
+
     Outside the safe set (h < 0, e.g. a robot resting on its barrier pushed across it by
     measurement noise): the continuous forms (``"exact"``, ``"paper_eq29"``) ask for
     ḣ ≥ -ε(h) > 0, but the input coefficient of a braking-barrier row is ``v⊥ P_ijᵀ``, so at
@@ -248,6 +310,11 @@ class SafetyFilter:
         self.sheet_d_min = _opt_scalar("sheet_d_min", cfg["sheet_d_min"], low=0.0, low_open=True)
         self.robot_radius = check_scalar("robot_radius", cfg["robot_radius"], low=0.0)
         self.obstacle_margin = check_scalar("obstacle_margin", cfg["obstacle_margin"], low=0.0)
+        self.sheet_margin = (
+            self.obstacle_margin
+            if cfg["sheet_margin"] is None
+            else check_scalar("sheet_margin", cfg["sheet_margin"], low=0.0)
+        )
         self.virtual_agents_per_edge = check_int(
             "virtual_agents_per_edge", cfg["virtual_agents_per_edge"], low=0
         )
@@ -276,11 +343,19 @@ class SafetyFilter:
         self.sample_time = _opt_scalar("sample_time", cfg["sample_time"], low=0.0, low_open=True)
         if self.cbf_form == "sampled" and self.sample_time is None:
             raise ConfigError("cbf_form='sampled' needs sample_time [s] (the control step)")
-        if self.cbf_form != "sampled" and self.sample_time is not None:
+        if self.cbf_form in ("exact", "paper_eq29") and self.sample_time is not None:
             raise ConfigError(
-                f"sample_time is only used with cbf_form='sampled', got cbf_form="
+                f"sample_time is only used with cbf_form='backup' or 'sampled', got cbf_form="
                 f"{self.cbf_form!r} and sample_time={self.sample_time}"
             )
+        if self.cbf_form == "backup" and self.sample_time is None:
+            self.sample_time = DEFAULT_SAMPLE_TIME
+        #: the step used by the brake fallback (never reverse a slow robot)
+        self._dt = self.sample_time if self.sample_time is not None else DEFAULT_SAMPLE_TIME
+        self.integrator = check_choice("integrator", cfg["integrator"], INTEGRATORS)
+        self.relax_weight = check_scalar(
+            "relax_weight", cfg["relax_weight"], low=1.0, low_open=False
+        )
         solver = cfg["solver"]
         if not callable(solver):
             check_choice("solver", solver, SOLVERS)
@@ -288,10 +363,16 @@ class SafetyFilter:
         if opts is not None and not isinstance(opts, dict):
             raise ConfigError(f"solver_options must be a dict or None, got {opts!r:.60}")
         self._solver = QPSolver(solver, opts)
+        self._relax_solver = QPSolver(solver, opts)
+        self._cut_solver = QPSolver(solver, opts)
         self.on_infeasible = check_choice("on_infeasible", cfg["on_infeasible"], POLICIES)
-        self.sensing_radius = _opt_scalar(
-            "sensing_radius", cfg["sensing_radius"], low=0.0, low_open=True
-        )
+        if isinstance(cfg["sensing_radius"], str):
+            check_choice("sensing_radius", cfg["sensing_radius"], ("auto",))
+            self.sensing_radius = "auto"
+        else:
+            self.sensing_radius = _opt_scalar(
+                "sensing_radius", cfg["sensing_radius"], low=0.0, low_open=True
+            )
         self.sensing_from = check_int("sensing_from", cfg["sensing_from"], low=2)
         self.velocity_limit = _opt_scalar(
             "velocity_limit", cfg["velocity_limit"], low=0.0, low_open=True
@@ -301,10 +382,25 @@ class SafetyFilter:
         )
         self.events: list[dict[str, Any]] = []
         self.counts: dict[str, int] = dict.fromkeys(
-            ("cycles", "optimal", "nominal", "box", "infeasible", "brake", "keep_last"), 0
+            (
+                "cycles",
+                "optimal",
+                "nominal",
+                "box",
+                "infeasible",
+                "relaxed",
+                "backtrack",
+                "brake",
+                "keep_last",
+            ),
+            0,
         )
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
+        self._last_kept = False
+        self._streak = 0
+        #: longest run of consecutive cycles without a QP solution of the hard rows
+        self.max_infeasible_streak = 0
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -344,7 +440,7 @@ class SafetyFilter:
         self._alpha = alpha
         brake = self.brake_accel
         if brake is None:
-            brake = alpha
+            brake = BACKUP_BRAKE_SHARE * alpha if self.cbf_form == "backup" else alpha
         elif isinstance(brake, np.ndarray):
             if brake.shape[0] != N:
                 raise ShapeError(f"brake_accel has {brake.shape[0]} entries, expected N = {N}")
@@ -368,7 +464,7 @@ class SafetyFilter:
                     self.d_min,
                     self.collision_gain,
                     exact,
-                    self.sensing_radius,
+                    None if self.sensing_radius == "auto" else self.sensing_radius,
                     self.sensing_from,
                     dt,
                 )
@@ -388,7 +484,7 @@ class SafetyFilter:
                 SheetObstacleBarrier(
                     edges,
                     self.virtual_agents_per_edge,
-                    self.obstacle_margin,
+                    self.sheet_margin,
                     self.sheet_d_min,
                     self.collision_gain,
                     exact,
@@ -417,11 +513,89 @@ class SafetyFilter:
         self._barriers = barriers
         self._pair_barriers = [b for b in barriers if hasattr(b, "spec")]
         self._row_barriers = [b for b in barriers if not hasattr(b, "spec")]
+        if self.cbf_form == "backup":
+            # robot pairs, static obstacles and walls get the stopping-ball rows instead
+            self._pair_barriers = [
+                b for b in self._pair_barriers if not isinstance(b, RobotCollisionBarrier)
+            ]
+            self._row_barriers = [b for b in self._row_barriers if not isinstance(b, ArenaBarrier)]
+            if self.arena is not None:
+                x0, x1, y0, y1 = self.arena
+                off = np.array([-x0, x1, -y0, y1]) - self.arena_margin
+                w = np.tile(np.arange(4), N)
+                self._walls = (np.repeat(np.arange(N), 4), w, _NORMALS[:, w], off[w])
+            else:
+                self._walls = None
+            self._cs = _backup.INTEGRATOR_C[self.integrator]
         self._specs: dict[int, PairSpec] = {}
         self._n = N
         self._last_u = None
 
     # ------------------------------------------------------------------ build / solve
+    def required_sensing_radius(self, V: np.ndarray, obstacles_ignored: Any = None) -> float:
+        """Smallest sensing radius [m] at which no robot pair can enter the sensed set already
+        in violation, at the current speeds ``V`` (2, N) (docs/safety.md, *Sensing radius*).
+
+        Backup form: ``D_min + 2 s(σ_max) + 2 (σ_max Δt + α_max Δt²)`` with
+        ``s(σ) = σ²/(2β_min) + σΔt/2``; continuous and sampled forms: the braking distance at the
+        largest closing speed ``2σ_max``, ``D_min + (2σ_max)²/(2·2β_min)``, plus the same
+        one-step motion.
+        """
+        if self.d_min is None:
+            return 0.0
+        speed = float(np.sqrt((V * V).sum(axis=0)).max()) if V.size else 0.0
+        beta = float(np.min(self._brake))
+        amax = float(np.max(self._alpha))
+        dt = self._dt
+        step = 2.0 * (speed * dt + amax * dt * dt)
+        if self.cbf_form == "backup":
+            s = _backup.stopping_distance(speed, beta, 0.5 * dt)
+            return self.d_min + 2.0 * s + step
+        return self.d_min + (2.0 * speed) ** 2 / (4.0 * beta) + step
+
+    def _sensed_pairs(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Robot pairs ``i < j`` that get collision rows (all of them below ``sensing_from``)."""
+        from formation.safety.collision import _all_pairs
+
+        N = P.shape[1]
+        R = self.sensing_radius
+        if R is None or N < self.sensing_from:
+            return _all_pairs(N)
+        need = self.required_sensing_radius(V)
+        if R == "auto":
+            R = need
+        elif R < need:
+            raise SensingRadiusError(
+                f"sensing_radius = {R} m is below {need:.4g} m, the D_min plus braking distance "
+                "at the robots' current largest closing speed (plus one step of motion): a pair "
+                "could enter the sensed set already in violation; give sensing_radius='auto' or "
+                f"at least {need:.4g} m"
+            )
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(P.T).query_pairs(R, output_type="ndarray")
+        if pairs.shape[0] == 0:
+            z = np.zeros(0, dtype=np.intp)
+            return z, z
+        i, j = pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+        sw = i > j
+        i[sw], j[sw] = j[sw], i[sw]
+        return i, j
+
+    def _check_margins(self, obs: ObstacleSet) -> None:
+        if not obs.size:
+            return
+        r = float(obs.radii.max())
+        given = (("obstacle_d_min", self.obstacle_d_min), ("sheet_d_min", self.sheet_d_min))
+        for name, value in given:
+            if value is not None and value <= r:
+                k = int(np.argmax(obs.radii))
+                raise ObstacleMarginError(
+                    f"{name} = {value} m is not above the radius {r} m of obstacle {k}; an "
+                    f"explicit D_min must exceed every obstacle's radius (leave {name} unset to "
+                    "derive it from each obstacle's own radius)"
+                )
+
     def build(
         self,
         P: Any,
@@ -439,57 +613,162 @@ class SafetyFilter:
         V = as_array("V", V, (2, N))
         Uf = as_array("U_nominal", U_nominal, (2, N))
         obs = obstacle_set(obstacles)
+        self._check_margins(obs)
         self._setup(N)
         alpha = self._alpha
+        backup_form = self.cbf_form == "backup"
         M = obs.size
         spec = self._specs.get(M)
         if spec is None:
-            spec = PairSpec.concat([b.spec(N, M) for b in self._pair_barriers])
+            specs = [b.spec(N, M) for b in self._pair_barriers]
+            spec = PairSpec.concat(specs) if specs else None
             self._specs[M] = spec
         blocks: list[BarrierRows] = []
-        if spec.a.size:
-            R = self.sensing_radius if N >= self.sensing_from else None
+        if spec is not None and spec.a.size:
+            if backup_form:
+                R = None
+            elif self.sensing_radius == "auto" or (
+                self.sensing_radius is not None and N >= self.sensing_from
+            ):
+                R = None
+                if N >= self.sensing_from and self.d_min is not None:
+                    need = self.required_sensing_radius(V)
+                    R = need if self.sensing_radius == "auto" else self.sensing_radius
+                    if R < need:
+                        raise SensingRadiusError(
+                            f"sensing_radius = {R} m is below {need:.4g} m, the D_min plus "
+                            "braking distance at the robots' current largest closing speed; "
+                            f"give sensing_radius='auto' or at least {need:.4g} m"
+                        )
+            else:
+                R = None
             exact = self.cbf_form != "paper_eq29"
-            blocks.append(
-                evaluate_pairs(
-                    spec,
-                    P,
-                    V,
-                    self._brake,
-                    alpha,
-                    obs,
-                    exact,
-                    self.sample_time,
-                    R,
-                    "SafetyFilter",
+            blk = evaluate_pairs(
+                spec,
+                P,
+                V,
+                self._brake,
+                alpha,
+                obs,
+                exact,
+                self.sample_time,
+                R,
+                "SafetyFilter",
+                # moving obstacles: the robot may use its whole box to get out of the way
+                alpha if backup_form else None,
+            )
+            if backup_form and M:
+                static = np.concatenate([np.zeros(N, bool), obs.static, [False]])
+                obs_code = KINDS.index("obstacle")
+                # robot–static-obstacle rows come from the stopping-ball barrier below
+                drop = (blk.kind == obs_code) & static[N + np.maximum(blk.other, 0)]
+                if drop.any():
+                    keep = ~drop
+                    blk = BarrierRows(
+                        **{
+                            name: getattr(blk, name)[..., keep]
+                            for name in BarrierRows.__dataclass_fields__
+                        }
+                    )
+            blocks.append(blk)
+        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
+        cat = np.concatenate
+        parts = []
+        for blk in blocks:
+            parts.append(
+                (
+                    blk.kind,
+                    blk.a,
+                    blk.b,
+                    blk.coef * blk.wa,
+                    blk.coef * blk.wb,
+                    blk.rhs,
+                    blk.h,
+                    blk.scale,
+                    blk.other,
+                    blk.nu,
+                    np.where(blk.wb != 0.0, blk.b, -1),
                 )
             )
-        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
-        if not blocks:
-            z = np.zeros(0)
-            blk = BarrierRows.make("collision", z, z, z, z, np.zeros((2, 0)), z, z, z)
-        elif len(blocks) == 1:
-            blk = blocks[0]
-        else:
-            cat = np.concatenate
-            blk = BarrierRows(
-                **{
-                    name: cat([getattr(x, name) for x in blocks], axis=-1)
-                    for name in BarrierRows.__dataclass_fields__
-                }
+        check = None
+        backup_u = None
+        if backup_form:
+            pairs = (
+                self._sensed_pairs(P, V)
+                if self.d_min is not None and N >= 2
+                else (np.zeros(0, np.intp), np.zeros(0, np.intp))
             )
-        a, b, coef, rhs = blk.a, blk.b, blk.coef, blk.rhs
-        ca = coef * blk.wa
-        cb = coef * blk.wb
+            st = obs.static if M else np.zeros(0, bool)
+            sidx = np.flatnonzero(st)
+            centers = obs.centers[:, sidx]
+            if self.obstacle_d_min is not None:
+                odmin = np.full(sidx.size, self.obstacle_d_min)
+            else:
+                odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
+            d_min = self.d_min if self.d_min is not None else 0.0
+            last = self._last_u
+            U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
+            args = (
+                P,
+                V,
+                self._brake,
+                self._dt,
+                self.collision_gain,
+                pairs,
+                d_min,
+                centers,
+                odmin,
+                sidx,
+                self._walls,
+                self._cs,
+            )
+            rows = _backup.backup_rows(*args, U0=U0)
+            if rows["rhs"].size:
+                code = rows["kind"]
+                two = rows["b"] != rows["a"]
+                parts.append(
+                    (
+                        code,
+                        rows["a"],
+                        rows["b"],
+                        rows["ca"],
+                        rows["cb"],
+                        rows["rhs"],
+                        rows["h"],
+                        np.full(rows["rhs"].size, np.nan),
+                        rows["other"],
+                        np.full(rows["rhs"].size, np.nan),
+                        np.where(two, rows["b"], -1),
+                    )
+                )
+            backup_u = _backup.backup_input(V, self._brake, self._dt)
+            check = {
+                "pairs": pairs,
+                "d_min": d_min,
+                "centers": centers,
+                "odmin": odmin,
+                "args": args,
+                "count": int(rows["rhs"].size),
+            }
+        if parts:
+            kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
+                cat([p[k] for p in parts], axis=-1) for k in range(11)
+            )
+        else:
+            z = np.zeros(0)
+            zi = np.zeros(0, dtype=np.intp)
+            kind, a, b, rhs, hb, scale, nu = np.zeros(0, np.int8), zi, zi, z, z, z, z
+            other, rob_b = zi, zi
+            ca = cb = np.zeros((2, 0))
         # max over the box of each row's left side: rows that cannot bind are left to no solver
         reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
             np.abs(cb[0]) + np.abs(cb[1])
         ) * alpha[b]
-        rows = RowInfo(
-            kind_code=blk.kind,
-            robots=np.stack([a, np.where(blk.wb != 0.0, b, -1)], axis=1),
-            other=blk.other,
-            nu=blk.nu,
+        rows_info = RowInfo(
+            kind_code=kind,
+            robots=np.stack([a, rob_b], axis=1),
+            other=other,
+            nu=nu,
         )
         problem = SafetyProblem(
             n_robots=N,
@@ -498,9 +777,9 @@ class SafetyFilter:
             h=rhs,
             lb=self._lb,
             ub=self._ub,
-            barrier=blk.h,
-            scale=blk.scale,
-            rows=rows,
+            barrier=hb,
+            scale=scale,
+            rows=rows_info,
             candidate=reach > rhs,
             _a=a,
             _b=b,
@@ -508,9 +787,142 @@ class SafetyFilter:
             _cb=cb,
             alpha=alpha,
             velocity=V,
+            soft=~_HARD_CODES[kind],
+            backup=backup_u,
+            position=P,
+            _check=check,
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
+
+    def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
+        """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
+        c = problem._check
+        return _backup.exact_next(
+            problem.position,
+            problem.velocity,
+            U,
+            self._brake,
+            self._dt,
+            self.collision_gain,
+            c["pairs"],
+            c["d_min"],
+            c["centers"],
+            c["odmin"],
+            self._walls,
+            self._cs,
+        )
+
+    def _verified(self, problem: SafetyProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """Move ``x`` towards the backup until the exact discrete conditions hold.
+
+        Returns the input and θ (1: the QP answer kept, 0: the backup).  The backup always
+        satisfies them (module :mod:`formation.safety.backup`)."""
+        if problem._check is None:
+            return x, 1.0
+        N = problem.n_robots
+        U = x.reshape(N, 2).T
+        if self._exact_margin(problem, U) >= -_CHECK_TOL:
+            return x, 1.0
+        # cutting planes (Kelley): with the distance linearized at the backup, each row's set
+        # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
+        # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
+        # answer and solve again; the backup stays feasible for all of them.
+        extra_G, extra_h = [], []
+        idx = np.flatnonzero(problem.candidate)
+        G0, h0 = problem.dense_rows(idx), problem.h[idx]
+        for _ in range(_SQP_STEPS):
+            g, hh = self._cut_rows(problem, U)
+            extra_G.append(g)
+            extra_h.append(hh)
+            G = np.vstack([G0, *extra_G])
+            hc = np.concatenate([h0, *extra_h])
+            x2, _status = self._qp(problem, G, hc)
+            if x2 is None:
+                break
+            U = x2.reshape(N, 2).T
+            if self._exact_margin(problem, U) >= -_CHECK_TOL:
+                return x2, 1.0
+        # bisect on the segment towards the backup (θ = 0 always satisfies the conditions)
+        Ub = problem.backup
+        lo, hi = 0.0, 1.0
+        for _ in range(_BISECT_STEPS):
+            mid = 0.5 * (lo + hi)
+            if self._exact_margin(problem, Ub + mid * (U - Ub)) >= -_CHECK_TOL:
+                lo = mid
+            else:
+                hi = mid
+        return (Ub + lo * (U - Ub)).T.ravel(), lo
+
+    def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
+        c = problem._check
+        N = problem.n_robots
+        rows = _backup.backup_rows(*c["args"], U0=U0)
+        k = rows["rhs"].shape[0]
+        G = np.zeros((k, 2 * N))
+        r = np.arange(k)
+        a, b = 2 * rows["a"], 2 * rows["b"]
+        ca, cb = rows["ca"], rows["cb"]
+        G[r, a] += ca[0]
+        G[r, a + 1] += ca[1]
+        G[r, b] += cb[0]
+        G[r, b + 1] += cb[1]
+        return G, rows["rhs"]
+
+    def _qp(self, problem: SafetyProblem, G: np.ndarray, hc: np.ndarray):
+        x, status = self._cut_solver(problem.P, problem.q, G, hc, problem.lb, problem.ub)
+        if x is None:
+            return None, status
+        if np.any(G @ x - hc > _FEAS_TOL * (1.0 + np.abs(hc))):
+            return None, f"inaccurate ({status})"
+        return np.clip(x, problem.lb, problem.ub), "optimal"
+
+    def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None):
+        """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables."""
+        N = problem.n_robots
+        n = 2 * N
+        uf = -problem.q
+        lb, ub = problem.lb, problem.ub
+        G = problem.dense_rows(idx)
+        hc = problem.h[idx]
+        if soft_idx is None:
+            x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
+            if x is not None:
+                tol = _FEAS_TOL * (1.0 + np.abs(hc))
+                if (
+                    np.any(G @ x - hc > tol)
+                    or np.any(x < lb - _FEAS_TOL)
+                    or np.any(x > ub + _FEAS_TOL)
+                ):
+                    return None, f"inaccurate ({status})"
+                return np.clip(x, lb, ub), "optimal"
+            return None, status
+        # relaxation: slack e_k ≥ 0 on the rows of soft_idx (positions within idx)
+        k = soft_idx.shape[0]
+        w = np.full(k, self.relax_weight)
+        if hard_weight is not None:
+            w = hard_weight
+        Gs = np.zeros((idx.shape[0], n + k))
+        Gs[:, :n] = G
+        Gs[soft_idx, n + np.arange(k)] = -1.0
+        Ps = np.zeros((n + k, n + k))
+        Ps[:n, :n] = problem.P
+        Ps[n + np.arange(k), n + np.arange(k)] = w
+        qs = np.concatenate([problem.q, np.sqrt(w)])
+        lbs = np.concatenate([lb, np.zeros(k)])
+        ubs = np.concatenate([ub, np.full(k, np.inf)])
+        x, status = self._relax_solver(Ps, qs, Gs, hc, lbs, ubs)
+        if x is None:
+            return None, status
+        slack = np.maximum(x[n:], 0.0)
+        xs = np.clip(x[:n], lb, ub)
+        viol = G @ xs - hc
+        viol[soft_idx] -= slack
+        if np.any(viol > 1e-6 * (1.0 + np.abs(hc))):
+            return None, f"inaccurate ({status})"
+        del uf
+        return xs, "relaxed"
 
     def solve(self, problem: SafetyProblem) -> SafetyResult:
         """Solve a built problem and apply the ``on_infeasible`` policy."""
@@ -520,7 +932,9 @@ class SafetyFilter:
         lb, ub = problem.lb, problem.ub
         idx = np.flatnonzero(problem.candidate)
         fallback = None
+        theta = 1.0
         self.counts["cycles"] += 1
+        hard_ok = True
         if idx.size == 0:
             x = np.clip(uf, lb, ub)
             status = "nominal" if np.array_equal(x, uf) else "box"
@@ -531,27 +945,43 @@ class SafetyFilter:
         ):
             x, status = uf, "nominal"
         else:
-            G = problem.dense_rows(idx)
-            hc = problem.h[idx]
-            x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
-            if x is not None:
-                tol = _FEAS_TOL * (1.0 + np.abs(hc))
-                if (
-                    np.any(G @ x - hc > tol)
-                    or np.any(x < lb - _FEAS_TOL)
-                    or np.any(x > ub + _FEAS_TOL)
-                ):
-                    x, status = None, f"inaccurate ({status})"
+            x, status = self._solve_rows(problem, idx)
+            if x is None and self.on_infeasible == "relax":
+                soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
+                x2, st2 = (None, status)
+                if soft.any():
+                    x2, st2 = self._solve_rows(problem, idx, np.flatnonzero(soft))
+                if x2 is None:
+                    # hard rows conflict too: least violation, hard rows weighted 100 × more
+                    w = np.where(soft, self.relax_weight, 100.0 * self.relax_weight)
+                    x2, st2 = self._solve_rows(problem, idx, np.arange(idx.size), w)
+                    hard_ok = False
+                if x2 is not None:
+                    x, status = x2, "relaxed"
+                    self.counts["relaxed"] += 1
+                    self._event(problem, f"infeasible -> {st2}", "relax", "relax")
                 else:
-                    x = np.clip(x, lb, ub)
-                    status = "optimal"
+                    status = st2
             if x is None:
+                hard_ok = False
                 x, fallback = self._fallback(problem, status)
-        self.counts[status if status in self.counts else "infeasible"] += fallback is None
+        if problem._check is not None and fallback is None and hard_ok:
+            x, theta = self._verified(problem, x)
+            if theta < 1.0:
+                self.counts["backtrack"] += 1
+        counted = status if status in self.counts else "infeasible"
+        if fallback is None and status != "relaxed":
+            self.counts[counted] += 1
+        if hard_ok:
+            self._streak = 0
+        else:
+            self._streak += 1
+            self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
         U = x.reshape(N, 2).T.copy()
         slack = problem.h - problem.lhs(U)
         active = np.flatnonzero(slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
         self._last_u = U
+        self._last_kept = fallback == "keep_last"
         return SafetyResult(
             u=U,
             status=status,
@@ -562,6 +992,8 @@ class SafetyFilter:
             solve_time_s=time.perf_counter() - t0,
             fallback=fallback,
             problem=problem,
+            theta=theta,
+            relaxed=status == "relaxed",
         )
 
     @staticmethod
@@ -595,6 +1027,26 @@ class SafetyFilter:
         )
         return "; no input in the box satisfies " + ", ".join(parts) + more + hint
 
+    def _event(self, problem: SafetyProblem, status: str, policy: str, applied: str) -> None:
+        min_h = float(problem.barrier.min()) if problem.barrier.size else math.inf
+        self.events.append(
+            {
+                "cycle": self.counts["cycles"] - 1,
+                "status": status,
+                "policy": policy,
+                "applied": applied,
+                "min_h": min_h,
+                "worst_hard_h": problem.worst_hard_h,
+                "rows": self._unsatisfiable_rows(problem).tolist(),
+            }
+        )
+
+    def brake_input(self, problem: SafetyProblem) -> np.ndarray:
+        """(2, N) brake along each robot's velocity, ``-min(β_i, σ_i/Δt) v̂_i`` [m/s²]: in the
+        box (``β ≤ α``) and never reversing a slow robot (``Δt`` = ``sample_time``, default
+        0.01 s)."""
+        return _backup.backup_input(problem.velocity, self._brake, self._dt)
+
     def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
         """Apply ``on_infeasible``; returns the input and the fallback actually applied."""
         self.counts["infeasible"] += 1
@@ -605,7 +1057,8 @@ class SafetyFilter:
             raise InfeasibleSafetyQP(
                 f"SafetyFilter: the safety QP has no solution (solver {self.solver_name!r}, "
                 f"status {status!r}, {problem.h.shape[0]} rows, min barrier h = {min_h:.3g})"
-                f"{why}; choose on_infeasible='brake' or 'keep_last' to fall back instead",
+                f"{why}; choose on_infeasible='relax' (least violation of the soft rows, then "
+                "brake) or 'brake' to fall back instead",
                 problem,
             )
         policy = self.on_infeasible
@@ -613,24 +1066,16 @@ class SafetyFilter:
             policy == "keep_last"
             and self._last_u is not None
             and self._last_u.shape[1] == problem.n_robots
+            and not self._last_kept
         ):
+            # at most one step of the last command, then brake
             x = self._last_u.T.ravel()
             applied = "keep_last"
         else:
-            # maximal braking, u_i = -α_i sign(ṗ_i) per component (method-notes §A.6)
-            x = (-problem.alpha * np.sign(problem.velocity)).T.ravel()
+            x = self.brake_input(problem).T.ravel()
             applied = "brake"
         self.counts[applied] += 1
-        self.events.append(
-            {
-                "cycle": self.counts["cycles"] - 1,
-                "status": status,
-                "policy": policy,
-                "applied": applied,
-                "min_h": min_h,
-                "rows": self._unsatisfiable_rows(problem).tolist(),
-            }
-        )
+        self._event(problem, status, policy, applied)
         return x, applied
 
     def filter(
@@ -651,3 +1096,6 @@ class SafetyFilter:
         self.events.clear()
         for key in self.counts:
             self.counts[key] = 0
+        self._last_kept = False
+        self._streak = 0
+        self.max_infeasible_streak = 0

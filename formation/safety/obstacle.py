@@ -27,40 +27,71 @@ class Obstacle:
     velocity : (2,) measured velocity [m/s] (zeros for a static obstacle); its acceleration is
         taken as zero ([22]).
     radius : circumscribed radius [m], > 0.
+    accel_max : declared bound on the obstacle's acceleration [m/s²] (default 0: constant
+        velocity, as in [22]).  The filter reserves it out of the robots' braking authority in
+        this obstacle's rows; an obstacle that accelerates harder voids the guarantee.
+
+    An obstacle with zero velocity and zero ``accel_max`` is *static*: the default filter form
+    treats it with the stopping-ball barrier of :mod:`formation.safety.backup`.
     """
 
     center: np.ndarray
     velocity: np.ndarray
     radius: float
+    accel_max: float
 
-    def __init__(self, center: Any, velocity: Any = (0.0, 0.0), radius: Any = None) -> None:
+    def __init__(
+        self,
+        center: Any,
+        velocity: Any = (0.0, 0.0),
+        radius: Any = None,
+        accel_max: Any = 0.0,
+    ) -> None:
         if radius is None:
             raise RangeError("Obstacle radius must be given (a positive number in m), got None")
         c = as_array("Obstacle center", center, (2,))
         v = as_array("Obstacle velocity", velocity, (2,))
         r = check_scalar("Obstacle radius", radius, low=0.0, low_open=True)
+        a = check_scalar("Obstacle accel_max", accel_max, low=0.0)
         c.setflags(write=False)
         v.setflags(write=False)
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "velocity", v)
         object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "accel_max", a)
+
+    @property
+    def static(self) -> bool:
+        """No velocity and no declared acceleration."""
+        return self.accel_max == 0.0 and not np.any(self.velocity)
 
 
 @dataclass(frozen=True)
 class ObstacleSet:
     """M obstacles as arrays: ``centers`` (2, M) [m], ``velocities`` (2, M) [m/s], ``radii`` (M,)
-    [m]."""
+    [m], ``accels`` (M,) declared acceleration bounds [m/s²] (None: all zero)."""
 
     centers: np.ndarray
     velocities: np.ndarray
     radii: np.ndarray
+    accels: np.ndarray | None = None
+
+    @property
+    def accel(self) -> np.ndarray:
+        """(M,) declared acceleration bounds [m/s²]."""
+        return np.zeros(self.size) if self.accels is None else self.accels
+
+    @property
+    def static(self) -> np.ndarray:
+        """(M,) bool: zero velocity and zero declared acceleration."""
+        return (self.accel == 0.0) & ~np.any(self.velocities != 0.0, axis=0)
 
     @property
     def size(self) -> int:
         return int(self.radii.shape[0])
 
 
-_EMPTY = ObstacleSet(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0))
+_EMPTY = ObstacleSet(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0), np.zeros(0))
 
 
 def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
@@ -73,7 +104,8 @@ def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
         items = list(obstacles)
     except TypeError:
         raise ShapeError(
-            "obstacles must be a sequence of Obstacle or (center, velocity, radius) triples, "
+            "obstacles must be a sequence of Obstacle or (center, velocity, radius[, accel_max]) "
+            "tuples, "
             f"got {type(obstacles).__name__}"
         ) from None
     if not items:
@@ -84,20 +116,23 @@ def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
             out.append(ob)
             continue
         try:
-            center, velocity, radius = ob
+            fields = tuple(ob)
+            if len(fields) not in (3, 4):
+                raise ValueError
         except (TypeError, ValueError):
             raise ShapeError(
-                f"obstacles[{k}] must be an Obstacle or a (center, velocity, radius) triple, "
-                f"got {ob!r:.60}"
+                f"obstacles[{k}] must be an Obstacle or a (center, velocity, radius[, accel_max]) "
+                f"tuple, got {ob!r:.60}"
             ) from None
         try:
-            out.append(Obstacle(center, velocity, radius))
+            out.append(Obstacle(*fields))
         except (RangeError, ShapeError) as exc:
             raise type(exc)(f"obstacles[{k}]: {exc}") from None
     centers = np.stack([o.center for o in out], axis=1)
     velocities = np.stack([o.velocity for o in out], axis=1)
     radii = np.array([o.radius for o in out])
-    return ObstacleSet(centers, velocities, radii)
+    accels = np.array([o.accel_max for o in out])
+    return ObstacleSet(centers, velocities, radii, accels)
 
 
 class ObstacleBarrier(PairBarrier):

@@ -167,6 +167,27 @@ class SafetyProblem:
     alpha: np.ndarray | None = None
     velocity: np.ndarray | None = None
     build_time_s: float = 0.0
+    #: (m,) bool: soft rows (sheet–obstacle, overstretch, speed), relaxed first; None: all hard.
+    soft: np.ndarray | None = None
+    #: (2, N) the backup input (brake along the velocity), None for the continuous forms.
+    backup: np.ndarray | None = None
+    #: position [m] and velocity [m/s] at the sample, for the exact discrete check.
+    position: np.ndarray | None = None
+    #: private data of the exact discrete check (backup form).
+    _check: dict | None = field(default=None, repr=False)
+
+    @property
+    def hard(self) -> np.ndarray:
+        """(m,) bool: the hard rows (robot–robot, obstacle, arena)."""
+        if self.soft is None:
+            return np.ones(self.h.shape[0], dtype=bool)
+        return ~self.soft
+
+    @property
+    def worst_hard_h(self) -> float:
+        """Smallest barrier value of the hard rows (``inf`` with none)."""
+        hb = self.barrier[self.hard]
+        return float(hb.min()) if hb.size else float("inf")
 
     @property
     def G(self) -> np.ndarray:

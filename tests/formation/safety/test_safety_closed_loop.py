@@ -90,7 +90,9 @@ def _run(N: int, seed: int, steps: int = STEPS, **overrides) -> tuple[float, Saf
         arena_margin=ARENA_MARGIN,
         cbf_form="sampled",
         sample_time=DT,
-        sensing_radius=1.0,
+        # the braking distance at the largest closing speed plus D_min (an explicit 1.0 m is
+        # refused once the robots are fast enough for a pair to enter it in violation)
+        sensing_radius="auto",
         on_infeasible="raise",
     )
     options.update(overrides)

@@ -28,6 +28,19 @@ from formation.safety import (
     cvxopt_qp,
 )
 
+#: The defaults before the stopping-ball default form: these tests exercise the paper's
+#: continuous forms and the explicit policies (the default form has its own test files).
+LEGACY = {
+    "cbf_form": "exact",
+    "on_infeasible": "raise",
+    "virtual_agents_per_edge": 4,
+    "sensing_radius": 1.0,
+}
+
+
+def _filter(**options):
+    return SafetyFilter(**{**LEGACY, **options})
+
 
 def _ring(n, radius=0.5):
     ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
@@ -39,7 +52,7 @@ def test_safety_nominal_returned_unchanged_when_nothing_binds():
     V = 0.01 * np.ones((2, 6))
     rng = np.random.default_rng(3)
     Un = rng.uniform(-0.2, 0.2, (2, 6))
-    f = SafetyFilter(d_min=0.15, d_max=1.0, accel_max=0.5, arena=(-1.6, 1.6, -1, 1))
+    f = _filter(d_min=0.15, d_max=1.0, accel_max=0.5, arena=(-1.6, 1.6, -1, 1))
     res = f.filter(P, V, Un, [Obstacle((1.2, 0.6), (0, 0), 0.16)])
     assert np.array_equal(res.u, Un)
     assert res.status == "nominal"
@@ -51,7 +64,7 @@ def test_safety_nominal_returned_unchanged_when_nothing_binds():
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_safety_solver_returns_nominal_when_it_is_feasible(solver):
     """The solver itself (no short cut) returns the nominal input when it satisfies the rows."""
-    f = SafetyFilter(d_min=0.15, accel_max=0.5)
+    f = _filter(d_min=0.15, accel_max=0.5)
     P = np.array([[0.0, 0.3], [0.0, 0.0]])
     V = np.array([[0.2, -0.2], [0.0, 0.0]])  # approaching: row 0.12 (u_0x - u_1x) ≤ -0.057
     Un = np.array([[-0.3, 0.3], [0.05, 0.0]])  # braking hard enough: satisfies the row
@@ -59,7 +72,7 @@ def test_safety_solver_returns_nominal_when_it_is_feasible(solver):
     assert prob.candidate.any()
     Pm, q, G, h, lb, ub = prob.arrays()
     assert np.all(G @ -q <= h)
-    x, status = SafetyFilter(solver=solver)._solver(Pm, q, G, h, lb, ub)
+    x, status = _filter(solver=solver)._solver(Pm, q, G, h, lb, ub)
     assert status == "optimal"
     np.testing.assert_allclose(x, -q, atol=1e-6)
 
@@ -83,15 +96,15 @@ def test_safety_all_solvers_agree(solver):
     used = 0
     for seed in range(30):
         P, V, Un, obs = _random_problem(seed)
-        prob = SafetyFilter(**opts).build(P, V, Un, obs)
+        prob = _filter(**opts).build(P, V, Un, obs)
         Pm, q, G, h, lb, ub = prob.arrays()
         if not np.any(G @ -q > h):
             continue  # the nominal input is already safe: not a test of the solver
-        ref, status = SafetyFilter(solver="daqp")._solver(Pm, q, G, h, lb, ub)
+        ref, status = _filter(solver="daqp")._solver(Pm, q, G, h, lb, ub)
         if ref is None:
             continue  # infeasible draw
         used += 1
-        x, status = SafetyFilter(solver=solver)._solver(Pm, q, G, h, lb, ub)
+        x, status = _filter(solver=solver)._solver(Pm, q, G, h, lb, ub)
         assert status == "optimal"
         np.testing.assert_allclose(x, ref, atol=1e-6, err_msg=f"seed {seed}")
         assert np.all(G @ x <= h + 1e-7)
@@ -107,7 +120,7 @@ def test_safety_all_solvers_agree_when_the_box_binds(solver):
     Known answer first: two robots 0.3 m apart approaching at 0.4 m/s, nominal ±1 m/s² outside
     the box ±0.5: the row 0.12 (u_0x - u_1x) ≤ -0.057 binds, u_0x = -u_1x = -0.2375.
     """
-    f = SafetyFilter(solver=solver, d_min=0.15, accel_max=0.5)
+    f = _filter(solver=solver, d_min=0.15, accel_max=0.5)
     res = f.filter([[0.0, 0.3], [0.0, 0.0]], [[0.2, -0.2], [0.0, 0.0]], [[1.0, -1.0], [0, 0]])
     assert res.status == "optimal"
     np.testing.assert_allclose(res.u, [[-0.2375, 0.2375], [0.0, 0.0]], atol=1e-6)
@@ -115,14 +128,14 @@ def test_safety_all_solvers_agree_when_the_box_binds(solver):
     used = 0
     for seed in range(30):
         P, V, Un, obs = _random_problem(seed)
-        prob = SafetyFilter(**opts).build(P, V, 3.0 * Un, obs)  # |u_nom| = 2.7 > 0.5
+        prob = _filter(**opts).build(P, V, 3.0 * Un, obs)  # |u_nom| = 2.7 > 0.5
         Pm, q, G, h, lb, ub = prob.arrays()
-        ref, _ = SafetyFilter(solver="daqp")._solver(Pm, q, G, h, lb, ub)
+        ref, _ = _filter(solver="daqp")._solver(Pm, q, G, h, lb, ub)
         if ref is None:
             continue  # infeasible draw
         assert np.any(np.isclose(np.abs(ref), 0.5, atol=1e-9))  # a box bound is active
         used += 1
-        x, status = SafetyFilter(solver=solver)._solver(Pm, q, G, h, lb, ub)
+        x, status = _filter(solver=solver)._solver(Pm, q, G, h, lb, ub)
         assert status == "optimal", f"seed {seed}: {status}"
         np.testing.assert_allclose(x, ref, atol=1e-6, err_msg=f"seed {seed}")
     assert used >= 10
@@ -133,7 +146,7 @@ def test_safety_callable_solver_and_cvxopt_adapter():
     for seed in range(30):
         P, V, Un, obs = _random_problem(seed)
         try:
-            ref = SafetyFilter(solver="quadprog", **opts).filter(P, V, Un, obs)
+            ref = _filter(solver="quadprog", **opts).filter(P, V, Un, obs)
         except InfeasibleSafetyQP:
             continue
         if ref.status == "optimal":
@@ -144,7 +157,7 @@ def test_safety_callable_solver_and_cvxopt_adapter():
         calls.append(G.shape)
         return cvxopt_qp(Pm, q, G, h, lb, ub)
 
-    res = SafetyFilter(solver=adapter, **opts).filter(P, V, Un, obs)
+    res = _filter(solver=adapter, **opts).filter(P, V, Un, obs)
     assert res.status == "optimal"
     assert calls and calls[0][1] == 12
     np.testing.assert_allclose(res.u, ref.u, atol=1e-6)
@@ -152,10 +165,10 @@ def test_safety_callable_solver_and_cvxopt_adapter():
 
 def test_safety_bad_callable_output_is_a_solver_error():
     P, V, Un, obs = _random_problem(1)
-    f = SafetyFilter(solver=lambda *a: np.zeros(3), d_min=0.15, accel_max=1.0)
+    f = _filter(solver=lambda *a: np.zeros(3), d_min=0.15, accel_max=1.0)
     with pytest.raises(SolverError, match="must return"):
         f.filter(P, V, Un, obs)
-    f = SafetyFilter(solver=lambda *a: (np.zeros(3), "optimal"), d_min=0.15, accel_max=1.0)
+    f = _filter(solver=lambda *a: (np.zeros(3), "optimal"), d_min=0.15, accel_max=1.0)
     with pytest.raises(SolverError, match="length 3, expected 12"):
         f.filter(P, V, Un, obs)
 
@@ -168,7 +181,7 @@ def test_safety_cvxopt_global_options_untouched():
     P, V, Un, obs = _random_problem(2)
     for name in ("cvxopt", "daqp", "osqp"):
         try:
-            SafetyFilter(solver=name, d_min=0.15, accel_max=1.0).filter(P, V, Un, obs)
+            _filter(solver=name, d_min=0.15, accel_max=1.0).filter(P, V, Un, obs)
         except InfeasibleSafetyQP:
             pass
     assert dict(solvers.options) == before
@@ -186,7 +199,7 @@ def _infeasible_state():
 
 
 def test_safety_infeasible_raises_with_problem():
-    f = SafetyFilter(d_min=0.15, accel_max=0.5)
+    f = _filter(d_min=0.15, accel_max=0.5)
     with pytest.raises(InfeasibleSafetyQP, match="no solution") as info:
         f.filter(*_infeasible_state())
     assert isinstance(info.value.problem, SafetyProblem)
@@ -195,9 +208,10 @@ def test_safety_infeasible_raises_with_problem():
 
 
 def test_safety_brake_fallback_logged_and_counted():
-    f = SafetyFilter(d_min=0.15, accel_max=0.5, on_infeasible="brake")
+    f = _filter(d_min=0.15, accel_max=0.5, on_infeasible="brake")
     res = f.filter(*_infeasible_state())
-    np.testing.assert_array_equal(res.u, [[0.0, 0.0], [-0.5, -0.5]])  # -α sign(ṗ)
+    # brake along the velocity: -min(β, σ/Δt) v̂ with β = accel_max (the continuous forms)
+    np.testing.assert_array_equal(res.u, [[0.0, 0.0], [-0.5, -0.5]])
     assert res.fallback == "brake"
     assert f.counts["brake"] == 1 and f.counts["infeasible"] == 1
     assert f.events == [
@@ -207,6 +221,7 @@ def test_safety_brake_fallback_logged_and_counted():
             "policy": "brake",
             "applied": "brake",
             "min_h": pytest.approx(2 * 1.0 * (0.1 - 0.15)),
+            "worst_hard_h": pytest.approx(2 * 1.0 * (0.1 - 0.15)),
             "rows": [0],  # 0·u ≤ (d/2)·3h < 0
         }
     ]
@@ -244,7 +259,7 @@ def _h_pair(P, V, robots, obstacles, D, A):
 def test_safety_continuous_forms_name_the_row_no_input_can_satisfy(form, case):
     """h < 0 at v⊥ = 0: the row is 0·u ≤ (d/2)·3h < 0; the error says which row and why."""
     P, V, obs, _robots, _D = _resting_inside(case)
-    f = SafetyFilter(d_min=0.15, accel_max=0.3, cbf_form=form)
+    f = _filter(d_min=0.15, accel_max=0.3, cbf_form=form)
     who = (
         r"obstacle: robot 0, obstacle 0, h = -0\.0006"
         if case == "obstacle"
@@ -253,16 +268,16 @@ def test_safety_continuous_forms_name_the_row_no_input_can_satisfy(form, case):
     row = 1 if case == "obstacle" else 0
     with pytest.raises(InfeasibleSafetyQP, match=rf"row {row} \({who}\).*cbf_form='sampled'"):
         f.filter(P, V, np.zeros((2, 2)), obs)
-    g = SafetyFilter(d_min=0.15, accel_max=0.3, cbf_form=form, on_infeasible="brake")
+    g = _filter(d_min=0.15, accel_max=0.3, cbf_form=form, on_infeasible="brake")
     g.filter(P, V, np.zeros((2, 2)), obs)
     assert g.events[-1]["rows"] == [row]
 
 
 def test_safety_unsatisfiable_wall_and_speed_rows_are_named():
-    f = SafetyFilter(d_min=None, accel_max=0.3, arena=(-1, 1, -1, 1), arena_margin=0.1)
+    f = _filter(d_min=None, accel_max=0.3, arena=(-1, 1, -1, 1), arena_margin=0.1)
     with pytest.raises(InfeasibleSafetyQP, match=r"row 1 \(arena: robot 0, wall 1, h = -0\.03\)"):
         f.filter([[0.95], [0.0]], [[0.0], [0.0]], [[0.0], [0.0]])  # at rest inside the margin
-    f = SafetyFilter(d_min=None, accel_max=0.3, velocity_limit=0.2, velocity_gain=1.0)
+    f = _filter(d_min=None, accel_max=0.3, velocity_limit=0.2, velocity_gain=1.0)
     with pytest.raises(InfeasibleSafetyQP, match=r"row 0 \(velocity: robot 0, octagon face 0") as e:
         f.filter([[0.0], [0.0]], [[2.0], [0.0]], [[0.0], [0.0]])  # 10x over the speed limit
     assert "cbf_form='sampled'" not in str(e.value)  # the v⊥ hint is for braking barriers only
@@ -274,7 +289,7 @@ def test_safety_sampled_form_steers_a_resting_pair_back_out_of_its_barrier(case)
     P, V, obs, robots, D = _resting_inside(case)
     dt, alpha = 0.033, 0.3
     A = alpha if robots[1] is None else 2 * alpha
-    f = SafetyFilter(d_min=0.15, accel_max=alpha, cbf_form="sampled", sample_time=dt)
+    f = _filter(d_min=0.15, accel_max=alpha, cbf_form="sampled", sample_time=dt)
     push = np.array([[-0.3, 0.3], [0.0, 0.0]])  # the nominal input drives the pair together
     h0 = _h_pair(P, V, robots, obs, D, A)
     assert h0 < 0
@@ -297,7 +312,7 @@ def test_safety_sampled_form_steers_a_resting_pair_back_out_of_its_barrier(case)
 
 
 def test_safety_keep_last_fallback():
-    f = SafetyFilter(d_min=0.15, accel_max=0.5, on_infeasible="keep_last")
+    f = _filter(d_min=0.15, accel_max=0.5, on_infeasible="keep_last")
     P = np.array([[0.0, 1.0], [0.0, 0.0]])
     first = f.filter(P, np.zeros((2, 2)), np.array([[0.1, 0.2], [0.3, -0.4]]))
     res = f.filter(*_infeasible_state())
@@ -315,7 +330,7 @@ def test_safety_keep_last_fallback():
 
 def test_safety_rows_metadata_and_result_fields():
     N = 4
-    f = SafetyFilter(
+    f = _filter(
         d_min=0.1, d_max=2.0, accel_max=0.5, virtual_agents_per_edge=3, arena=(-3, 3, -3, 3)
     )
     P = _ring(N, 0.5)
@@ -342,7 +357,7 @@ def test_safety_rows_metadata_and_result_fields():
 def test_safety_sensing_radius_for_twenty_robots_or_more():
     for N in (19, 20, 30):
         P = np.stack([0.3 * np.arange(N), np.zeros(N)])
-        f = SafetyFilter(d_min=0.1, sensing_radius=1.0, virtual_agents_per_edge=0)
+        f = _filter(d_min=0.1, sensing_radius=1.0, virtual_agents_per_edge=0)
         prob = f.build(P, np.zeros((2, N)), np.zeros((2, N)))
         got = prob.rows.of("collision").size
         gaps = np.abs(np.arange(N)[:, None] - np.arange(N)[None, :])[np.triu_indices(N, 1)]
@@ -351,8 +366,8 @@ def test_safety_sensing_radius_for_twenty_robots_or_more():
 
 
 def test_safety_options_round_trip_and_velocity_rows():
-    f = SafetyFilter(d_min=0.12, velocity_limit=0.2, velocity_gain=20.0, accel_max=0.5)
-    g = SafetyFilter(**f.options)
+    f = _filter(d_min=0.12, velocity_limit=0.2, velocity_gain=20.0, accel_max=0.5)
+    g = _filter(**f.options)
     assert g.options == f.options
     # push both robots to speed up for 2 s at dt = 0.02: speeds stay inside the 0.2 m/s disc
     P = np.array([[0.0, 1.0], [0.0, 0.0]])
@@ -388,7 +403,7 @@ def test_safety_cvxopt_path_needs_no_piqp_or_qpsolvers():
         "    sys.modules[m] = None\n"
         "import numpy as np\n"
         "from formation.safety import SafetyFilter\n"
-        "f = SafetyFilter(solver='cvxopt', d_min=0.15, accel_max=0.5)\n"
+        "f = SafetyFilter(solver='cvxopt', d_min=0.15, accel_max=0.5, cbf_form='exact')\n"
         "r = f.filter([[0.0, 0.3], [0.0, 0.0]], [[0.2, -0.2], [0.0, 0.0]], [[1.0, -1.0], [0, 0]])\n"
         "print(r.status, round(float(r.u[0, 0] - r.u[0, 1]), 6))\n"
     )
@@ -413,7 +428,7 @@ def test_safety_cvxopt_path_needs_no_piqp_or_qpsolvers():
         ({"dmin": 0.1}, UnknownOptionError, r"unknown option 'dmin' \(did you mean 'd_min'\?\)"),
         ({"on_infeasible": "stop"}, RangeError, r"on_infeasible must be one of"),
         ({"cbf_form": "sampled"}, ConfigError, r"needs sample_time"),
-        ({"sample_time": 0.01}, ConfigError, r"only used with cbf_form='sampled'"),
+        ({"sample_time": 0.01}, ConfigError, r"only used with cbf_form='backup' or 'sampled'"),
         ({"d_min": -0.1}, RangeError, r"d_min must be > 0.0, got -0.1"),
         ({"links": [[0, 0]]}, RobotIdError, r"links\[0\] links robot 0 to itself"),
         ({"arena": (1, 0, -1, 1)}, RangeError, r"arena must be"),
@@ -425,14 +440,14 @@ def test_safety_cvxopt_path_needs_no_piqp_or_qpsolvers():
 )
 def test_safety_bad_config_errors(options, error, match):
     with pytest.raises(error, match=match):
-        f = SafetyFilter(**options)
+        f = _filter(**options)
         f.build(_ring(3), np.zeros((2, 3)), np.zeros((2, 3)))
 
 
 def test_safety_custom_links_contour_and_per_link_d_max():
     P = np.array([[0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 1.0]])
     V = np.zeros((2, 4))
-    f = SafetyFilter(
+    f = _filter(
         d_min=0.1,
         d_max=[1.2, 1.5],
         links=[[0, 2], [1, 3]],
@@ -451,7 +466,7 @@ def test_safety_custom_links_contour_and_per_link_d_max():
     sheet = rows.of("sheet_obstacle")
     np.testing.assert_array_equal(rows.robots[sheet], [[0, 2], [2, 1], [1, 3], [3, 0]])
     with pytest.raises(ConfigError, match=r"piqp has no setting 'eps_ab' \(did you mean 'eps_abs'"):
-        SafetyFilter(solver_options={"eps_ab": 1e-9}).filter(*_infeasible_state())
+        _filter(solver_options={"eps_ab": 1e-9}).filter(*_infeasible_state())
 
 
 def _stretch_h(P, V, i, j, A, d_max):
@@ -469,9 +484,7 @@ def test_safety_per_link_d_max_follows_the_contour_order(contour):
     V = 0.1 * rng.normal(size=(2, 4))
     alpha = np.array([0.1, 0.2, 0.3, 0.4])
     d_max = [1.6, 1.7, 1.8, 1.9]  # distinct, all above every side and diagonal length
-    f = SafetyFilter(
-        d_min=0.1, d_max=d_max, contour=contour, accel_max=alpha, virtual_agents_per_edge=0
-    )
+    f = _filter(d_min=0.1, d_max=d_max, contour=contour, accel_max=alpha, virtual_agents_per_edge=0)
     prob = f.build(P, V, np.zeros((2, 4)))
     rows = prob.rows
     c = np.arange(4) if contour is None else np.array(contour)
@@ -487,7 +500,7 @@ def test_safety_user_links_keep_their_order():
     V = np.zeros((2, 4))
     links = [[3, 1], [2, 0], [1, 0]]  # unsorted pairs, unsorted list
     d_max = [2.0, 2.5, 3.0]
-    f = SafetyFilter(d_min=0.1, d_max=d_max, links=links, accel_max=0.5)
+    f = _filter(d_min=0.1, d_max=d_max, links=links, accel_max=0.5)
     prob = f.build(P, V, V)
     rows = prob.rows.of("overstretch")
     np.testing.assert_array_equal(prob.rows.robots[rows], links)
@@ -509,7 +522,7 @@ def test_safety_user_links_keep_their_order():
 )
 def test_safety_coincident_bodies_are_named(P, obstacle, match):
     obs = [] if obstacle is None else [Obstacle(obstacle, (0.0, 0.0), 0.1)]
-    f = SafetyFilter(virtual_agents_per_edge=1)
+    f = _filter(virtual_agents_per_edge=1)
     Z = np.zeros((2, 3))
     with pytest.raises(FormationError, match=match):
         f.filter(P, Z, Z, obs)
@@ -518,7 +531,7 @@ def test_safety_coincident_bodies_are_named(P, obstacle, match):
 def test_safety_bad_obstacle_and_input_errors():
     with pytest.raises(RangeError, match=r"Obstacle radius must be > 0.0, got -0.1"):
         Obstacle((0, 0), (0, 0), -0.1)
-    f = SafetyFilter()
+    f = _filter()
     P, Z = _ring(3), np.zeros((2, 3))
     with pytest.raises(RangeError, match=r"obstacles\[1\]: Obstacle radius must be > 0"):
         f.filter(P, Z, Z, [((1, 1), (0, 0), 0.2), ((0, 2), (0, 0), -1.0)])
@@ -529,6 +542,6 @@ def test_safety_bad_obstacle_and_input_errors():
     with pytest.raises(NonFiniteError, match=r"U_nominal must be finite"):
         f.filter(P, Z, np.full((2, 3), np.nan))
     with pytest.raises(ShapeError, match=r"accel_max has 2 entries, expected N = 3"):
-        SafetyFilter(accel_max=[0.5, 0.5]).filter(P, Z, Z)
+        _filter(accel_max=[0.5, 0.5]).filter(P, Z, Z)
     with pytest.raises(RobotIdError, match=r"links has robot index 5 but N = 3"):
-        SafetyFilter(d_max=1.0, links=[[0, 5]]).filter(P, Z, Z)
+        _filter(d_max=1.0, links=[[0, 5]]).filter(P, Z, Z)

@@ -1,0 +1,263 @@
+"""Discrete-time stopping-ball barriers with a braking backup (the default ``cbf_form="backup"``).
+
+Every robot has a *backup*: brake along its own velocity at ``β_i`` (``brake_accel``) until at
+rest, ``u_b,i = -min(β_i, σ_i/Δt) v̂_i`` (``σ_i = ‖v_i‖``), which lies in the box
+``|u_ix|, |u_iy| ≤ α_i`` whenever ``β_i ≤ α_i``.  While braking, robot i never leaves the ball of
+radius
+
+    s_i = s(σ_i) = σ_i² / (2 β_i) + λ (√(σ_i² + ε_i²) - ε_i),     λ = Δt / 2,  ε_i = β_i Δt,
+
+around its position, and one backup step lowers ``s_i`` by at least the distance travelled in the
+step, for the exact zero-order hold (``p += vΔt + uΔt²/2``) and for the semi-implicit Euler
+update (``v += uΔt; p += vΔt``) alike (docs/safety.md).  So with
+
+    h_ij = ‖p_i - p_j‖ - D - s_i - s_j          (robot pair)
+    h_io = ‖p_i - c_o‖ - D_o - s_i              (static obstacle)
+    h_iw = (off_w - n_wᵀ p_i) - D_w - s_i       (arena wall, outward normal n_w)
+
+every ``h`` is non-decreasing along the backup of all robots at once: the backup satisfies the
+discrete condition ``h(x⁺) ≥ (1 - γ) h(x)`` (``γ = k Δt``) of every row simultaneously at every
+state with ``h ≥ 0`` (and ``h(x⁺) ≥ h(x)`` where noise put a state at ``h < 0``).  The QP rows are
+these conditions linearized at the backup input: the distance is convex in the input (its tangent
+is a lower bound) and the tangent of the stopping distance is exact at the backup, so the backup
+is a feasible point of the linear rows at every such state (recursive feasibility).  The tangent
+of the convex ``s`` under-estimates it away from the backup; :func:`exact_next` evaluates the true
+condition, and the filter moves the QP answer towards the backup until it holds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation.errors import FormationError
+
+__all__ = ["backup_input", "backup_rows", "exact_next", "stopping_distance"]
+
+_TINY = 1e-12
+_CODES = {"collision": 0, "obstacle": 1, "arena": 4}  # formation.safety.problem.KINDS
+#: Tolerance δ [m] of the exact discrete check (clearance lost at most δ/γ, 0.33 mm at γ = 0.03).
+CHECK_DELTA = 1e-5
+
+#: Position gains of the supported integrators: ZOH ``p += vΔt + ½uΔt²`` and semi-implicit
+#: Euler ``p += (v + uΔt)Δt``.
+INTEGRATOR_C = {"zoh": (0.5,), "euler": (1.0,), "any": (0.5, 1.0)}
+
+
+def stopping_distance(speed, beta, lam: float, eps=None):
+    """``s(σ) = σ²/(2β) + λ(√(σ² + ε²) - ε)`` [m]: radius of the ball a braking robot stays in.
+
+    ``λ = Δt/2`` covers the last, partial braking step of the zero-order hold (a robot at speed
+    ``σ < βΔt`` stopped by ``u = -v/Δt`` still travels ``σΔt/2``); the smoothing ``ε = βΔt``
+    (default) removes the kink at rest, where ``λσ`` alone would freeze a robot resting on its
+    barrier (moving off costs as much stopping distance as it gains clearance), at a cost of at
+    most ``λε = βΔt²/2`` of clearance at the final stop.
+    """
+    if eps is None:
+        eps = beta * (2.0 * lam)
+    return speed * speed / (2.0 * beta) + lam * (np.sqrt(speed * speed + eps * eps) - eps)
+
+
+def backup_input(V: np.ndarray, beta: np.ndarray, dt: float) -> np.ndarray:
+    """(2, N) backup input ``-min(β, σ/Δt) v̂`` [m/s²]: brake along the velocity, never reverse."""
+    speed = np.sqrt((V * V).sum(axis=0))
+    mag = np.minimum(beta, speed / dt)
+    return -V * (mag / np.maximum(speed, _TINY))
+
+
+def _next(P, V, U, dt, c):
+    return P + V * dt + (c * dt * dt) * U, V + U * dt
+
+
+def backup_rows(
+    P: np.ndarray,
+    V: np.ndarray,
+    beta: np.ndarray,
+    dt: float,
+    gain: float,
+    pairs: tuple[np.ndarray, np.ndarray],
+    d_min: float,
+    obs_centers: np.ndarray,
+    obs_dmin: np.ndarray,
+    obs_index: np.ndarray,
+    walls: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    cs: tuple[float, ...],
+    U0: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """Linear rows ``ca·u_a + cb·u_b ≤ rhs`` of the stopping-ball barriers.
+
+    The distance is linearized at the backup input (its tangent is a lower bound, exact there);
+    the stopping distance of the next state at ``U0`` (2, N) (default: the backup).  Any tangent
+    of the convex stopping distance under-estimates it, so the backup satisfies the rows whatever
+    ``U0`` is; the filter re-linearizes at the QP answer (a few sequential QP steps).
+
+    Parameters
+    ----------
+    P, V : (2, N) positions [m] and velocities [m/s]; beta (N,) [m/s²]; dt [s]; gain k [1/s].
+    pairs : robot pairs (i, j) that get rows.
+    obs_centers : (2, M') static obstacle centres [m]; obs_dmin (M',) their D [m]; obs_index
+        (M',) their index among all obstacles.
+    walls : (robot, wall index, normal (2, K), offset − margin (K,)) or None.
+    cs : integrator position gains (one row per gain and barrier).
+
+    Returns a dict with ``kind`` ("collision"/"obstacle"/"arena" codes as strings), ``a``, ``b``,
+    ``ca``, ``cb`` (2, m), ``rhs``, ``h`` (m,), ``other``.
+    """
+    lam = 0.5 * dt
+    g = min(1.0, gain * dt)
+    Ub = backup_input(V, beta, dt)
+    if U0 is None:
+        U0 = Ub
+    V0 = V + U0 * dt
+    s0_speed = np.sqrt((V0 * V0).sum(axis=0))
+    # tangent of s(‖v + uΔt‖) at U0: s0 + grad·(u - u0), grad = Δt (v'/β + λ v̂')
+    eps = beta * dt
+    grad = dt * (V0 / beta + lam * V0 / np.sqrt(s0_speed * s0_speed + eps * eps))
+    sb = stopping_distance(s0_speed, beta, lam) - (grad * U0).sum(axis=0)  # value at u = 0
+    speed = np.sqrt((V * V).sum(axis=0))
+    s = stopping_distance(speed, beta, lam)
+
+    def target(h):
+        return np.where(h >= 0.0, (1.0 - g) * h, h)
+
+    out: dict[str, list] = {k: [] for k in ("kind", "a", "b", "ca", "cb", "rhs", "h", "other")}
+    i, j = pairs
+    if i.size:
+        dp = P[:, i] - P[:, j]
+        d = np.sqrt((dp * dp).sum(axis=0))
+        if d.min() < _TINY:
+            k = int(np.argmin(d))
+            raise FormationError(
+                f"SafetyFilter: robot collision barrier: robots {i[k]} and {j[k]} are at the "
+                "same position (distance 0 m); the CBF needs a nonzero distance"
+            )
+        h = d - d_min - s[i] - s[j]
+        t = target(h)
+        for c in cs:
+            Pb, _ = _next(P, V, Ub, dt, c)
+            db = Pb[:, i] - Pb[:, j]
+            dn = np.sqrt((db * db).sum(axis=0))
+            n = db / np.maximum(dn, _TINY)
+            ai = (c * dt * dt) * n - grad[:, i]
+            aj = -(c * dt * dt) * n - grad[:, j]
+            lin = (c * dt * dt) * n
+            K = dn - d_min - sb[i] - sb[j] - (lin * (Ub[:, i] - Ub[:, j])).sum(0)
+            _append(out, "collision", i, j, -ai, -aj, K - t, h, np.full(i.size, -1))
+    if obs_centers.shape[1]:
+        N = P.shape[1]
+        M = obs_centers.shape[1]
+        ri = np.repeat(np.arange(N), M)
+        oj = np.tile(np.arange(M), N)
+        dp = P[:, ri] - obs_centers[:, oj]
+        d = np.sqrt((dp * dp).sum(axis=0))
+        h = d - obs_dmin[oj] - s[ri]
+        t = target(h)
+        for c in cs:
+            Pb, _ = _next(P, V, Ub, dt, c)
+            db = Pb[:, ri] - obs_centers[:, oj]
+            dn = np.sqrt((db * db).sum(axis=0))
+            n = db / np.maximum(dn, _TINY)
+            ai = (c * dt * dt) * n - grad[:, ri]
+            K = dn - obs_dmin[oj] - sb[ri] - ((c * dt * dt) * n * Ub[:, ri]).sum(0)
+            _append(out, "obstacle", ri, ri, -ai, 0.0 * ai, K - t, h, obs_index[oj])
+    if walls is not None:
+        wi, ww, wn, woff = walls
+        h = woff - (wn * P[:, wi]).sum(0) - s[wi]
+        t = target(h)
+        for c in cs:
+            Pb, _ = _next(P, V, Ub, dt, c)
+            ai = -(c * dt * dt) * wn - grad[:, wi]
+            K = woff - (wn * Pb[:, wi]).sum(0) - sb[wi] + ((c * dt * dt) * wn * Ub[:, wi]).sum(0)
+            _append(out, "arena", wi, wi, -ai, 0.0 * ai, K - t, h, ww)
+    if not out["rhs"]:
+        z = np.zeros(0)
+        zi = np.zeros(0, dtype=np.intp)
+        return {
+            "kind": np.zeros(0, dtype=np.int8),
+            "a": zi,
+            "b": zi,
+            "ca": np.zeros((2, 0)),
+            "cb": np.zeros((2, 0)),
+            "rhs": z,
+            "h": z,
+            "other": zi,
+        }
+    res = {
+        k: np.concatenate(v, axis=-1) if k in ("ca", "cb") else np.concatenate(v)
+        for k, v in out.items()
+    }
+    # unit-norm rows: the raw coefficients are O(Δt²), badly scaled for a solver's tolerances
+    norm = np.sqrt((res["ca"] ** 2).sum(0) + (res["cb"] ** 2).sum(0))
+    norm = np.maximum(norm, _TINY)
+    res["ca"] = res["ca"] / norm
+    res["cb"] = res["cb"] / norm
+    res["rhs"] = res["rhs"] / norm
+    return res
+
+
+def _append(out, kind, a, b, ca, cb, rhs, h, other):
+    out["kind"].append(np.full(a.size, _CODES[kind], dtype=np.int8))
+    out["a"].append(np.asarray(a, dtype=np.intp))
+    out["b"].append(np.asarray(b, dtype=np.intp))
+    out["ca"].append(ca)
+    out["cb"].append(cb)
+    out["rhs"].append(rhs)
+    out["h"].append(h)
+    out["other"].append(np.asarray(other, dtype=np.intp))
+
+
+def exact_next(
+    P: np.ndarray,
+    V: np.ndarray,
+    U: np.ndarray,
+    beta: np.ndarray,
+    dt: float,
+    gain: float,
+    pairs: tuple[np.ndarray, np.ndarray],
+    d_min: float,
+    obs_centers: np.ndarray,
+    obs_dmin: np.ndarray,
+    walls,
+    cs: tuple[float, ...],
+    delta: float = CHECK_DELTA,
+) -> float:
+    """Smallest margin ``h(x⁺) - min(h, (1 - γ)h - δ)`` over the stopping-ball rows for input
+    ``U`` (2, N), the worst over the integrators ``cs``.
+
+    ≥ 0 means every discrete condition holds up to ``δ`` [m]: then ``{h ≥ -δ/γ}`` is invariant
+    (the fixed point of ``h⁺ = (1 - γ)h - δ``), and the backup, with ``h⁺ ≥ h``, passes at every
+    state in it.  The QP rows ask for ``min(h, (1 - γ)h)``: the ``δ`` between the two absorbs
+    the small under-estimate of the linearized stopping distance near its linearization point.
+    """
+    lam = 0.5 * dt
+    g = min(1.0, gain * dt)
+    speed = np.sqrt((V * V).sum(axis=0))
+    s = stopping_distance(speed, beta, lam)
+    V1 = V + U * dt
+    s1 = stopping_distance(np.sqrt((V1 * V1).sum(axis=0)), beta, lam)
+    worst = np.inf
+    i, j = pairs
+    N = P.shape[1]
+    M = obs_centers.shape[1]
+    if M:
+        ri = np.repeat(np.arange(N), M)
+        oj = np.tile(np.arange(M), N)
+    for c in cs:
+        P1 = P + V * dt + (c * dt * dt) * U
+        parts = []
+        if i.size:
+            h0 = np.hypot(*(P[:, i] - P[:, j])) - d_min - s[i] - s[j]
+            h1 = np.hypot(*(P1[:, i] - P1[:, j])) - d_min - s1[i] - s1[j]
+            parts.append(h1 - np.minimum(h0, (1 - g) * h0 - delta))
+        if M:
+            h0 = np.hypot(*(P[:, ri] - obs_centers[:, oj])) - obs_dmin[oj] - s[ri]
+            h1 = np.hypot(*(P1[:, ri] - obs_centers[:, oj])) - obs_dmin[oj] - s1[ri]
+            parts.append(h1 - np.minimum(h0, (1 - g) * h0 - delta))
+        if walls is not None:
+            wi, _ww, wn, woff = walls
+            h0 = woff - (wn * P[:, wi]).sum(0) - s[wi]
+            h1 = woff - (wn * P1[:, wi]).sum(0) - s1[wi]
+            parts.append(h1 - np.minimum(h0, (1 - g) * h0 - delta))
+        for x in parts:
+            if x.size:
+                worst = min(worst, float(x.min()))
+    return worst
