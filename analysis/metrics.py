@@ -20,10 +20,19 @@ Definitions (all from logged signals; ``None`` where a metric does not apply):
 - ``qp_infeasible_count``: steps where the safety QP failed and the fallback acted (``None``
   without CBFs); ``qp_active_steps``: steps where the QP changed the nominal input.
 - ``max_speed_mps``: max ‖v_si‖ commanded; ``max_abs_omega_rad_s``: max |ω| sent (Robotarium).
-- ``settling_time_s``: the first logged time after which every settled error stays within
-  :data:`SETTLE_FRACTION` (2 %) of its initial magnitude; the errors are the commanded one in
-  Fig. 1, all four (γ, ‖e_g‖, |e_s|, |e_θ|, those with an initial magnitude > 1e-9) otherwise.
-  ``None`` if some error is still outside at the end.
+- Safety filter (``None`` without CBFs): ``fallback_count`` (control cycles where a fallback
+  policy, brake or keep_last, acted instead of a QP solution), ``relaxed_count`` (cycles solved
+  by the relaxation, soft rows violated), ``worst_hard_h`` (min over the logged cycles of the
+  hard barriers' h: robot–robot, obstacle, arena; the filter's own units) and
+  ``max_infeasible_streak_s`` (longest run of cycles without a QP solution of the hard rows),
+  from the filter's cumulative counters logged every step. ``hard_barrier_violations``: logged
+  samples where a hard barrier's *geometric* clearance is violated by more than 1 mm (two
+  controlled points closer than ``d_min − 1e-3``; a controlled point within its obstacle's
+  ``D_min − 1e-3``, ``D_min = r + robot_radius + obstacle_margin`` from each obstacle's actual
+  radius, or the explicit ``obstacle_d_min``; nearer a wall than ``arena_margin − 1e-3``).
+  ``deadlock``: the robots stood still (max speed < 2 mm/s) over the last 5 s while
+  ‖e_g‖ > 5 cm and the filter was acting. ``min_obstacle_clearance_m``: min over the sheet
+  updates of node-to-centre distance minus that obstacle's actual radius.
 
 Timing (wall clock, never compared by ``regress``): median and 95th percentile of the control
 cycle (controller + safety filter) in ms.
@@ -43,6 +52,7 @@ __all__ = [
     "SETTLE_FRACTION",
     "compute_metrics",
     "metrics_document",
+    "safety_metrics",
     "settling_time",
     "timing",
 ]
@@ -76,7 +86,17 @@ METRIC_NAMES = (
     "max_speed_mps",
     "max_abs_omega_rad_s",
     "settling_time_s",
+    "min_obstacle_clearance_m",
+    "fallback_count",
+    "relaxed_count",
+    "worst_hard_h",
+    "hard_barrier_violations",
+    "max_infeasible_streak_s",
+    "deadlock",
 )
+
+#: Geometric tolerance of ``hard_barrier_violations`` [m].
+HARD_TOLERANCE_M = 1e-3
 
 _DRIFT_NAMES = {
     "gamma": "max_drift_gamma",
@@ -166,7 +186,92 @@ def compute_metrics(log: RunLog) -> dict[str, Any]:
         out["settling_time_s"] = None if None in times else max(times)
     if "dxu" in log:
         out["max_abs_omega_rad_s"] = float(np.max(np.abs(log["dxu"][:, 1, :])))
+    if "sheet_obstacle_clearance" in log:
+        out["min_obstacle_clearance_m"] = float(np.min(log["sheet_obstacle_clearance"]))
+    out.update(safety_metrics(log))
     return out
+
+
+def _last(log: RunLog, name: str) -> float | None:
+    return float(np.asarray(log[name])[-1]) if name in log else None
+
+
+def safety_metrics(log: RunLog) -> dict[str, Any]:
+    """The safety-filter metrics (module docstring); all ``None`` without CBFs."""
+    keys = (
+        "fallback_count",
+        "relaxed_count",
+        "worst_hard_h",
+        "hard_barrier_violations",
+        "max_infeasible_streak_s",
+        "deadlock",
+    )
+    out: dict[str, Any] = dict.fromkeys(keys)
+    safety = log.config.get("safety") or {}
+    if not safety.get("enabled") or "qp_status" not in log:
+        return out
+    status = np.asarray(log["qp_status"])
+    dt = float(log.config.get("dt_s", 0.0))
+    fb = _last(log, "qp_fallback_total")
+    out["fallback_count"] = int(fb) if fb is not None else int(np.count_nonzero(status == 3))
+    rel = _last(log, "qp_relaxed_total")
+    out["relaxed_count"] = int(rel) if rel is not None else int(np.count_nonzero(status == 4))
+    if "qp_hard_h_min" in log:
+        out["worst_hard_h"] = float(np.min(log["qp_hard_h_min"]))
+    streak = _last(log, "qp_infeasible_streak_max_s")
+    if streak is None:
+        runs, best = 0, 0
+        for bad in status == 3:
+            runs = runs + 1 if bad else 0
+            best = max(best, runs)
+        streak = best * dt
+    out["max_infeasible_streak_s"] = float(streak)
+    out["hard_barrier_violations"] = _hard_violations(log, safety.get("options", {}))
+    out["deadlock"] = _deadlock(log)
+    return out
+
+
+def _hard_violations(log: RunLog, opts: dict[str, Any]) -> int:
+    """Logged samples where a hard barrier's geometric clearance is violated by > 1 mm."""
+    P = np.asarray(log["P"], dtype=float)  # (T, 2, N) controlled points
+    T, _, n = P.shape
+    bad = np.zeros(T, dtype=bool)
+    tol = HARD_TOLERANCE_M
+    d_min = opts.get("d_min", 0.15)
+    if d_min is not None and n >= 2:
+        i, j = np.triu_indices(n, k=1)
+        d = np.sqrt(np.sum((P[:, :, i] - P[:, :, j]) ** 2, axis=1))
+        bad |= np.min(d, axis=1) < d_min - tol
+    if "obstacle_centers" in log and "obstacle_radii" in log:
+        C = np.asarray(log["obstacle_centers"], dtype=float)  # (T, 2, M)
+        radii = np.asarray(log["obstacle_radii"], dtype=float)
+        fixed = opts.get("obstacle_d_min")
+        rr = float(opts.get("robot_radius", 0.055))
+        margin = float(opts.get("obstacle_margin", 0.03))
+        D = np.full(radii.shape, float(fixed)) if fixed is not None else radii + rr + margin
+        dist = np.sqrt(np.sum((P[:, :, :, None] - C[:, :, None, :]) ** 2, axis=1))  # (T, N, M)
+        bad |= np.any(dist < D[None, None, :] - tol, axis=(1, 2))
+    arena = opts.get("arena")
+    if arena is not None:
+        x0, x1, y0, y1 = (float(a) for a in arena)
+        am = opts.get("arena_margin")
+        am = float(opts.get("robot_radius", 0.055)) if am is None else float(am)
+        wall = np.minimum.reduce([P[:, 0] - x0, x1 - P[:, 0], P[:, 1] - y0, y1 - P[:, 1]])
+        bad |= np.min(wall, axis=1) < am - tol
+    return int(np.count_nonzero(bad))
+
+
+def _deadlock(log: RunLog, window_s: float = 5.0) -> bool:
+    """Still (max speed < 2 mm/s) over the last ``window_s`` while far from the goal and the
+    filter changing the input."""
+    t = np.asarray(log["t"], dtype=float)
+    if t[-1] - t[0] < window_s:
+        return False
+    last = t >= t[-1] - window_s
+    speed = np.linalg.norm(np.asarray(log["V"], dtype=float)[last], axis=1)
+    far = float(np.linalg.norm(log["e_g"][-1])) > 0.05
+    acting = np.any(np.asarray(log["qp_status"])[last] >= 1)
+    return bool(far and acting and float(np.max(speed)) < 2e-3)
 
 
 def timing(log: RunLog) -> dict[str, Any]:

@@ -70,6 +70,13 @@ TOLERANCES: dict[str, Tolerance] = {
     "max_speed_mps": Tolerance(1e-5, 0.0, "m/s"),
     "max_abs_omega_rad_s": Tolerance(1e-4, 0.0, "rad/s"),
     "settling_time_s": Tolerance(0.1, 0.0, "s; about 3 Robotarium steps"),
+    "min_obstacle_clearance_m": Tolerance(1e-3, 0.0, "m; as min_obstacle_distance_m"),
+    "fallback_count": _EXACT,
+    "relaxed_count": _EXACT,
+    "worst_hard_h": Tolerance(1e-6, 1e-3, "the filter's barrier units; QP tolerance 1e-6"),
+    "hard_barrier_violations": _EXACT,
+    "max_infeasible_streak_s": Tolerance(1e-9, 0.0, "s; a count of steps times dt"),
+    "deadlock": _EXACT,
 }
 _DEFAULT = Tolerance(1e-9, 1e-6, "metric without a documented tolerance: near-exact")
 

@@ -181,6 +181,12 @@ _OBSTACLE = {
         "vec", default=[0.0], doc="waypoint times [s], increasing (held before/after the ends)"
     ),
     "points": _f("points", doc="waypoint centres [m], one [x, y] per time"),
+    "accel_max_mps2": _f(
+        "float",
+        **_NONNEG,
+        default=0.0,
+        doc="declared acceleration bound [m/s²], reserved by the safety filter's obstacle rows",
+    ),
 }
 
 _ROBOTARIUM_INITIAL = {

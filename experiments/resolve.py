@@ -83,8 +83,19 @@ def check_safety_options(config: dict[str, Any]) -> None:
     from formation.safety import SafetyFilter
 
     where = config.get("_source", config["id"])
+    opts = config["safety"]["options"]
+    radii = [float(ob["radius_m"]) for ob in config.get("obstacles", [])]
+    for name in ("obstacle_d_min", "sheet_d_min"):
+        value = opts.get(name)
+        if value is not None and radii and float(value) <= max(radii):
+            k = int(np.argmax(radii))
+            raise ConfigError(
+                f"{where}: safety.options.{name}: {value} m is not above the radius "
+                f"{radii[k]} m of obstacles.{k}; an explicit D_min must exceed every obstacle's "
+                f"radius (leave {name} out to derive it from each obstacle's radius)"
+            )
     try:
-        SafetyFilter(**config["safety"]["options"])
+        SafetyFilter(**opts)
     except UnknownOptionError as exc:
         raise UnknownOptionError(f"{where}: safety.options: {exc}") from None
     except HarnessError as exc:
@@ -187,6 +198,10 @@ def resolve_config(config: dict[str, Any], sheet=None) -> dict[str, Any]:
             # explicit links, so each D_max is paired with its link whatever the filter's default
             out["safety"]["options"]["links"] = [[i, (i + 1) % n] for i in range(n)]
             out["safety"]["options"]["d_max"] = (ratio * _link_rest_lengths(rest)).tolist()
+        opts = out["safety"]["options"]
+        if opts.get("cbf_form", "backup") in ("backup", "sampled") and "sample_time" not in opts:
+            # the discrete-time forms need the control period: the experiment's step
+            opts["sample_time"] = float(config["dt_s"])
         check_safety_options(out)
     return out
 

@@ -27,7 +27,7 @@ __all__ = ["QP_STATUS", "HarnessHooks", "RunResult", "run_config", "run_experime
 
 #: Codes of the logged ``qp_status``: the nominal input was safe, only the box bound, the QP was
 #: solved, or the QP failed and the config's fallback acted.
-QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3}
+QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3, "relaxed": 4}
 
 
 def _obstacle_functions(ob: dict[str, Any]):
@@ -182,10 +182,20 @@ class HarnessHooks:
             row["qp_h_min"] = float(np.min(h)) if h.size else np.inf
             row["timing_qp_build_s"] = float(qp.build_time_s)
             row["timing_qp_solve_s"] = float(qp.solve_time_s)
+            hard = getattr(qp, "worst_hard_h", None)
+            if hard is not None:
+                row["qp_hard_h_min"] = float(hard) if np.isfinite(hard) else np.inf
+            totals = data.get("qp_totals")
+            if totals is not None:  # the filter's cumulative counters (exact at any log period)
+                row["qp_fallback_total"] = int(totals["fallbacks"])
+                row["qp_relaxed_total"] = int(totals["relaxed"])
+                row["qp_infeasible_streak_max_s"] = float(totals["max_streak_s"])
             if status == "fallback":
                 self.events.append(
                     (t, "qp_infeasible", f"safety QP {qp.status!r}, fallback {qp.fallback!r}")
                 )
+            elif status == "relaxed":
+                self.events.append((t, "qp_relaxed", "safety QP relaxed (least violation)"))
         self.steps.append(t, row)
 
     # ------------------------------------------------------------------ result

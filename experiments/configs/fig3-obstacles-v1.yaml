@@ -66,14 +66,17 @@ safety:
   options:
     d_min: 0.2            # robot-robot D_min [m]: 0.135 Robotarium collision diameter + margin
     accel_max: 0.3        # alpha_i [m/s^2]: the controller needs < 0.05; 0.2 m/s stops in 0.7 s
-    # Robot-obstacle D_min 0.33 m from the controlled point = r 0.16 + 0.11 (the 0.05 m projection
-    # distance + 0.055 m body radius + 5 mm: the body never touches the circle) + 0.06 margin.
+    # Each obstacle's D_min follows its own radius r (obstacles.*.radius_m):
+    # robot-obstacle D_min = r + robot_radius + obstacle_margin = r + 0.11 + 0.06 (0.33 m for
+    # r = 0.16) from the controlled point; robot_radius 0.11 = the 0.05 m projection distance
+    # + 0.055 m body radius + 5 mm (the body never touches the circle).
     robot_radius: 0.11
-    obstacle_d_min: 0.33
-    # Virtual-agent-obstacle D_min 0.27 m = r + 0.11: the ARAP sheet bows out of the robots'
-    # polygon by up to ~8 cm when compressed (measured on this mesh), plus 3 cm; between two
-    # agents (< 0.12 m apart) the side stays >= sqrt(0.27^2 - 0.06^2) = 0.26 m from the centre.
-    sheet_d_min: 0.27
+    obstacle_margin: 0.06
+    # Virtual-agent-obstacle D_min = r + sheet_margin = r + 0.11 (0.27 m for r = 0.16): the ARAP
+    # sheet bows out of the robots' polygon by up to ~8 cm when compressed (measured on this
+    # mesh), plus 3 cm; between two agents (< 0.12 m apart) the side stays >=
+    # sqrt(0.27^2 - 0.06^2) = 0.26 m from the centre.
+    sheet_margin: 0.11
     virtual_agents_per_edge: 4
     arena: [-1.6, 1.6, -1.0, 1.0]
     arena_margin: 0.12    # robot body (0.105 m from the controlled point) stays inside

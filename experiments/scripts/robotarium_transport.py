@@ -119,6 +119,9 @@ def main(config: dict, hooks=None) -> dict:
     ids = np.arange(n)
     v_si = np.zeros((2, n))
     infeasible = 0
+    relaxed = 0
+    # declared acceleration bounds [m/s²] of the obstacles (waypoint paths: 0 on each segment)
+    accels = [float(ob.get("accel_max_mps2", 0.0)) for ob in obstacles]
     errors = None
     for k in range(n_steps + 1):
         t = k * dt
@@ -129,11 +132,16 @@ def main(config: dict, hooks=None) -> dict:
         result = None
         if safety is not None:
             centers, velocities, radii = obstacle_states(obstacles, t)
-            obs = [Obstacle(centers[:, j], velocities[:, j], radii[j]) for j in range(len(radii))]
+            obs = [
+                Obstacle(centers[:, j], velocities[:, j], radii[j], accels[j])
+                for j in range(len(radii))
+            ]
             result = safety(P, v_si, u_nom, obstacles=obs)
             u = result.u
             if result.fallback is not None:  # the QP failed and the named fallback acted
                 infeasible += 1
+            if result.relaxed:
+                relaxed += 1
         else:
             u = u_nom
         errors = controller.errors(P, v_si)
@@ -152,6 +160,11 @@ def main(config: dict, hooks=None) -> dict:
         }
         if result is not None:
             data["qp"] = result
+            data["qp_totals"] = {
+                "fallbacks": infeasible,
+                "relaxed": relaxed,
+                "max_streak_s": safety.max_infeasible_streak * dt,
+            }
         if k == n_steps:
             if on_step is not None:
                 data["dxu"] = np.zeros((2, n))
@@ -173,5 +186,6 @@ def main(config: dict, hooks=None) -> dict:
         "e_s": float(errors.e_s),
         "e_theta": float(errors.e_theta),
         "qp_infeasible": infeasible,
+        "qp_relaxed": relaxed,
         "steps": n_steps,
     }

@@ -1,11 +1,21 @@
 """CBF safety filter for double-integrator robots (method-notes §A, ref. [22] Sect. IV).
 
-Imports numpy only; QP solvers are imported when first used.
+Imports numpy only (scipy's cKDTree when a sensing radius applies); QP solvers are imported
+when first used.  Default form: stopping-ball barriers with a braking backup
+(:mod:`formation.safety.backup`, docs/safety.md).
 """
 
 from formation.safety.arena import ArenaBarrier
 from formation.safety.collision import RobotCollisionBarrier
-from formation.safety.filter import CBF_FORMS, DEFAULTS, POLICIES, SafetyFilter, SafetyResult
+from formation.safety.filter import (
+    CBF_FORMS,
+    DEFAULTS,
+    POLICIES,
+    ObstacleMarginError,
+    SafetyFilter,
+    SafetyResult,
+    SensingRadiusError,
+)
 from formation.safety.obstacle import Obstacle, ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
 from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
@@ -23,6 +33,7 @@ __all__ = [
     "BarrierRows",
     "Obstacle",
     "ObstacleBarrier",
+    "ObstacleMarginError",
     "ObstacleSet",
     "OverstretchBarrier",
     "QPSolver",
@@ -31,6 +42,7 @@ __all__ = [
     "SafetyFilter",
     "SafetyProblem",
     "SafetyResult",
+    "SensingRadiusError",
     "SheetObstacleBarrier",
     "VelocityLimitBarrier",
     "contour_edges",

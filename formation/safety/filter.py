@@ -60,6 +60,8 @@ class ObstacleMarginError(RangeError):
 DEFAULT_SAMPLE_TIME = 0.01
 #: Share of ``accel_max`` used as the braking bound of the default (backup) form.
 BACKUP_BRAKE_SHARE = 0.5
+#: Share of ``accel_max`` assumed for evading a moving obstacle in its rows (backup form).
+MOVING_OBSTACLE_SHARE = 1.0
 
 #: Keyword options of :class:`SafetyFilter` and their defaults.
 DEFAULTS: dict[str, Any] = {
@@ -82,7 +84,7 @@ DEFAULTS: dict[str, Any] = {
     "cbf_form": "backup",
     "sample_time": None,
     "integrator": "any",
-    "solver": "piqp",
+    "solver": None,
     "solver_options": None,
     "on_infeasible": "relax",
     "relax_weight": 1e6,
@@ -357,6 +359,10 @@ class SafetyFilter:
             "relax_weight", cfg["relax_weight"], low=1.0, low_open=False
         )
         solver = cfg["solver"]
+        if solver is None:
+            # the backup form solves a few small QPs per cycle (cutting planes): the dual
+            # active-set daqp is 5-10x faster than piqp at these sizes; piqp for the others
+            solver = "daqp" if self.cbf_form == "backup" else "piqp"
         if not callable(solver):
             check_choice("solver", solver, SOLVERS)
         opts = cfg["solver_options"]
@@ -654,8 +660,8 @@ class SafetyFilter:
                 self.sample_time,
                 R,
                 "SafetyFilter",
-                # moving obstacles: the robot may use its whole box to get out of the way
-                alpha if backup_form else None,
+                # moving obstacles: the robot may use this share of its box to get out of the way
+                MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
             )
             if backup_form and M:
                 static = np.concatenate([np.zeros(N, bool), obs.static, [False]])

@@ -1,0 +1,104 @@
+"""The multi-robot conflict scenarios with the filter's defaults (only d_min, accel_max, obstacles
+and, for the random-goal runs, the arena given).
+
+Noise-free runs must keep every pair ≥ d_min − 1 mm, every robot centre ≥ its obstacle's D_min −
+1 mm (static obstacle, and an obstacle moving within its declared acceleration bound), the arena
+margin, and no fallback streak longer than 0.5 s; they must not raise.  Noisy runs report their
+figures.  2,000 steps each here (the CI subset, one integrator per case); the full 10,000-step
+matrix over both integrators is marked ``heavy``.  Every clearance is recomputed from the true
+state in ``_scenarios.run``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def _load_scenarios():
+    name = "_safety_scenarios"
+    if name not in sys.modules:
+        path = Path(__file__).with_name("_scenarios.py")
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+S = _load_scenarios()
+
+TOL = 1e-3
+
+CI_CASES = [
+    ("swap", 6, "zoh"),
+    ("swap_static", 6, "euler"),
+    ("swap_moving", 6, "zoh"),
+    ("random", 20, "euler"),
+]
+
+
+def _check(out):
+    assert out.min_pair >= S.D_MIN - TOL, f"pair distance {out.min_pair:.4f} m"
+    assert out.min_obstacle_clearance >= -TOL, f"obstacle clearance {out.min_obstacle_clearance}"
+    assert out.min_wall_clearance >= -TOL, f"wall clearance {out.min_wall_clearance}"
+    assert out.max_streak_s <= 0.5, f"fallback streak {out.max_streak_s} s"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("kind", "n", "integrator"), CI_CASES)
+def test_safety_scenario_defaults_hold(kind, n, integrator):
+    out = S.run(kind, n=n, steps=2000, integrator=integrator)
+    _check(out)
+
+
+@pytest.mark.slow
+def test_safety_scenario_fifty_robots_hold():
+    out = S.run("random", n=50, steps=2000, integrator="zoh")
+    _check(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("kind", "n"), [("swap", 6), ("random", 20)])
+def test_safety_scenario_with_noise_runs_and_reports(kind, n):
+    out = S.run(kind, n=n, steps=2000, integrator="euler", noise=True)
+    print(
+        f"{kind} N={n} noise: min pair {out.min_pair:.4f} m, wall {out.min_wall_clearance:.4f} m,"
+        f" fallbacks {out.fallbacks}, relaxed {out.relaxed}, streak {out.max_streak_s} s"
+    )
+    # σ = 2 mm measurement noise: the filter acts on noisy states; the true clearance may be
+    # lost by a few noise standard deviations, not more
+    assert out.min_pair >= S.D_MIN - 0.02
+
+
+@pytest.mark.slow
+def test_safety_scenario_symmetric_swap_deadlock_is_detected():
+    """Without a tie-breaker the antipodal swap stalls at the centre: reported as a deadlock,
+    with every clearance kept."""
+    out = S.run("swap", n=6, steps=1500, integrator="zoh", bias=0.0)
+    assert out.deadlock
+    _check(out)
+
+
+@pytest.mark.slow
+@pytest.mark.heavy
+@pytest.mark.parametrize("integrator", ["zoh", "euler"])
+@pytest.mark.parametrize(
+    ("kind", "n"),
+    [("swap", 6), ("swap_static", 6), ("swap_moving", 6), ("random", 20), ("random", 50)],
+)
+def test_safety_scenario_ten_thousand_steps(kind, n, integrator):
+    out = S.run(kind, n=n, steps=10_000, integrator=integrator)
+    _check(out)
+
+
+@pytest.mark.slow
+@pytest.mark.heavy
+@pytest.mark.parametrize("integrator", ["zoh", "euler"])
+@pytest.mark.parametrize(("kind", "n"), [("swap", 6), ("random", 20), ("random", 50)])
+def test_safety_scenario_ten_thousand_steps_with_noise(kind, n, integrator):
+    out = S.run(kind, n=n, steps=10_000, integrator=integrator, noise=True)
+    assert out.min_pair >= S.D_MIN - 0.02
