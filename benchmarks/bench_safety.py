@@ -6,6 +6,11 @@ virtual-agent (4 per edge) and overstretch rows; the nominal input keeps pushing
 bind and the solver runs every cycle.  Each selectable solver, the build alone, and the reference
 Robotarium unicycle barrier certificate with boundary (``rps``, single-integrator CBF on the
 unicycle, its own QP through cvxopt) for the same N, in the same run.
+
+The default form (``cbf_form="backup"``: stopping-ball rows, daqp, cutting planes and the exact
+discrete check) is timed beside the former default (``cbf_form="exact"``, piqp) on the same
+scene, and on states taken from the issue's conflict scenarios (six robots swapping through
+the centre; 50 robots with random goals in the arena), mid-run.
 """
 
 from __future__ import annotations
@@ -38,6 +43,35 @@ def _scene(N: int):
     return P, V, U, obstacles, options
 
 
+#: The former defaults (before the stopping-ball default form).
+OLD_DEFAULT = dict(cbf_form="exact", on_infeasible="brake", solver="piqp", sensing_radius=1.0)
+
+
+def _conflict_state(N: int, steps: int = 150):
+    """A mid-run state of the swap (N = 6) or random-goal (N = 50) scenario, default filter."""
+    rng = np.random.default_rng(0)
+    if N <= 6:
+        ang = np.linspace(0.0, 2 * np.pi, N, endpoint=False) + 0.1
+        P = 0.9 * np.stack([np.cos(ang), np.sin(ang)])
+        goals, arena = -P, None
+    else:
+        P = np.stack([np.linspace(-1.4, 1.4, N), rng.uniform(-0.8, 0.8, N)])
+        P[0] = P[0][rng.permutation(N)]
+        goals, arena = -P, (-1.6, 1.6, -1.0, 1.0)
+    V = np.zeros_like(P)
+    opts = dict(d_min=0.15, accel_max=1.0)
+    if arena is not None:
+        opts["arena"] = arena
+    f = SafetyFilter(**opts)
+    dt = 0.01
+    for _ in range(steps):
+        U = np.clip(goals - P - 1.6 * V, -1.0, 1.0)
+        u = f.filter(P, V, U).u
+        P, V = P + V * dt + 0.5 * u * dt * dt, V + u * dt
+    U = np.clip(goals - P - 1.6 * V, -1.0, 1.0)
+    return P, V, U, opts
+
+
 def _rps_case(N: int):
     from rps.utilities.barrier_certificates import (
         create_unicycle_barrier_certificate_with_boundary,
@@ -60,7 +94,7 @@ def run(quick: bool = False) -> list[dict]:
     for N in sizes:
         P, V, U, obstacles, options = _scene(N)
         case = f"N={N}, 2 obstacles, overstretch"
-        base = SafetyFilter(**options)
+        base = SafetyFilter(**{**options, **OLD_DEFAULT})
         res = base.filter(P, V, U, obstacles)
         assert res.status == "optimal" and res.active.size > 0
         rows.append(
@@ -71,19 +105,43 @@ def run(quick: bool = False) -> list[dict]:
                 measure(_bind(base.build, P, V, U, obstacles), repeat=repeat),
             )
         )
+        new = SafetyFilter(**options)
+        rows.append(
+            row(
+                "safety",
+                case,
+                "build+solve new default (backup, daqp)",
+                measure(_bind(new.filter, P, V, U, obstacles), repeat=repeat),
+                TARGET_US.get(N),
+            )
+        )
+        if N in (6, 50):
+            Pc, Vc, Uc, oc = _conflict_state(N)
+            label = "swap mid-run" if N == 6 else "random goals mid-run, arena"
+            for name, extra in (("new default", {}), ("old default", OLD_DEFAULT)):
+                f = SafetyFilter(**oc, **extra)
+                rows.append(
+                    row(
+                        "safety",
+                        f"N={N}, {label}",
+                        f"build+solve {name}",
+                        measure(_bind(f.filter, Pc, Vc, Uc), repeat=repeat),
+                        TARGET_US.get(N) if name == "new default" else None,
+                    )
+                )
         for solver in solvers:
-            f = SafetyFilter(solver=solver, **options)
+            f = SafetyFilter(**{**options, **OLD_DEFAULT, "solver": solver})
             reps = repeat if solver not in ("osqp", "cvxopt", "proxqp") else max(20, repeat // 5)
             rows.append(
                 row(
                     "safety",
                     case,
-                    f"build+solve {solver}" + (" (default)" if solver == "piqp" else ""),
+                    f"build+solve {solver}, exact form"
+                    + (" (old default)" if solver == "piqp" else ""),
                     measure(_bind(f.filter, P, V, U, obstacles), repeat=reps),
-                    TARGET_US.get(N) if solver == "piqp" else None,
                 )
             )
-        fs = SafetyFilter(solver="piqp", cbf_form="sampled", sample_time=0.033, **options)
+        fs = SafetyFilter(**{**options, **OLD_DEFAULT, "cbf_form": "sampled", "sample_time": 0.033})
         rows.append(
             row(
                 "safety",

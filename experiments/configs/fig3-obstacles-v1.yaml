@@ -82,9 +82,10 @@ safety:
     arena_margin: 0.12    # robot body (0.105 m from the controlled point) stays inside
     collision_gain: 3.0   # epsilon(h) = 3 h ([22])
     stretch_gain: 1.0     # epsilon'(h') = h' ([22])
-    cbf_form: exact       # the exact Lie derivative (method-notes A.2); paper_eq29 available
-    solver: piqp
-    on_infeasible: brake  # named fallback: logged as an event and counted (qp_infeasible_count)
+    # The filter's default form (docs/safety.md): discrete-time stopping-ball barriers with a
+    # braking backup, sample_time = dt_s; relaxation of the soft (sheet, overstretch) rows, then
+    # the brake.  The paper's continuous form stays available: cbf_form: exact (or paper_eq29),
+    # solver: piqp, on_infeasible: brake.
 obstacles:
   # Static obstacle 0.30 m to the left of the straight centroid path at 40 % of it: the sheet
   # (half-size 0.28 m) plus D_min would overlap it, so the formation must deflect to the right;

@@ -205,6 +205,83 @@ def _append(out, kind, a, b, ca, cb, rhs, h, other):
     out["other"].append(np.asarray(other, dtype=np.intp))
 
 
+class ExactCheck:
+    """The exact discrete stopping-ball conditions at one sample, for repeated inputs ``U``.
+
+    ``margin(U)`` is the smallest ``h(x⁺) - min(h, (1 - γ)h - δ)`` over the rows and the
+    integrators: ≥ 0 means every condition holds up to ``δ`` [m].  Then ``{h ≥ -δ/γ}`` is
+    invariant (the fixed point of ``h⁺ = (1 - γ)h - δ``), and the backup, with ``h⁺ ≥ h``, passes
+    at every state in it.  The QP rows ask for ``min(h, (1 - γ)h)``: the ``δ`` between the two
+    absorbs the small under-estimate of the linearized stopping distance near its linearization
+    point.
+    """
+
+    def __init__(
+        self,
+        P,
+        V,
+        beta,
+        dt,
+        gain,
+        pairs,
+        d_min,
+        obs_centers,
+        obs_dmin,
+        walls,
+        cs,
+        delta=CHECK_DELTA,
+    ):
+        self.P, self.V, self.beta, self.dt, self.cs = P, V, beta, dt, cs
+        self.lam = 0.5 * dt
+        g = min(1.0, gain * dt)
+        s = stopping_distance(np.sqrt((V * V).sum(axis=0)), beta, self.lam)
+        i, j = pairs
+        N = P.shape[1]
+        M = obs_centers.shape[1]
+        # rows as (first body index, second body index or -1, fixed point, constant D)
+        self.i, self.j = i, j
+        self.d_min = d_min
+        h0 = []
+        if i.size:
+            h0.append(np.hypot(*(P[:, i] - P[:, j])) - d_min - s[i] - s[j])
+        if M:
+            self.ri = np.repeat(np.arange(N), M)
+            oj = np.tile(np.arange(M), N)
+            self.oc = obs_centers[:, oj]
+            self.od = obs_dmin[oj]
+            h0.append(np.hypot(*(P[:, self.ri] - self.oc)) - self.od - s[self.ri])
+        else:
+            self.ri = None
+        self.walls = walls
+        if walls is not None:
+            wi, _ww, wn, woff = walls
+            h0.append(woff - (wn * P[:, wi]).sum(0) - s[wi])
+        h0 = np.concatenate(h0) if h0 else np.zeros(0)
+        self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
+
+    def margin(self, U: np.ndarray) -> float:
+        if not self.target.size:
+            return np.inf
+        P, V, dt = self.P, self.V, self.dt
+        V1 = V + U * dt
+        s1 = stopping_distance(np.sqrt((V1 * V1).sum(axis=0)), self.beta, self.lam)
+        worst = np.inf
+        for c in self.cs:
+            P1 = P + V * dt + (c * dt * dt) * U
+            parts = []
+            if self.i.size:
+                dp = P1[:, self.i] - P1[:, self.j]
+                parts.append(np.sqrt((dp * dp).sum(0)) - self.d_min - s1[self.i] - s1[self.j])
+            if self.ri is not None:
+                dp = P1[:, self.ri] - self.oc
+                parts.append(np.sqrt((dp * dp).sum(0)) - self.od - s1[self.ri])
+            if self.walls is not None:
+                wi, _ww, wn, woff = self.walls
+                parts.append(woff - (wn * P1[:, wi]).sum(0) - s1[wi])
+            worst = min(worst, float((np.concatenate(parts) - self.target).min()))
+        return worst
+
+
 def exact_next(
     P: np.ndarray,
     V: np.ndarray,

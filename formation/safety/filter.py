@@ -61,7 +61,7 @@ DEFAULT_SAMPLE_TIME = 0.01
 #: Share of ``accel_max`` used as the braking bound of the default (backup) form.
 BACKUP_BRAKE_SHARE = 0.5
 #: Share of ``accel_max`` assumed for evading a moving obstacle in its rows (backup form).
-MOVING_OBSTACLE_SHARE = 1.0
+MOVING_OBSTACLE_SHARE = 0.5
 
 #: Keyword options of :class:`SafetyFilter` and their defaults.
 DEFAULTS: dict[str, Any] = {
@@ -100,9 +100,10 @@ INTEGRATORS = ("any", "zoh", "euler")
 #: Row kinds that are hard (never relaxed before the soft ones).
 HARD_KINDS = ("collision", "obstacle", "arena")
 _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
-_SQP_STEPS = 3
-_BISECT_STEPS = 8
-_CHECK_TOL = 1e-12
+_SQP_STEPS = 2
+_BISECT_STEPS = 6
+_ACCEPT_THETA = 0.75
+_CHECK_TOL = 1e-9  # [m]; outside the safe set (h < -δ/γ, noise) h may drift by this per step
 
 _ACTIVE_TOL = 1e-6
 _FEAS_TOL = 1e-6
@@ -749,6 +750,19 @@ class SafetyFilter:
                 )
             backup_u = _backup.backup_input(V, self._brake, self._dt)
             check = {
+                "exact": _backup.ExactCheck(
+                    P,
+                    V,
+                    self._brake,
+                    self._dt,
+                    self.collision_gain,
+                    pairs,
+                    d_min,
+                    centers,
+                    odmin,
+                    self._walls,
+                    self._cs,
+                ),
                 "pairs": pairs,
                 "d_min": d_min,
                 "centers": centers,
@@ -803,21 +817,7 @@ class SafetyFilter:
 
     def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
         """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
-        c = problem._check
-        return _backup.exact_next(
-            problem.position,
-            problem.velocity,
-            U,
-            self._brake,
-            self._dt,
-            self.collision_gain,
-            c["pairs"],
-            c["d_min"],
-            c["centers"],
-            c["odmin"],
-            self._walls,
-            self._cs,
-        )
+        return problem._check["exact"].margin(U)
 
     def _verified(self, problem: SafetyProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
         """Move ``x`` towards the backup until the exact discrete conditions hold.
@@ -830,6 +830,10 @@ class SafetyFilter:
         U = x.reshape(N, 2).T
         if self._exact_margin(problem, U) >= -_CHECK_TOL:
             return x, 1.0
+        Ub = problem.backup
+        theta = self._bisect(problem, Ub, U)
+        if theta >= _ACCEPT_THETA:
+            return (Ub + theta * (U - Ub)).T.ravel(), theta
         # cutting planes (Kelley): with the distance linearized at the backup, each row's set
         # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
@@ -837,6 +841,7 @@ class SafetyFilter:
         extra_G, extra_h = [], []
         idx = np.flatnonzero(problem.candidate)
         G0, h0 = problem.dense_rows(idx), problem.h[idx]
+        best = (Ub + theta * (U - Ub), theta)
         for _ in range(_SQP_STEPS):
             g, hh = self._cut_rows(problem, U)
             extra_G.append(g)
@@ -849,8 +854,13 @@ class SafetyFilter:
             U = x2.reshape(N, 2).T
             if self._exact_margin(problem, U) >= -_CHECK_TOL:
                 return x2, 1.0
-        # bisect on the segment towards the backup (θ = 0 always satisfies the conditions)
-        Ub = problem.backup
+        theta2 = self._bisect(problem, Ub, U)
+        if theta2 > 0.0:
+            best = (Ub + theta2 * (U - Ub), theta2)
+        return best[0].T.ravel(), best[1]
+
+    def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray) -> float:
+        """Largest θ found by bisection with ``Ub + θ(U - Ub)`` passing the exact check."""
         lo, hi = 0.0, 1.0
         for _ in range(_BISECT_STEPS):
             mid = 0.5 * (lo + hi)
@@ -858,7 +868,7 @@ class SafetyFilter:
                 lo = mid
             else:
                 hi = mid
-        return (Ub + lo * (U - Ub)).T.ravel(), lo
+        return lo
 
     def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
