@@ -12,8 +12,12 @@ step, for the exact zero-order hold (``p += vΔt + uΔt²/2``) and for the semi-
 update (``v += uΔt; p += vΔt``) alike (docs/safety.md).  So with
 
     h_ij = ‖p_i - p_j‖ - D - s_i - s_j          (robot pair)
-    h_io = ‖p_i - c_o‖ - D_o - s_i              (static obstacle)
-    h_iw = (off_w - n_wᵀ p_i) - D_w - s_i       (arena wall, outward normal n_w)
+    h_io = ‖p_i - c_o‖ - D_o - φ_io             (static obstacle)
+    h_iw = (off_w - n_wᵀ p_i) - D_w - φ_iw      (arena wall, outward normal n_w)
+
+with ``φ = (nᵀv_i)⁺ s_i/σ_i`` the part of the straight braking path towards the obstacle (``n``
+from the robot to its centre, whose approach only shrinks as the robot passes) or the wall: a
+robot may slide along an obstacle or a wall at any speed.
 
 every ``h`` is non-decreasing along the backup of all robots at once: the backup satisfies the
 discrete condition ``h(x⁺) ≥ (1 - γ) h(x)`` (``γ = k Δt``) of every row simultaneously at every
@@ -31,7 +35,7 @@ import numpy as np
 
 from formation.errors import FormationError
 
-__all__ = ["backup_input", "backup_rows", "exact_next", "stopping_distance"]
+__all__ = ["ExactCheck", "approach_distance", "backup_input", "backup_rows", "stopping_distance"]
 
 _TINY = 1e-12
 _CODES = {"collision": 0, "obstacle": 1, "arena": 4}  # formation.safety.problem.KINDS
@@ -55,6 +59,33 @@ def stopping_distance(speed, beta, lam: float, eps=None):
     if eps is None:
         eps = beta * (2.0 * lam)
     return speed * speed / (2.0 * beta) + lam * (np.sqrt(speed * speed + eps * eps) - eps)
+
+
+def _k(speed, beta, lam, eps):
+    """``k(σ) = s(σ)/σ = σ/(2β) + λ g(σ)``, ``g = (√(σ² + ε²) − ε)/σ`` (0 at rest), and ``k'``."""
+    sig = np.maximum(speed, 1e-9)
+    root = np.sqrt(sig * sig + eps * eps)
+    g = (root - eps) / sig
+    dg = (sig * sig / root - (root - eps)) / (sig * sig)
+    return sig / (2.0 * beta) + lam * g, 1.0 / (2.0 * beta) + lam * dg
+
+
+def approach_distance(n: np.ndarray, V: np.ndarray, beta, lam: float, eps) -> np.ndarray:
+    """``φ = (nᵀv)⁺ k(σ)`` [m]: how far a robot braking along its velocity gets towards a wall
+    with outward normal ``n`` (2, k) (or an obstacle, ``n`` pointing from the robot to its
+    centre): the straight braking path of length ``s(σ)`` covers ``(nᵀv̂) s(σ)`` along ``n``."""
+    speed = np.sqrt((V * V).sum(axis=0))
+    k, _ = _k(speed, beta, lam, eps)
+    return np.maximum((n * V).sum(axis=0), 0.0) * k
+
+
+def _approach_grad(n, V, beta, lam, eps):
+    """``∂φ/∂v`` (2, k) of :func:`approach_distance` (0 where ``nᵀv ≤ 0``)."""
+    speed = np.sqrt((V * V).sum(axis=0))
+    k, dk = _k(speed, beta, lam, eps)
+    a = (n * V).sum(axis=0)
+    vhat = V / np.maximum(speed, 1e-9)
+    return (n * k + vhat * (a * dk)) * (a > 0.0)
 
 
 def backup_input(V: np.ndarray, beta: np.ndarray, dt: float) -> np.ndarray:
@@ -143,30 +174,41 @@ def backup_rows(
             K = dn - d_min - sb[i] - sb[j] - (lin * (Ub[:, i] - Ub[:, j])).sum(0)
             _append(out, "collision", i, j, -ai, -aj, K - t, h, np.full(i.size, -1))
     if obs_centers.shape[1]:
+        # static obstacle: h = d - D - φ(v), φ = (n̂ᵀv)⁺ k(σ), n̂ from the robot to the centre
+        # (the braking path is straight; its approach only shrinks as the robot passes)
         N = P.shape[1]
         M = obs_centers.shape[1]
         ri = np.repeat(np.arange(N), M)
         oj = np.tile(np.arange(M), N)
+        eps_r = (beta * dt)[ri]
+        beta_r = beta[ri]
         dp = P[:, ri] - obs_centers[:, oj]
         d = np.sqrt((dp * dp).sum(axis=0))
-        h = d - obs_dmin[oj] - s[ri]
+        h = d - obs_dmin[oj] - approach_distance(-dp / d, V[:, ri], beta_r, lam, eps_r)
         t = target(h)
         for c in cs:
-            Pb, _ = _next(P, V, Ub, dt, c)
+            Pb, Vb1 = _next(P, V, Ub, dt, c)
             db = Pb[:, ri] - obs_centers[:, oj]
             dn = np.sqrt((db * db).sum(axis=0))
             n = db / np.maximum(dn, _TINY)
-            ai = (c * dt * dt) * n - grad[:, ri]
-            K = dn - obs_dmin[oj] - sb[ri] - ((c * dt * dt) * n * Ub[:, ri]).sum(0)
+            phi = approach_distance(-n, Vb1[:, ri], beta_r, lam, eps_r)
+            gphi = dt * _approach_grad(-n, Vb1[:, ri], beta_r, lam, eps_r)
+            ai = (c * dt * dt) * n - gphi
+            K = dn - obs_dmin[oj] - phi - (ai * Ub[:, ri]).sum(0)
             _append(out, "obstacle", ri, ri, -ai, 0.0 * ai, K - t, h, obs_index[oj])
     if walls is not None:
+        # wall: h = (off - nᵀp) - margin - φ(v), φ = (nᵀv)⁺ k(σ), n the outward normal
         wi, ww, wn, woff = walls
-        h = woff - (wn * P[:, wi]).sum(0) - s[wi]
+        eps_w = (beta * dt)[wi]
+        beta_w = beta[wi]
+        h = woff - (wn * P[:, wi]).sum(0) - approach_distance(wn, V[:, wi], beta_w, lam, eps_w)
         t = target(h)
         for c in cs:
-            Pb, _ = _next(P, V, Ub, dt, c)
-            ai = -(c * dt * dt) * wn - grad[:, wi]
-            K = woff - (wn * Pb[:, wi]).sum(0) - sb[wi] + ((c * dt * dt) * wn * Ub[:, wi]).sum(0)
+            Pb, Vb1 = _next(P, V, Ub, dt, c)
+            phi = approach_distance(wn, Vb1[:, wi], beta_w, lam, eps_w)
+            gphi = dt * _approach_grad(wn, Vb1[:, wi], beta_w, lam, eps_w)
+            ai = -(c * dt * dt) * wn - gphi
+            K = woff - (wn * Pb[:, wi]).sum(0) - phi - (ai * Ub[:, wi]).sum(0)
             _append(out, "arena", wi, wi, -ai, 0.0 * ai, K - t, h, ww)
     if not out["rhs"]:
         z = np.zeros(0)
@@ -249,13 +291,25 @@ class ExactCheck:
             oj = np.tile(np.arange(M), N)
             self.oc = obs_centers[:, oj]
             self.od = obs_dmin[oj]
-            h0.append(np.hypot(*(P[:, self.ri] - self.oc)) - self.od - s[self.ri])
+            self.br = beta[self.ri]
+            self.er = (beta * dt)[self.ri]
+            dp = P[:, self.ri] - self.oc
+            d = np.sqrt((dp * dp).sum(axis=0))
+            h0.append(
+                d - self.od - approach_distance(-dp / d, V[:, self.ri], self.br, self.lam, self.er)
+            )
         else:
             self.ri = None
         self.walls = walls
         if walls is not None:
             wi, _ww, wn, woff = walls
-            h0.append(woff - (wn * P[:, wi]).sum(0) - s[wi])
+            self.bw = beta[wi]
+            self.ew = (beta * dt)[wi]
+            h0.append(
+                woff
+                - (wn * P[:, wi]).sum(0)
+                - approach_distance(wn, V[:, wi], self.bw, self.lam, self.ew)
+            )
         h0 = np.concatenate(h0) if h0 else np.zeros(0)
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
 
@@ -274,67 +328,12 @@ class ExactCheck:
                 parts.append(np.sqrt((dp * dp).sum(0)) - self.d_min - s1[self.i] - s1[self.j])
             if self.ri is not None:
                 dp = P1[:, self.ri] - self.oc
-                parts.append(np.sqrt((dp * dp).sum(0)) - self.od - s1[self.ri])
+                d = np.sqrt((dp * dp).sum(0))
+                phi = approach_distance(-dp / d, V1[:, self.ri], self.br, self.lam, self.er)
+                parts.append(d - self.od - phi)
             if self.walls is not None:
                 wi, _ww, wn, woff = self.walls
-                parts.append(woff - (wn * P1[:, wi]).sum(0) - s1[wi])
+                phi = approach_distance(wn, V1[:, wi], self.bw, self.lam, self.ew)
+                parts.append(woff - (wn * P1[:, wi]).sum(0) - phi)
             worst = min(worst, float((np.concatenate(parts) - self.target).min()))
         return worst
-
-
-def exact_next(
-    P: np.ndarray,
-    V: np.ndarray,
-    U: np.ndarray,
-    beta: np.ndarray,
-    dt: float,
-    gain: float,
-    pairs: tuple[np.ndarray, np.ndarray],
-    d_min: float,
-    obs_centers: np.ndarray,
-    obs_dmin: np.ndarray,
-    walls,
-    cs: tuple[float, ...],
-    delta: float = CHECK_DELTA,
-) -> float:
-    """Smallest margin ``h(x⁺) - min(h, (1 - γ)h - δ)`` over the stopping-ball rows for input
-    ``U`` (2, N), the worst over the integrators ``cs``.
-
-    ≥ 0 means every discrete condition holds up to ``δ`` [m]: then ``{h ≥ -δ/γ}`` is invariant
-    (the fixed point of ``h⁺ = (1 - γ)h - δ``), and the backup, with ``h⁺ ≥ h``, passes at every
-    state in it.  The QP rows ask for ``min(h, (1 - γ)h)``: the ``δ`` between the two absorbs
-    the small under-estimate of the linearized stopping distance near its linearization point.
-    """
-    lam = 0.5 * dt
-    g = min(1.0, gain * dt)
-    speed = np.sqrt((V * V).sum(axis=0))
-    s = stopping_distance(speed, beta, lam)
-    V1 = V + U * dt
-    s1 = stopping_distance(np.sqrt((V1 * V1).sum(axis=0)), beta, lam)
-    worst = np.inf
-    i, j = pairs
-    N = P.shape[1]
-    M = obs_centers.shape[1]
-    if M:
-        ri = np.repeat(np.arange(N), M)
-        oj = np.tile(np.arange(M), N)
-    for c in cs:
-        P1 = P + V * dt + (c * dt * dt) * U
-        parts = []
-        if i.size:
-            h0 = np.hypot(*(P[:, i] - P[:, j])) - d_min - s[i] - s[j]
-            h1 = np.hypot(*(P1[:, i] - P1[:, j])) - d_min - s1[i] - s1[j]
-            parts.append(h1 - np.minimum(h0, (1 - g) * h0 - delta))
-        if M:
-            h0 = np.hypot(*(P[:, ri] - obs_centers[:, oj])) - obs_dmin[oj] - s[ri]
-            h1 = np.hypot(*(P1[:, ri] - obs_centers[:, oj])) - obs_dmin[oj] - s1[ri]
-            parts.append(h1 - np.minimum(h0, (1 - g) * h0 - delta))
-        if walls is not None:
-            wi, _ww, wn, woff = walls
-            h0 = woff - (wn * P[:, wi]).sum(0) - s[wi]
-            h1 = woff - (wn * P1[:, wi]).sum(0) - s1[wi]
-            parts.append(h1 - np.minimum(h0, (1 - g) * h0 - delta))
-        for x in parts:
-            if x.size:
-                worst = min(worst, float(x.min()))
-    return worst

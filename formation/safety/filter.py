@@ -870,6 +870,14 @@ class SafetyFilter:
                 hi = mid
         return lo
 
+    @staticmethod
+    def _certified(problem: SafetyProblem) -> np.ndarray:
+        """(m,) bool: the stopping-ball rows (backup form), jointly feasible at the backup."""
+        out = np.zeros(problem.h.shape[0], dtype=bool)
+        if problem._check is not None and problem._check["count"]:
+            out[-problem._check["count"] :] = True
+        return out
+
     def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
         c = problem._check
@@ -951,6 +959,7 @@ class SafetyFilter:
         theta = 1.0
         self.counts["cycles"] += 1
         hard_ok = True
+        certified_ok = False
         if idx.size == 0:
             x = np.clip(uf, lb, ub)
             status = "nominal" if np.array_equal(x, uf) else "box"
@@ -967,11 +976,22 @@ class SafetyFilter:
                 x2, st2 = (None, status)
                 if soft.any():
                     x2, st2 = self._solve_rows(problem, idx, np.flatnonzero(soft))
+                certified = self._certified(problem)[idx]
+                if x2 is None and certified.any():
+                    # the hard rows the backup certifies (robot pairs, static obstacles, walls)
+                    # are jointly feasible: keep them, relax the moving-obstacle rows too
+                    # (weighted 100 × the soft rows), with the least violation
+                    loose = np.flatnonzero(~certified)
+                    w = np.where(soft[loose], self.relax_weight, 100.0 * self.relax_weight)
+                    x2, st2 = self._solve_rows(problem, idx, loose, w)
+                    hard_ok = False
+                    certified_ok = x2 is not None
                 if x2 is None:
                     # hard rows conflict too: least violation, hard rows weighted 100 × more
                     w = np.where(soft, self.relax_weight, 100.0 * self.relax_weight)
                     x2, st2 = self._solve_rows(problem, idx, np.arange(idx.size), w)
                     hard_ok = False
+                    certified_ok = False
                 if x2 is not None:
                     x, status = x2, "relaxed"
                     self.counts["relaxed"] += 1
@@ -981,7 +1001,7 @@ class SafetyFilter:
             if x is None:
                 hard_ok = False
                 x, fallback = self._fallback(problem, status)
-        if problem._check is not None and fallback is None and hard_ok:
+        if problem._check is not None and fallback is None and (hard_ok or certified_ok):
             x, theta = self._verified(problem, x)
             if theta < 1.0:
                 self.counts["backtrack"] += 1

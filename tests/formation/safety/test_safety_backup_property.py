@@ -4,8 +4,9 @@ for the exact zero-order hold and for semi-implicit Euler.
 
 The safe set and its barriers are recomputed here from their definition (docs/safety.md):
 ``s(σ) = σ²/(2β) + λ(√(σ² + ε²) − ε)``, ``λ = Δt/2``, ``ε = βΔt``, and
-``h = ‖p_i − p_j‖ − d_min − s_i − s_j`` (pairs), ``‖p_i − c‖ − D − s_i`` (obstacles, D = r + robot
-radius + margin), ``(wall distance) − margin − s_i`` (walls).  The filter guarantees
+``h = ‖p_i − p_j‖ − d_min − s_i − s_j`` (pairs), ``‖p_i − c‖ − D − (approach speed)⁺ s_i/σ_i``
+(obstacles, D = r + robot radius + margin), ``(wall distance) − margin − (normal speed)⁺ s_i/σ_i``
+(walls).  The filter guarantees
 ``h(x⁺) ≥ min(h, (1 − kΔt)h − δ)`` with ``δ = 1e-5 m``, so from ``h ≥ 0`` every ``h(x⁺) ≥ −δ``.
 """
 
@@ -37,23 +38,38 @@ def _barriers(P, V, obstacles):
     n = P.shape[1]
     i, j = np.triu_indices(n, 1)
     out = [np.hypot(*(P[:, i] - P[:, j])) - D_MIN - s[i] - s[j]]
+    sig = np.maximum(np.hypot(V[0], V[1]), 1e-300)
     for c, r in obstacles:
-        out.append(np.hypot(*(P - np.asarray(c)[:, None])) - (r + R_ROBOT + MARGIN) - s)
+        dp = P - np.asarray(c)[:, None]
+        d = np.hypot(dp[0], dp[1])
+        approach = np.maximum(-(dp * V).sum(0) / d, 0.0)  # speed towards the centre
+        out.append(d - (r + R_ROBOT + MARGIN) - approach * s / sig)
     x0, x1, y0, y1 = ARENA
-    for dist in (P[0] - x0, x1 - P[0], P[1] - y0, y1 - P[1]):
-        out.append(dist - R_ROBOT - s)
+    for dist, vn in ((P[0] - x0, -V[0]), (x1 - P[0], V[0]), (P[1] - y0, -V[1]), (y1 - P[1], V[1])):
+        out.append(dist - R_ROBOT - np.maximum(vn, 0.0) * s / sig)
     return np.concatenate(out)
 
 
 def _state(rng, n, m):
-    """Rejection-sample a state with every barrier ≥ 0 (None if it takes too long)."""
+    """A state inside the safe set and close to its boundary: random positions and velocity
+    directions, the velocities scaled up (bisection) until the smallest barrier is in
+    [0, 1 mm] (None if the positions alone are outside)."""
     for _ in range(200):
         obstacles = [(rng.uniform(-0.6, 0.6, 2), rng.uniform(0.05, 0.2)) for _ in range(m)]
         P = rng.uniform(-0.9, 0.9, (2, n))
-        V = rng.normal(0.0, 0.3, (2, n))
-        h = _barriers(P, V, obstacles)
-        if h.min() >= 0.0:
-            return P, V, obstacles, h
+        V = rng.normal(0.0, 1.0, (2, n))
+        if _barriers(P, 0.0 * V, obstacles).min() < 1e-3:
+            continue
+        lo, hi = 0.0, 4.0
+        if _barriers(P, hi * V, obstacles).min() >= 0.0:
+            return P, hi * V, obstacles, _barriers(P, hi * V, obstacles)
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if _barriers(P, mid * V, obstacles).min() >= 0.0:
+                lo = mid
+            else:
+                hi = mid
+        return P, lo * V, obstacles, _barriers(P, lo * V, obstacles)
     return None
 
 
