@@ -25,7 +25,7 @@ state with ``h ≥ 0`` (and ``h(x⁺) ≥ h(x)`` where noise put a state at ``h 
 these conditions linearized at the backup input: the distance is convex in the input (its tangent
 is a lower bound) and the tangent of the stopping distance is exact at the backup, so the backup
 is a feasible point of the linear rows at every such state (recursive feasibility).  The tangent
-of the convex ``s`` under-estimates it away from the backup; :func:`exact_next` evaluates the true
+of the convex ``s`` under-estimates it away from the backup; :class:`ExactCheck` evaluates the true
 condition, and the filter moves the QP answer towards the backup until it holds.
 """
 

@@ -62,6 +62,9 @@ DEFAULT_SAMPLE_TIME = 0.01
 BACKUP_BRAKE_SHARE = 0.5
 #: Share of ``accel_max`` assumed for evading a moving obstacle in its rows (backup form).
 MOVING_OBSTACLE_SHARE = 0.5
+#: Relaxation weight (× relax_weight) of the backup-certified rows when the hard rows conflict
+#: (only with moving obstacles); None keeps them hard and relaxes the moving-obstacle rows alone.
+CERTIFIED_WEIGHT: float | None = 100.0
 
 #: Keyword options of :class:`SafetyFilter` and their defaults.
 DEFAULTS: dict[str, Any] = {
@@ -977,7 +980,7 @@ class SafetyFilter:
                 if soft.any():
                     x2, st2 = self._solve_rows(problem, idx, np.flatnonzero(soft))
                 certified = self._certified(problem)[idx]
-                if x2 is None and certified.any():
+                if x2 is None and certified.any() and CERTIFIED_WEIGHT is None:
                     # the hard rows the backup certifies (robot pairs, static obstacles, walls)
                     # are jointly feasible: keep them, relax the moving-obstacle rows too
                     # (weighted 100 × the soft rows), with the least violation
@@ -988,7 +991,10 @@ class SafetyFilter:
                     certified_ok = x2 is not None
                 if x2 is None:
                     # hard rows conflict too: least violation, hard rows weighted 100 × more
+                    # than the soft ones (the certified ones CERTIFIED_WEIGHT ×)
                     w = np.where(soft, self.relax_weight, 100.0 * self.relax_weight)
+                    if CERTIFIED_WEIGHT is not None:
+                        w = np.where(certified, CERTIFIED_WEIGHT * self.relax_weight, w)
                     x2, st2 = self._solve_rows(problem, idx, np.arange(idx.size), w)
                     hard_ok = False
                     certified_ok = False
