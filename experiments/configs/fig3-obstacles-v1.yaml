@@ -86,6 +86,7 @@ safety:
     # braking backup, sample_time = dt_s; relaxation of the soft (sheet, overstretch) rows, then
     # the brake.  The paper's continuous form stays available: cbf_form: exact (or paper_eq29),
     # solver: piqp, on_infeasible: brake.
+    solver: daqp          # the default of the default form, named so the run records it
 obstacles:
   # Static obstacle 0.30 m to the left of the straight centroid path at 40 % of it: the sheet
   # (half-size 0.28 m) plus D_min would overlap it, so the formation must deflect to the right;

@@ -127,7 +127,7 @@ def test_hooks_solver_slot_takes_a_callable():
     mine = run_experiment("fig3-obstacles-v1", overrides=over, solver=solve).log
     named = run_experiment("fig3-obstacles-v1", overrides=over).log
     assert calls, "the QP was never solved: the test would not exercise the slot"
-    assert mine.solver == "solve" and named.solver == "piqp"
+    assert mine.solver == "solve" and named.solver == "daqp"  # fig3's configured solver
     # same QP, same solver; its settings (tolerances) differ from the named adapter, and the
     # ~1e-6 differences per solve accumulate over the active steps: 1 mm
     np.testing.assert_allclose(mine["P"], named["P"], atol=1e-3)
