@@ -86,6 +86,7 @@ def run(
     integrator: str = "zoh",
     noise: bool = False,
     seed: int = 0,
+    bias: float = 0.3,
     **options,
 ) -> Outcome:
     """Run one scenario: ``kind`` in swap, swap_static, swap_moving, random."""
@@ -120,7 +121,7 @@ def run(
         if noise:
             Pm = P + rng.normal(0.0, 0.002, P.shape)
             Vm = V + rng.normal(0.0, 0.002, V.shape)
-        u_nom = nominal(Pm, Vm, goals)
+        u_nom = nominal(Pm, Vm, goals, bias=bias)
         t0 = time.perf_counter()
         res = f.filter(Pm, Vm, u_nom, obstacles=obs)
         times.append(time.perf_counter() - t0)

@@ -90,9 +90,10 @@ def _run(N: int, seed: int, steps: int = STEPS, **overrides) -> tuple[float, Saf
         arena_margin=ARENA_MARGIN,
         cbf_form="sampled",
         sample_time=DT,
-        # the braking distance at the largest closing speed plus D_min (an explicit 1.0 m is
-        # refused once the robots are fast enough for a pair to enter it in violation)
-        sensing_radius="auto",
+        # every pair: this test is about the sampled form's invariance (an explicit 1.0 m
+        # sensing radius is refused once the robots are fast enough for a pair to enter it in
+        # violation; the sensing radius has its own tests)
+        sensing_radius=None,
         on_infeasible="raise",
     )
     options.update(overrides)
