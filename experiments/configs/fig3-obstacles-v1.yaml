@@ -72,22 +72,27 @@ safety:
   options:
     d_min: 0.2            # robot-robot D_min [m]: 0.135 Robotarium collision diameter + margin
     accel_max: 0.3        # alpha_i [m/s^2]: the controller needs < 0.05; 0.2 m/s stops in 0.7 s
-    # Robot-obstacle D_min 0.33 m from the controlled point = r 0.16 + 0.11 (the 0.05 m projection
-    # distance + 0.055 m body radius + 5 mm: the body never touches the circle) + 0.06 margin.
+    # Each obstacle's D_min follows its own radius r (obstacles.*.radius_m):
+    # robot-obstacle D_min = r + robot_radius + obstacle_margin = r + 0.11 + 0.06 (0.33 m for
+    # r = 0.16) from the controlled point; robot_radius 0.11 = the 0.05 m projection distance
+    # + 0.055 m body radius + 5 mm (the body never touches the circle).
     robot_radius: 0.11
-    obstacle_d_min: 0.33
-    # Virtual-agent-obstacle D_min 0.27 m = r + 0.11: the ARAP sheet bows out of the robots'
-    # polygon by up to ~8 cm when compressed (measured on this mesh), plus 3 cm; between two
-    # agents (< 0.12 m apart) the side stays >= sqrt(0.27^2 - 0.06^2) = 0.26 m from the centre.
-    sheet_d_min: 0.27
+    obstacle_margin: 0.06
+    # Virtual-agent-obstacle D_min = r + sheet_margin = r + 0.11 (0.27 m for r = 0.16): the ARAP
+    # sheet bows out of the robots' polygon by up to ~8 cm when compressed (measured on this
+    # mesh), plus 3 cm; between two agents (< 0.12 m apart) the side stays >=
+    # sqrt(0.27^2 - 0.06^2) = 0.26 m from the centre.
+    sheet_margin: 0.11
     virtual_agents_per_edge: 4
     arena: [-1.6, 1.6, -1.0, 1.0]
     arena_margin: 0.12    # robot body (0.105 m from the controlled point) stays inside
     collision_gain: 3.0   # epsilon(h) = 3 h ([22])
     stretch_gain: 1.0     # epsilon'(h') = h' ([22])
-    cbf_form: exact       # the exact Lie derivative (method-notes A.2); paper_eq29 available
-    solver: piqp
-    on_infeasible: brake  # named fallback: logged as an event and counted (qp_infeasible_count)
+    # The filter's default form (docs/safety.md): discrete-time stopping-ball barriers with a
+    # braking backup, sample_time = dt_s; relaxation of the soft (sheet, overstretch) rows, then
+    # the brake.  The paper's continuous form stays available: cbf_form: exact (or paper_eq29),
+    # solver: piqp, on_infeasible: brake.
+    solver: daqp          # the default of the default form, named so the run records it
 obstacles:
   # Static obstacle 0.30 m to the left of the straight centroid path at 40 % of it: the sheet
   # (half-size 0.28 m) plus D_min would overlap it, so the formation must deflect to the right;
