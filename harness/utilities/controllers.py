@@ -335,7 +335,9 @@ def create_pose_controller_hybrid(
         out = np.zeros((2, n))
         if np.any(drive):
             u = _clip_norm(dxi[:, drive], vlim)
-            out[:, drive] = _si_to_uni_dyn(u, states[2, drive], kv, wlim)
+            # V2's mapping: ω = ω_lim·atan2(e⊥·u, e_fwd·u)/(π/2), without the gain (V1 uses v).
+            out[:, drive] = _si_to_uni_dyn(u, states[2, drive], 1.0, wlim)
+            out[0, drive] *= kv
         out[1, turn] = 2 * err[turn]
         approach[turn] = dist[turn] > pe
         if in_approach_state is not None:
