@@ -61,6 +61,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics", action="store_true", help="pymunk contacts between robots")
     p.add_argument("--noise", action="store_true", help="seeded pose and actuation noise")
     p.add_argument("--coupled", action="store_true", help="drop U_u (the coupled controller)")
+    p.add_argument(
+        "--rps-version",
+        choices=["0.0.0", "v1-master", "v2"],
+        default=None,
+        help="with --as-rps: the reference's rule set (default: inferred from the script)",
+    )
+    p.add_argument(
+        "--skip-startup", action="store_true", help="with --as-rps v2: no start-up phase"
+    )
+    p.add_argument("--max-steps", type=int, default=None, help="end a script after N steps")
     p.epilog = (
         "A .py script gets the arguments the harness does not know, and all after `--`: "
         "harness run s.py --physics -- -n 5"

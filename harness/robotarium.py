@@ -16,14 +16,22 @@ from typing import Any
 
 import numpy as np
 
-from formation.errors import CallOrderError, ConfigError, RangeError, RobotIdError, ShapeError
+from formation.errors import (
+    CallOrderError,
+    ConfigError,
+    HarnessError,
+    RangeError,
+    RobotIdError,
+    ShapeError,
+)
 from formation.validation import as_array, check_choice, check_int, reject_unknown
+from harness import sensors as _sensors
 from harness.checks import CHECK_RULES, ErrorChecker
 from harness.noise import NoiseModel
 from harness.obstacles import CircleObstacle, MovingCircleObstacle
 from robot_models import unicycle as _uni
 
-__all__ = ["SATURATION_RULES", "ARobotarium", "Robotarium", "RobotariumABC"]
+__all__ = ["SATURATION_RULES", "ARobotarium", "Robotarium", "RobotariumABC", "StepLimitReached"]
 
 #: ``"per_wheel"``: clip each wheel in ``step()`` (current master, default);
 #: ``"v_omega"``: clamp |v| and |ω| in ``set_velocities()`` (the 2020 PyPI package).
@@ -57,6 +65,12 @@ _DEFAULTS: dict[str, Any] = {
     "show_distance_rays": False,
     "show_obstacles": True,
     "use_distance_sensors": False,
+    # --as-rps rule sets (harness.utilities.versions): the reference being mirrored, whether V2's
+    # start-up phase is skipped, and the barrier QPs' solver inside the start-up phase.
+    "rps_version": None,
+    "skip_startup": False,
+    "rps_solver": "rps",
+    "max_steps": None,
 }
 
 _NO_POSES = np.array([])
@@ -89,6 +103,30 @@ def _grid_initial_conditions(
     return poses
 
 
+class StepLimitReached(HarnessError, RuntimeError):
+    """``step()`` was called more than ``max_steps`` times (``harness run --max-steps``)."""
+
+
+def _rps_default_poses(rules, n: int) -> np.ndarray:
+    """The reference's default target poses when the script gives none (global generators)."""
+    if rules.initial_conditions == "grid":
+        return _grid_initial_conditions(n, None)
+    if rules.initial_conditions == "rejection":
+        from harness.utilities.reference import v1_generate_initial_conditions_rejection
+
+        return v1_generate_initial_conditions_rejection(n, spacing=0.2, width=2.5, height=1.5)
+    from harness.utilities.misc import generate_random_poses
+
+    return generate_random_poses(n, spacing=0.5, width=2.75, height=1.75)
+
+
+def _rps_charger_poses(n: int) -> np.ndarray:
+    """V2's start poses (charger slots), drawn with Python's global ``random`` as V2 does."""
+    from harness.startup import charger_poses
+
+    return charger_poses(n)
+
+
 class RobotariumABC:
     """Shared state, constants and validation of the simulated Robotarium (V1 base class).
 
@@ -108,17 +146,45 @@ class RobotariumABC:
     MAX_WHEEL_VELOCITY = _uni.MAX_WHEEL_VELOCITY
     COLLISION_DIAMETER = _uni.COLLISION_DIAMETER
     COLLISION_OFFSET = _uni.COLLISION_OFFSET
+    # V2 sensor constants (harness.sensors).
+    CENTER_OFFSET = _sensors.CENTER_OFFSET
+    DISTANCE_SENSOR_ERROR = _sensors.DISTANCE_SENSOR_ERROR
+    DISTANCE_SENSOR_DROPOUT_PROB = _sensors.DISTANCE_SENSOR_DROPOUT_PROB
+    DISTANCE_SENSOR_OUTLIER_PROB = _sensors.DISTANCE_SENSOR_OUTLIER_PROB
+    DISTANCE_SENSOR_RANGE = _sensors.DISTANCE_SENSOR_RANGE
+    DISTANCE_SENSORS_ORIENTATION = _sensors.DISTANCE_SENSORS_ORIENTATION
+    ENCODER_COUNTS_PER_REVOLUTION = _sensors.ENCODER_COUNTS_PER_REVOLUTION
+    MOTOR_GEAR_RATIO = _sensors.MOTOR_GEAR_RATIO
+    IMU_ORIENTATION = _sensors.IMU_ORIENTATION
+    ENCODER_NOISE_STD = _sensors.ENCODER_NOISE_STD
+    ACCELEROMETER_NOISE_STDS = _sensors.ACCELEROMETER_NOISE_STDS
+    GYRO_NOISE_STDS = _sensors.GYRO_NOISE_STDS
+    MAGNETOMETER_NOISE_STDS = _sensors.MAGNETOMETER_NOISE_STDS
+    MAGNETOMETER_Z_AVG = _sensors.MAGNETOMETER_Z_AVG
+    MAGNETOMETER_XY_AVG = _sensors.MAGNETOMETER_XY_AVG
+    ORIENTATION_NOISE_STD = _sensors.ORIENTATION_NOISE_STD
 
     def __init__(
         self,
         number_of_robots: int = -1,
-        show_figure: bool = True,
+        show_figure: bool | None = None,
         sim_in_real_time: bool = True,
         initial_conditions=_NO_POSES,
         **options: Any,
     ) -> None:
         reject_unknown("Robotarium", options, _DEFAULTS)
         opts = {**_DEFAULTS, **_session["options"], **options}
+        version = opts["rps_version"]
+        if version is not None:
+            from harness.utilities.versions import rule_set
+
+            self.rule_set = rule_set(version)
+        else:
+            self.rule_set = None
+        self.rps_version = version
+        v2 = version == "v2"
+        if show_figure is None:  # V1's default is True, V2's False
+            show_figure = not v2
         # The V1 constructor asserts these exact types (robotarium-api.md §1.2): accepting more
         # would let a script run here and fail its assertions on the testbed.
         if isinstance(number_of_robots, np.integer):
@@ -139,8 +205,11 @@ class RobotariumABC:
         for name in (*_V2_FLAGS, "physics", "walls"):
             if not isinstance(opts[name], (bool, np.bool_)):
                 raise ConfigError(f"{name} must be a bool, got {opts[name]!r}")
-        if opts["use_distance_sensors"]:
-            raise ConfigError("use_distance_sensors=True is not supported by the harness, got True")
+        if opts["use_distance_sensors"] and not v2:
+            raise ConfigError(
+                "use_distance_sensors=True needs the V2 rule set (harness run --as-rps "
+                "--rps-version v2, or rps_version='v2'), got True"
+            )
 
         self.number_of_robots = n
         self.show_figure = bool(show_figure)
@@ -166,7 +235,12 @@ class RobotariumABC:
         self._rng = rng
 
         obstacles = opts["obstacles"]
+        self._segments = None
         if obstacles is None:
+            obstacles = ()
+        if isinstance(obstacles, np.ndarray) and v2:
+            # V2: line segments (M, 2, 2) seen by the distance sensors (not collided with).
+            self._segments = _sensors._segments(obstacles)
             obstacles = ()
         if isinstance(obstacles, np.ndarray):
             raise ConfigError(
@@ -196,13 +270,35 @@ class RobotariumABC:
         self.robot_length = 0.095
         self.robot_width = 0.09
 
+        if version is not None:
+            self.base_length = self.rule_set.base_length
+            self.BASE_LENGTH = self.rule_set.base_length
         ic = as_array("initial_conditions", initial_conditions)
+        start = None
         if ic.size > 0:
             ic = as_array("initial_conditions", ic, (3, n)).copy()
-        else:
+        elif version is None:
             ic = _grid_initial_conditions(n, rng)
+        else:
+            ic = _rps_default_poses(self.rule_set, n)
+        if v2:
+            start = _rps_charger_poses(n)
         self.initial_conditions = ic.copy()
-        self._poses = ic
+        self._poses = ic if start is None else start
+        self.initializing = False
+        self._max_steps = opts["max_steps"]
+        self.sensors = None
+        if v2:
+            self.sensors = _sensors.SensorSuite(
+                n,
+                use_distance_sensors=bool(opts["use_distance_sensors"]),
+                obstacles=self._segments,
+                rng=None,
+                wheel_radius=self.wheel_radius,
+                base_length=self.base_length,
+                time_step=self.time_step,
+                robot_diameter=self.robot_diameter,
+            )
         self.velocities = np.zeros((2, n))
         self._iterations = 0
 
@@ -228,6 +324,13 @@ class RobotariumABC:
         self._renderer = None
         if self.show_figure and not _session["headless"]:
             self._make_renderer(show=True)
+        self._startup = None
+        self._pending_startup = None
+        if v2 and start is not None:
+            if opts["skip_initialization"] or opts["skip_startup"]:
+                self._poses = ic.copy()
+            else:
+                self._pending_startup = (ic.copy(), opts["rps_solver"])
 
     # --- figure ---------------------------------------------------------------------------
 
@@ -385,6 +488,33 @@ show_distance_rays, show_obstacles, use_distance_sensors
         self.previous_render_time = _time.time()
         self._called_step_already = True
         self._checked_poses_already = False
+        if self._pending_startup is not None:
+            target, solver = self._pending_startup
+            self._pending_startup = None
+            self.initialize(target, solver=solver)
+
+    def initialize(self, initial_conditions, *, solver: str = "rps") -> None:
+        """V2: drive the robots to ``initial_conditions`` (3, N) with V2's start-up rules.
+
+        The steps count as iterations (V2's ``debug()`` duration includes them) but the error
+        checks are off while ``initializing`` is True; the waypoint draws use NumPy's global
+        generator, as V2 (``harness run --seed`` seeds it).  See :mod:`harness.startup`.
+        """
+        from harness.startup import drive_to_initial_conditions
+
+        target = as_array("initial_conditions", initial_conditions, (3, self.number_of_robots))
+        print(f"Initializing {self.number_of_robots} robots to initial conditions...")
+        self.initializing = True
+        try:
+            self._startup = drive_to_initial_conditions(self, target, rng=None, solver=solver)
+        finally:
+            self.initializing = False
+        print("At initial conditions... Starting Experiment")
+
+    @property
+    def startup_steps(self) -> int:
+        """Steps the V2 start-up phase took (0 when it was skipped or not V2)."""
+        return 0 if self._startup is None else self._startup.steps
 
     def get_poses(self) -> np.ndarray:
         """Poses (3, N) ``[x; y; θ]`` [m, m, rad] (a copy; measured, i.e. noisy, with noise on).
@@ -424,19 +554,31 @@ show_distance_rays, show_obstacles, use_distance_sensors
             )
         self._called_step_already = True
         self._checked_poses_already = False
+        if self._max_steps is not None and self._iterations >= self._max_steps:
+            raise StepLimitReached(
+                f"step(): the run reached max_steps={self._max_steps} steps "
+                f"({self._max_steps * self.time_step:.1f} s simulated); stopped"
+            )
 
         t = self.time
         obstacles = [ob.state(t) for ob in self.obstacles] if self.obstacles else None
         dxu = self.velocities  # private: set_velocities stores a fresh array
         wheels = _uni.uni_to_wheels(dxu, self.wheel_radius, self.base_length)
         over = np.abs(wheels) > self.max_wheel_velocity
-        self._checker.check(self._poses, dxu, obstacles, self.max_wheel_velocity, wheels_over=over)
+        if self.initializing:  # V2: no checks during the start-up phase, but it counts
+            self._checker.iterations += 1
+        else:
+            self._checker.check(
+                self._poses, dxu, obstacles, self.max_wheel_velocity, wheels_over=over
+            )
         self._iterations += 1
 
         if self.saturation == "per_wheel" and over.any():
             dxu = _uni.threshold_wheels(
                 dxu, self.max_wheel_velocity, self.wheel_radius, self.base_length, wheels=wheels
             )
+            if self.rps_version is not None:  # rps stores the thresholded command
+                self.velocities = dxu.copy()
         if self.noise is not None and self.noise.wheel_std > 0:
             wheels = _uni.uni_to_wheels(dxu, self.wheel_radius, self.base_length)
             wheels = self.noise.actuate(wheels, self.max_wheel_velocity, self._rng)
@@ -446,6 +588,8 @@ show_distance_rays, show_obstacles, use_distance_sensors
             self._poses = self._arena.step(dxu, self._poses, t)
         else:
             self._poses = _uni.integrate_unicycle(self._poses, dxu, self.time_step)
+        if self.sensors is not None:
+            self.sensors.update(self._poses, dxu)
 
         if self.sim_in_real_time:
             now = _time.time()
@@ -474,6 +618,53 @@ show_distance_rays, show_obstacles, use_distance_sensors
                 f"[{tri.min()}, {tri.max()}]"
             )
         self._renderer.draw_sheet(nodes, tri)
+
+    # --- V2 sensors ---------------------------------------------------------------------------
+
+    def _sensor(self, name: str):
+        if self.sensors is None:
+            raise ConfigError(
+                f"{name}() is a V2 sensor: it needs the V2 rule set (harness run --as-rps "
+                "--rps-version v2, or rps_version='v2')"
+            )
+        return self.sensors
+
+    def get_distances(self) -> np.ndarray:
+        """V2: distance readings (7, N) [m]; −1 no detection or drop-out, NaN before a step."""
+        return self._sensor("get_distances").distances.copy()
+
+    def get_distance_endpoints(self) -> np.ndarray:
+        """V2: world coordinates (2, 7, N) [m] of each detection (NaN where none)."""
+        s = self._sensor("get_distance_endpoints")
+        if not s.use_distance_sensors:
+            raise ConfigError("get_distance_endpoints() needs use_distance_sensors=True")
+        return s.distance_endpoints.copy()
+
+    def get_accelerations(self) -> np.ndarray:
+        """V2: accelerometer (3, N) [m/s²] (gravity −9.81 on z)."""
+        return self._sensor("get_accelerations").accelerations.copy()
+
+    def get_orientations(self) -> np.ndarray:
+        """V2: fused orientation (N,) [deg] in [0, 360)."""
+        return self._sensor("get_orientations").orientations.copy()
+
+    def get_magnetic_fields(self) -> np.ndarray:
+        """V2: magnetometer (3, N) [µT]."""
+        return self._sensor("get_magnetic_fields").magnetic_fields.copy()
+
+    def get_gyros(self) -> np.ndarray:
+        """V2: gyroscope (3, N) [rad/s]."""
+        return self._sensor("get_gyros").gyros.copy()
+
+    def get_encoders(self) -> np.ndarray:
+        """V2: wheel encoder counts (2, N) int32 (left, right) since construction."""
+        return self._sensor("get_encoders").get_encoders()
+
+    def robot_colormap(self):
+        """V2: matplotlib's ``tab20`` colormap (robot i has colour i % 20)."""
+        import matplotlib.pyplot as plt
+
+        return plt.get_cmap("tab20")
 
     def call_at_scripts_end(self) -> None:
         """Print the V1 end-of-run report: estimated duration and the error counts."""

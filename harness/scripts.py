@@ -29,7 +29,13 @@ import numpy as np
 
 from formation.errors import ConfigError
 
-__all__ = ["cmd_run_script", "robotarium_session", "rps_redirect", "run_script"]
+__all__ = [
+    "cmd_run_script",
+    "legacy_numpy_names",
+    "robotarium_session",
+    "rps_redirect",
+    "run_script",
+]
 
 _UTILITY_MODULES = ("transformations", "barrier_certificates", "controllers", "graph", "misc")
 
@@ -63,6 +69,47 @@ def _alias_table() -> dict[str, types.ModuleType]:
     return table
 
 
+class _RpsExamplesFinder(importlib.abc.MetaPathFinder):
+    """``rps.examples.a.b.c`` → the file ``a/b/c.py`` next to the script (or in a parent folder).
+
+    The reference's examples import their siblings through the package path
+    (``from rps.examples.state_estimation.extended_kalman_filter.uni_ekf import ...``); run
+    from their own folder, that path is found by walking up from the script's folder until
+    ``a/b/c.py`` exists there, or, failing that, ``c.py`` in the script's folder.
+    """
+
+    def __init__(self, script_dir: Path) -> None:
+        self.script_dir = Path(script_dir)
+
+    def _locate(self, parts: list[str]) -> Path | None:
+        for base in (self.script_dir, *self.script_dir.parents):
+            cand = base.joinpath(*parts)
+            if cand.with_suffix(".py").is_file():
+                return cand.with_suffix(".py")
+            if (cand / "__init__.py").is_file():
+                return cand / "__init__.py"
+        leaf = self.script_dir / f"{parts[-1]}.py"
+        return leaf if leaf.is_file() else None
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != "rps.examples" and not fullname.startswith("rps.examples."):
+            return None
+        parts = fullname.split(".")[2:]
+        import importlib.machinery
+        import importlib.util
+
+        if not parts:
+            spec = importlib.machinery.ModuleSpec(fullname, None, is_package=True)
+            spec.submodule_search_locations = []
+            return spec
+        found = self._locate(parts)
+        if found is None:  # an intermediate package: a namespace without files
+            spec = importlib.machinery.ModuleSpec(fullname, None, is_package=True)
+            spec.submodule_search_locations = []
+            return spec
+        return importlib.util.spec_from_file_location(fullname, found)
+
+
 class _RpsFinder(importlib.abc.MetaPathFinder):
     """Refuses every ``rps.*`` module the harness does not provide (so the real one never loads)."""
 
@@ -80,20 +127,38 @@ class _RpsFinder(importlib.abc.MetaPathFinder):
 
 
 @contextlib.contextmanager
-def rps_redirect() -> Iterator[dict[str, types.ModuleType]]:
-    """Make ``import rps...`` resolve to the harness inside the ``with`` block only."""
-    table = _alias_table()
+def rps_redirect(
+    version: str | None = None, *, solver: str = "rps", script_dir=None
+) -> Iterator[dict[str, types.ModuleType]]:
+    """Make ``import rps...`` resolve to the harness inside the ``with`` block only.
+
+    ``version`` (``"0.0.0"``, ``"v1-master"``, ``"v2"``) gives the modules of that reference's
+    rule set, with exactly its public names (:func:`harness.utilities.versions.rps_modules`);
+    None: the harness's own modules (V1 and V2 names together).  ``script_dir``: where
+    ``rps.examples.*`` imports are looked up (:class:`_RpsExamplesFinder`).
+    """
+    if version is None:
+        table = _alias_table()
+    else:
+        from harness.utilities.versions import rps_modules
+
+        table = rps_modules(version, solver)
     saved = {k: v for k, v in sys.modules.items() if k == "rps" or k.startswith("rps.")}
     for k in saved:
         del sys.modules[k]
-    finder = _RpsFinder(table)
+    finders: list = []
+    if script_dir is not None:
+        finders.append(_RpsExamplesFinder(Path(script_dir)))
+    finders.append(_RpsFinder(table))
     sys.modules.update(table)
-    sys.meta_path.insert(0, finder)
+    for f in reversed(finders):
+        sys.meta_path.insert(0, f)
     try:
         yield table
     finally:
-        with contextlib.suppress(ValueError):
-            sys.meta_path.remove(finder)
+        for f in finders:
+            with contextlib.suppress(ValueError):
+                sys.meta_path.remove(f)
         for k in [k for k in sys.modules if k == "rps" or k.startswith("rps.")]:
             del sys.modules[k]
         sys.modules.update(saved)
@@ -136,6 +201,100 @@ def robotarium_session(
         random.setstate(py_state)
 
 
+#: NumPy names removed in NumPy 1.24 / 2.0 that old Robotarium scripts use, and stand-ins.
+_LEGACY_NUMPY = {
+    "mat": lambda: np.asmatrix,
+    "float": lambda: float,
+    "int": lambda: int,
+    "bool": lambda: bool,
+    "object": lambda: object,
+    "str": lambda: str,
+    "complex": lambda: complex,
+    "float_": lambda: np.float64,
+    "complex_": lambda: np.complex128,
+    "NaN": lambda: np.nan,
+    "Inf": lambda: np.inf,
+    "Infinity": lambda: np.inf,
+    "infty": lambda: np.inf,
+    "NINF": lambda: -np.inf,
+    "PINF": lambda: np.inf,
+    "product": lambda: np.prod,
+    "cumproduct": lambda: np.cumprod,
+    "alltrue": lambda: np.all,
+    "sometrue": lambda: np.any,
+    "asscalar": lambda: lambda a: np.asarray(a).item(),
+    "row_stack": lambda: np.vstack,
+}
+
+
+@contextlib.contextmanager
+def legacy_numpy_names() -> Iterator[list[str]]:
+    """Inside the block, NumPy names removed in NumPy 2 (``np.mat`` …) exist again.
+
+    Only missing names are added (and removed afterwards).  The first use of any of them emits
+    one :class:`formation.errors.HarnessWarning` naming it and its stand-in.
+    """
+    import warnings
+
+    from formation.errors import HarnessWarning
+
+    added: list[str] = []
+    announced: list[bool] = []
+
+    def wrap(name, value):
+        if not callable(value) or isinstance(value, type):
+            return value
+
+        def legacy(*args, **kwargs):
+            if not announced:
+                announced.append(True)
+                warnings.warn(
+                    f"np.{name} was removed from NumPy {np.__version__.split('.')[0]}; "
+                    f"--as-rps stands in {getattr(value, '__name__', value)!s} for it (and for "
+                    "the other removed names old Robotarium scripts use)",
+                    HarnessWarning,
+                    stacklevel=2,
+                )
+            return value(*args, **kwargs)
+
+        legacy.__name__ = name
+        return legacy
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for name, make in _LEGACY_NUMPY.items():
+            try:
+                present = hasattr(np, name)
+            except Exception:
+                present = False
+            if not present:
+                setattr(np, name, wrap(name, make()))
+                added.append(name)
+    try:
+        yield added
+    finally:
+        for name in added:
+            with contextlib.suppress(AttributeError):
+                delattr(np, name)
+
+
+def _rps_version_for(script: Path, requested: str | None) -> tuple[str, str]:
+    """``(version, how it was chosen)`` for an ``--as-rps`` run."""
+    if requested is not None:
+        from harness.utilities.versions import rule_set
+
+        rule_set(requested)
+        return requested, "--rps-version"
+    from harness.utilities.versions import infer_rps_version
+
+    try:
+        source = script.read_text(encoding="utf-8", errors="replace")
+    except OSError:  # pragma: no cover - checked before
+        source = ""
+    version, reason = infer_rps_version(source)
+    return version, f"inferred: {reason}"
+
+
 def run_script(
     path: str | os.PathLike,
     argv: Sequence[str] = (),
@@ -145,8 +304,20 @@ def run_script(
     noise: bool = False,
     seed: int | None = None,
     show: bool = False,
+    rps_version: str | None = None,
+    skip_startup: bool = False,
+    rps_solver: str = "rps",
+    max_steps: int | None = None,
 ) -> dict:
     """Run a Robotarium script as ``__main__``; return its global namespace.
+
+    With ``as_rps`` the script runs under a reference's rule set: ``rps_version`` (or the one
+    inferred from the names it uses, reported on stderr), V2's start-up phase unless
+    ``skip_startup``, the barrier QPs of ``rps_solver`` (``"rps"``: the reference's cvxopt
+    QP; ``"harness"``: the harness's solver), NumPy's removed names, ``rps.examples.*``
+    imports from the script's folder.  ``max_steps`` ends the run (cleanly) after that many
+    steps; a headless ``--as-rps`` run defaults to 20 000 (11 simulated minutes) so that a
+    ``while True`` loop ends.
 
     Raises
     ------
@@ -164,15 +335,51 @@ def run_script(
     old_argv, old_path = sys.argv[:], sys.path[:]
     sys.argv = [str(script), *argv]
     sys.path.insert(0, str(script.parent))
-    redirect = rps_redirect() if as_rps else contextlib.nullcontext()
+    rps_options: dict = {}
+    if as_rps:
+        version, how = _rps_version_for(script, rps_version)
+        from harness.utilities.versions import rule_set
+
+        rules = rule_set(version)
+        print(
+            f"harness run --as-rps: rule set {version} ({rules.description}); {how}",
+            file=sys.stderr,
+        )
+        rps_options = {
+            "rps_version": version,
+            "checks": rules.checks,
+            "saturation": rules.saturation,
+            "skip_startup": bool(skip_startup),
+            "rps_solver": rps_solver,
+        }
+        if max_steps is None and not show:
+            max_steps = 20_000
+        redirect = _as_rps_context(version, rps_solver, script.parent)
+    else:
+        redirect = contextlib.nullcontext()
+    if max_steps is not None:
+        rps_options["max_steps"] = int(max_steps)
+    from harness import robotarium as _r
+
     try:
         with (
             robotarium_session(physics=physics, noise=noise, seed=seed, headless=not show),
             redirect,
         ):
-            return runpy.run_path(str(script), run_name="__main__")
+            _r._session["options"].update(rps_options)
+            try:
+                return runpy.run_path(str(script), run_name="__main__")
+            except _r.StepLimitReached as exc:
+                print(f"harness run: {exc}", file=sys.stderr)
+                return {}
     finally:
         sys.argv, sys.path[:] = old_argv, old_path
+
+
+@contextlib.contextmanager
+def _as_rps_context(version: str, solver: str, script_dir: Path):
+    with rps_redirect(version, solver=solver, script_dir=script_dir), legacy_numpy_names():
+        yield
 
 
 def cmd_run_script(args: argparse.Namespace) -> int:
@@ -202,6 +409,9 @@ def cmd_run_script(args: argparse.Namespace) -> int:
             noise=bool(args.noise),
             seed=args.seed,
             show=bool(args.show),
+            rps_version=getattr(args, "rps_version", None),
+            skip_startup=bool(getattr(args, "skip_startup", False)),
+            max_steps=getattr(args, "max_steps", None),
         )
     except SystemExit as exc:
         code = exc.code

@@ -178,7 +178,7 @@ def drive_to_initial_conditions(
     ids = np.arange(n)
     while not at_pose(x, ic)[0]:
         if max_steps is not None and steps >= max_steps:
-            return StartupResult(steps, False, math.inf, np.array(plant.get_poses()))
+            return StartupResult(steps, False, math.inf, _final_poses(plant, x))
         x = plant.get_poses()
         dxu = controller(x, ic)
         done = at_pose(x, ic)[1]
@@ -207,7 +207,13 @@ def drive_to_initial_conditions(
         plant.set_velocities(ids, barrier(dxu, x))
         plant.step()
         steps += 1
-    return StartupResult(steps, True, steps * _uni.TIME_STEP, np.array(plant.get_poses()))
+    return StartupResult(steps, True, steps * _uni.TIME_STEP, _final_poses(plant, x))
+
+
+def _final_poses(plant, last_read: np.ndarray) -> np.ndarray:
+    # A plant's ``poses`` attribute/property, which (unlike get_poses) does not arm step().
+    poses = getattr(plant, "poses", None)
+    return np.array(last_read if poses is None else poses, dtype=float)
 
 
 class _Plant:

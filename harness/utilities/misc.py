@@ -261,11 +261,15 @@ def create_at_position(position_error=0.05):
 
     Returns
     -------
-    at_position(states (3, N), points (2, N)) -> (all_done: bool, done (N,) bool)
+    at_position(states (2 or 3, N), points (2, N)) -> (all_done: bool, done (N,) bool)
     """
     pe = _gain("create_at_position", "position_error", position_error, positive=False)
 
     def at_position_check(states, points):
+        # V2 accepts any states with at least the two position rows ((2, N) or (3, N)).
+        st = np.asarray(states)
+        if st.ndim == 2 and st.shape[0] == 2:
+            states = np.vstack((st, np.zeros((1, st.shape[1]))))
         done = _position_mask("at_position", states, points, pe)
         return bool(np.all(done)), done
 
