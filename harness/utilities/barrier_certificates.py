@@ -212,8 +212,12 @@ def _solver_kw(solver, solver_options):
     return {"solver": solver, "solver_options": solver_options}
 
 
-def _wrap_si(cert: _SICertificate):
+def _wrap_si(cert: _SICertificate, poses_ok: bool = False):
     def f(dxi, x):
+        if poses_ok:  # V2 reads x[:2], so (3, N) poses are accepted too
+            arr = np.asarray(x)
+            if arr.ndim == 2 and arr.shape[0] == 3:
+                x = arr[:2]
         dxi, x = _si_inputs(cert.where, dxi, x)
         return cert.solve(dxi, x)
 
@@ -434,12 +438,13 @@ def create_si_barrier_certificate(
 
     Returns
     -------
-    f(dxi (2, N), x (2, N)) -> (2, N)
+    f(dxi (2, N), x (2, N) positions or (3, N) poses) -> (2, N)
     """
     where = "create_si_barrier_certificate"
     p = _v2_params(where, safety_radius, barrier_gain, magnitude_limit)
     return _wrap_si(
-        _SICertificate(where, **p, magnitude="octagon", **_solver_kw(solver, solver_options))
+        _SICertificate(where, **p, magnitude="octagon", **_solver_kw(solver, solver_options)),
+        poses_ok=True,
     )
 
 
@@ -456,7 +461,7 @@ def create_si_barrier_certificate_with_boundary(
 
     Returns
     -------
-    f(dxi (2, N), x (2, N)) -> (2, N)
+    f(dxi (2, N), x (2, N) positions or (3, N) poses) -> (2, N)
     """
     where = "create_si_barrier_certificate_with_boundary"
     p = _v2_params(where, safety_radius, barrier_gain, magnitude_limit)
@@ -468,7 +473,8 @@ def create_si_barrier_certificate_with_boundary(
             boundary_points=bp,
             magnitude="octagon",
             **_solver_kw(solver, solver_options),
-        )
+        ),
+        poses_ok=True,
     )
 
 

@@ -146,6 +146,8 @@ def main(argv: list[str]) -> int:
         )
         errors_of = _errors_harness
 
+    script = str(Path(script).resolve())
+    os.chdir(Path(script).parent)  # as a user runs it: from its own folder (GTLogo.png …)
     try:
         with contextlib.redirect_stdout(io.StringIO()):
             runner()
