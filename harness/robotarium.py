@@ -517,7 +517,8 @@ show_distance_rays, show_obstacles, use_distance_sensors
         return 0 if self._startup is None else self._startup.steps
 
     def get_poses(self) -> np.ndarray:
-        """Poses (3, N) ``[x; y; θ]`` [m, m, rad] (a copy; measured, i.e. noisy, with noise on).
+        """Poses (3, N) ``[x; y; θ]`` [m, m, rad] (a copy; measured, i.e. noisy, with noise on;
+        under the V1 rule sets the live array, as V1 returns it).
 
         Raises
         ------
@@ -533,6 +534,10 @@ show_distance_rays, show_obstacles, use_distance_sensors
         self._checked_poses_already = True
         if self.noise is not None:
             return self.noise.measure(self._poses, self._rng)
+        if self.rps_version in ("0.0.0", "v1-master"):
+            # V1 returns its own pose array, which step() then updates in place: a script that
+            # keeps the array sees the new poses (loops testing it end one step earlier).
+            return self._poses
         return self._poses.copy()
 
     def step(self) -> None:
@@ -585,9 +590,13 @@ show_distance_rays, show_obstacles, use_distance_sensors
             dxu = _uni.wheels_to_uni(wheels, self.wheel_radius, self.base_length)
 
         if self._arena is not None:
-            self._poses = self._arena.step(dxu, self._poses, t)
+            new_poses = self._arena.step(dxu, self._poses, t)
         else:
-            self._poses = _uni.integrate_unicycle(self._poses, dxu, self.time_step)
+            new_poses = _uni.integrate_unicycle(self._poses, dxu, self.time_step)
+        if self.rps_version in ("0.0.0", "v1-master"):
+            self._poses[...] = new_poses  # in place, as V1 (see get_poses)
+        else:
+            self._poses = new_poses
         if self.sensors is not None:
             self.sensors.update(self._poses, dxu)
 

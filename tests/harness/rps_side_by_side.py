@@ -10,8 +10,9 @@ REF is ``0.0.0`` (the pip-installed rps), ``v1-master`` or ``v2`` (the folders o
 global generators seeded with SEED, noise off, V2's start-up phase off (the real V2 is built
 with ``skip_initialization=True``; the harness with ``--skip-startup``), and at most
 ``MAX_STEPS`` steps.  The real side gets ``np.mat`` (removed in NumPy 2) so that it can run the
-2020 scripts at all.  OUT gets ``{"status", "error", "steps", "errors"}``; OUT.npy the poses
-after every step (K, 3, N).
+2020 scripts at all, and 0.0.0 a ``RegularPolygon`` that takes its positional arguments (its
+constructor fails on matplotlib ≥ 3.6 otherwise).  OUT gets ``{"status", "error", "steps",
+"errors"}``; OUT.npy the poses after every step (K, 3, N).
 """
 
 from __future__ import annotations
@@ -50,6 +51,24 @@ class _FastTime:
 
     def __getattr__(self, name):
         return getattr(self._real, name)
+
+
+def _regular_polygon_shim() -> None:
+    """rps 0.0.0 calls ``RegularPolygon(xy, n, radius, orientation)``, positional arguments
+    matplotlib ≥ 3.6 refuses; accept them (in this test process only) so 0.0.0 can run."""
+    import matplotlib.patches as mpatches
+
+    base = mpatches.RegularPolygon
+
+    class RegularPolygon(base):
+        def __init__(self, xy, numVertices, *args, **kwargs):
+            if args:
+                kwargs.setdefault("radius", args[0])
+            if len(args) > 1:
+                kwargs.setdefault("orientation", args[1])
+            super().__init__(xy, numVertices, **kwargs)
+
+    mpatches.RegularPolygon = RegularPolygon
 
 
 def _errors_real(robot) -> dict:
@@ -95,6 +114,8 @@ def main(argv: list[str]) -> int:
             sys.path.insert(0, str(REF_DIRS[ref]))
         if not hasattr(np, "mat"):
             setattr(np, "mat", np.asmatrix)  # noqa: B010 - removed in NumPy 2
+        if ref == "0.0.0":
+            _regular_polygon_shim()
         import rps.robotarium as rr
 
         rr.time = _FastTime(rr.time)
