@@ -30,7 +30,7 @@ import warnings
 
 import numpy as np
 
-from formation.errors import RangeError, ShapeError
+from formation.errors import ConfigError, RangeError, ShapeError
 from harness.utilities.transformations import (
     _si_to_uni_dyn,
     _si_to_uni_projection,
@@ -41,6 +41,7 @@ from harness.utilities.transformations import (
 __all__ = [
     "RPS_CVXOPT_OPTIONS",
     "cvxopt_qp",
+    "v1_dd_barrier_with_boundary",
     "v1_generate_initial_conditions_rejection",
     "v1_hybrid_pose_controller",
     "v1_si_barrier",
@@ -529,3 +530,89 @@ def v2_generate_initial_poses(N, width=3.0, height=1.0, *, rng=None):
         raise RangeError(f"generate_initial_poses: N must be an int in 0..22, got {N!r}")
     picked = (_random if rng is None else rng).sample(slots, int(N))
     return np.array(picked, dtype=float).reshape(-1, 3).T.copy()
+
+
+def v1_dd_barrier_with_boundary(
+    max_num_obstacle_points=100,
+    max_num_robots=30,
+    disturbance=5,
+    wheel_vel_limit=12.5,
+    base_length=0.105,
+    wheel_radius=0.016,
+    projection_distance=0.05,
+    barrier_gain=150,
+    safety_radius=0.17,
+    boundary_points=_V1_ARENA,
+):
+    """V1 ``create_unicycle_differential_drive_barrier_certificate_with_boundary`` (rps's QP).
+
+    Variables: wheel speeds φ̇ (2N), D = [[r/2, r/2], [−r/L, r/L]] (v, ω) = D φ̇; projected
+    points p_i = x_i + l(cos θ_i, sin θ_i) with ṗ_i = M_i D φ̇_i, M_i = [[c, −l s], [s, l c]].
+    Minimise ‖L(φ̇ − φ̂)‖² (L = blkdiag([[1, 0], [0, l]]·D)) subject to, as rps orders them:
+
+    * pairs i < j: 2eᵀM_iD φ̇_i − 2eᵀM_jD φ̇_j ≥ −γh³ − min_k(2eᵀM_iD d_k) − min_k(−2eᵀM_jD d_k),
+      e = p_i − p_j, h = ‖e‖² − D_s², d_k the four disturbance corners (±δ, ±δ);
+    * boundary per robot (+y, −y, +x, −x): ∓(row of M_iD) φ̇_i ≥ −0.4γ(b − D_s/2 ∓ p_i)³;
+    * wheel limits: −φ̇ ≥ −φ̇_max and φ̇ ≥ −φ̇_max (the second is rps's row as written: a lower
+      bound of −φ̇_max, i.e. |φ̇| ≤ φ̇_max only together with the first);
+
+    solved by cvxopt at rps's settings (:data:`RPS_CVXOPT_OPTIONS`).  Obstacles are refused
+    (rps's obstacle rows use the last robot pair's difference and fail to broadcast).
+    """
+    r, L, l = float(wheel_radius), float(base_length), float(projection_distance)
+    D = np.array([[r / 2, r / 2], [-r / L, r / L]])
+    Lm = np.array([[1.0, 0.0], [0.0, l]]) @ D
+    dist = float(disturbance)
+    corners = np.array([[-dist, -dist, dist, dist], [-dist, dist, dist, -dist]])
+    box = np.asarray(boundary_points, dtype=float)
+    gain, ds = float(barrier_gain), float(safety_radius)
+
+    def robust_barriers(dxu, x, obstacles=None):
+        if obstacles is not None and np.asarray(obstacles).size:
+            raise ConfigError(
+                "create_unicycle_differential_drive_barrier_certificate_with_boundary: the "
+                "reference formulation does not handle obstacles (rps's rows are broken); run "
+                "with the harness solver"
+            )
+        dxu = np.asarray(dxu, dtype=float)
+        x = np.asarray(x, dtype=float)
+        n = dxu.shape[1]
+        c, s = np.cos(x[2]), np.sin(x[2])
+        p = x[:2] + l * np.vstack((c, s))
+        MD = np.empty((n, 2, 2))  # M_i D
+        for k in range(n):
+            M = np.array([[c[k], -l * s[k]], [s[k], l * c[k]]])
+            MD[k] = M @ D
+        rows, rhs = [], []
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                e = p[:, i] - p[:, j]
+                h = e @ e - ds**2
+                hi = 2 * e @ MD[i]
+                hj = -2 * e @ MD[j]
+                row = np.zeros(2 * n)
+                row[2 * i : 2 * i + 2] = hi
+                row[2 * j : 2 * j + 2] = hj
+                rows.append(row)
+                rhs.append(-gain * h**3 - np.min(hi @ corners) - np.min(hj @ corners))
+        for k in range(n):
+            for sign, axis, bound in (
+                (-1, 1, box[3]),
+                (1, 1, -box[2]),
+                (-1, 0, box[1]),
+                (1, 0, -box[0]),
+            ):
+                row = np.zeros(2 * n)
+                row[2 * k : 2 * k + 2] = sign * MD[k][axis]
+                rows.append(row)
+                rhs.append(-0.4 * gain * (bound - ds / 2 + sign * p[axis, k]) ** 3)
+        A = np.vstack([*rows, -np.eye(2 * n), np.eye(2 * n)])
+        b = np.concatenate((rhs, np.full(4 * n, -float(wheel_vel_limit))))
+        L_all = np.kron(np.eye(n), Lm)
+        vhat = (np.linalg.inv(D) @ dxu).reshape(-1, order="F")
+        H = 2 * L_all.T @ L_all
+        f = -2 * vhat @ (L_all.T @ L_all)
+        sol, _ = cvxopt_qp(H, f, -A, -b, sparse_p=False)
+        return D @ sol.reshape((2, n), order="F")
+
+    return robust_barriers

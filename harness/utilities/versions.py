@@ -234,6 +234,9 @@ def _overrides(version: str, solver: str) -> dict[str, object]:
                 create_unicycle_barrier_certificate=ref.v1_uni_barrier,
                 create_unicycle_barrier_certificate_with_boundary=ref.v1_uni_barrier_with_boundary,
                 create_unicycle_barrier_certificate2=ref.v1_uni_barrier2,
+                create_unicycle_differential_drive_barrier_certificate_with_boundary=(
+                    ref.v1_dd_barrier_with_boundary
+                ),
             )
     else:
 

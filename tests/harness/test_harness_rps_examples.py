@@ -36,12 +36,7 @@ SEED = 7
 FAILS_ON_REAL = {("consensus_fewer_errors", "v1"): "NameError"}
 
 #: Measured differences that are not parity failures, with the reason (docs/utilities.md).
-KNOWN_DIFFERENCES = {
-    ("uni_dd_barriers_with_boundary", "v1"): (
-        "the harness's differential-drive certificate is its own formulation (robust wheel "
-        "QP, piqp); rps's quadprog formulation is not mirrored"
-    ),
-}
+KNOWN_DIFFERENCES: dict[tuple[str, str], str] = {}
 
 
 def _examples(folder: Path) -> list[Path]:
