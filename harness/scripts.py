@@ -103,11 +103,14 @@ class _RpsExamplesFinder(importlib.abc.MetaPathFinder):
             spec.submodule_search_locations = []
             return spec
         found = self._locate(parts)
-        if found is None:  # an intermediate package: a namespace without files
+        if found is not None:
+            return importlib.util.spec_from_file_location(fullname, found)
+        if any(b.joinpath(*parts).is_dir() for b in (self.script_dir, *self.script_dir.parents)):
+            # an intermediate package folder without __init__.py: a namespace
             spec = importlib.machinery.ModuleSpec(fullname, None, is_package=True)
             spec.submodule_search_locations = []
             return spec
-        return importlib.util.spec_from_file_location(fullname, found)
+        return None  # not there: the next finder refuses it with a clear error
 
 
 class _RpsFinder(importlib.abc.MetaPathFinder):
