@@ -1098,6 +1098,12 @@ def with_cli(spec: SweepSpec | None, target: str | None, **cli: Any) -> SweepSpe
 def cmd_sweep(args) -> int:
     """``harness sweep SPEC``: run the sweep, print where the tables are; 1 if a run failed."""
     path = find_sweep_file(args.spec)
+    if (
+        path is None
+        and str(args.spec).endswith((".yaml", ".yml"))
+        and not Path(args.spec).is_file()
+    ):
+        raise ConfigError(f"harness sweep {args.spec}: no such file")
     base = load_sweep(path) if path is not None else None
     spec = with_cli(
         base,

@@ -62,14 +62,32 @@ SLOW = [
     (r"^harness run fig[0-9]", "runs a whole experiment"),
     (r"^harness run .*\.py\b", "a script run in a new process (tests/harness runs scripts)"),
     (r"^harness bench\b", "runs the benchmarks"),
+    (r"^harness sweep\b", "runs an experiment many times (shortened: FAST_VARIANTS)"),
+    (r"run_sweep\(", "runs a sweep of 6 short experiments"),
     (r"^python -m harness\.export\.rps_runner\b", "runs an exported experiment on rps"),
     (r"^harness export\b", "a whole export in a new process (2-3 s of CPU each)"),
     (r"export_experiment\(", "a whole export (the fast subset has tests/export)"),
 ]
 
+
+#: (regex on a python block's text, reason): needs software or hardware this machine has not;
+#: the block is compiled (its syntax checked), not executed.
+COMPILE_ONLY = [
+    (r"from dask_jobqueue import", "starts batch jobs on a Slurm/PBS cluster (docs/sweeps.md)"),
+]
+
+
 #: a faster but equivalent variant of an expensive command: (regex, replacement).
+def _fast_sweep(m: re.Match) -> str:
+    """A documented sweep cut to one seed, 0.5 s runs and at most 2 random draws."""
+    args = re.sub(r"\s--seeds\s+\S+", "", m.group(1))
+    args = re.sub(r"--count\s+\d+", "--count 2", args)
+    return f"harness sweep{args} --seeds 0:1 --set duration_s=0.5 --jobs 1 --quiet"
+
+
 FAST_VARIANTS = [
     (r"^harness bench\b(?!.*--quick)", "harness bench --quick"),
+    (r"^harness sweep\b(.*)$", _fast_sweep),
 ]
 
 #: (document name, regex the block's text matches): reason.  Strict xfail.
@@ -310,6 +328,8 @@ def test_doc_snippet_runs(snippet: Snippet, workdirs, monkeypatch):
     monkeypatch.chdir(cwd)
     monkeypatch.setattr(sys, "argv", [str(snippet.doc)])
     code = compile(snippet.text, f"{snippet.doc}:{snippet.line}", "exec")
+    if any(re.search(pattern, snippet.text) for pattern, _ in COMPILE_ONLY):
+        return
     namespace = {"__name__": "__doc_snippet__"}
     try:
         exec(code, namespace)

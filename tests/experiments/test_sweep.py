@@ -469,3 +469,13 @@ def test_sigint_halfway_keeps_completed_runs_and_resume_runs_only_the_rest(tmp_p
     doc = json.loads((out / "sweep.json").read_text())
     assert (doc["executed"], doc["skipped"]) == (12 - len(done), len(done))
     assert len(table(out)) == 12
+
+
+def test_cli_names_a_missing_sweep_file_and_a_sweep_that_varies_nothing(tmp_path, capsys):
+    from harness.cli import main
+
+    assert main(["sweep", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert "nope.yaml: no such file" in capsys.readouterr().err
+    assert main(["sweep", "fig2-transport-v1", "--out", str(tmp_path / "o")]) == 2
+    assert "nothing varies; give --grid, --zip, --random or --seeds" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
