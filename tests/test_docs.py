@@ -91,12 +91,7 @@ FAST_VARIANTS = [
 ]
 
 #: (document name, regex the block's text matches): reason.  Strict xfail.
-KNOWN_BROKEN = {
-    ("README.md", r"ctrl = FormationController\(P_d, "): (
-        "README's example uses P_d, P and V without defining them; README.md is edited by the "
-        "maintainer (the fix is in the change notes)"
-    ),
-}
+KNOWN_BROKEN: dict[tuple[str, str], str] = {}
 
 MY_SCRIPT = """\
 import numpy as np
