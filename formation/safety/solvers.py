@@ -6,7 +6,8 @@ exported testbed scripts plug in :func:`cvxopt_qp` (or their own adapter) that w
 
 Names: ``"piqp"`` (default; called natively, warm-started when the problem size repeats),
 ``"proxqp"`` (called natively: its infeasibility tolerances must be set, which qpsolvers cannot
-pass), ``"daqp"``, ``"quadprog"``, ``"osqp"`` through qpsolvers, and ``"cvxopt"`` called
+pass), ``"daqp"`` (called natively with the arrays qpsolvers would pass), ``"quadprog"``,
+``"osqp"`` through qpsolvers, and ``"cvxopt"`` called
 directly with its options passed per call (``cvxopt.solvers.options`` is never written; qpsolvers
 writes it when imported, so the import below restores the caller's options).
 """
@@ -184,6 +185,42 @@ class _Proxqp:
         return None, f"proxqp: {status}"
 
 
+class _Daqp:
+    """Native daqp (dual active set), called as qpsolvers calls it (same arrays, so the same
+    answer) without building a qpsolvers ``Problem`` per call: box bounds as the first ``n``
+    simple constraints, then the rows ``G x ≤ h`` (lower bound -1e30)."""
+
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        try:
+            import daqp
+        except ImportError as exc:
+            raise SolverError(f"solver 'daqp' is not available: {exc}") from None
+        from ctypes import c_int
+
+        self._solve = daqp.solve
+        self._c_int = c_int
+        self._options = dict(options)
+
+    def __call__(self, P, q, G, h, lb, ub):
+        n, m = q.shape[0], G.shape[0]
+        bupper = np.empty(n + m)
+        bupper[:n] = ub
+        bupper[n:] = h
+        blower = np.full(n + m, -1e30)
+        blower[:n] = lb
+        A = G if m else np.zeros((0, n))
+        sense = np.zeros(n + m, dtype=self._c_int)
+        try:
+            x, _obj, exitflag, _info = self._solve(
+                P, q, A, bupper, blower, sense, primal_start=None, **self._options
+            )
+        except Exception as exc:  # daqp's own argument errors
+            return None, f"daqp: {type(exc).__name__}: {exc}"
+        if exitflag > 0:
+            return x, "optimal"
+        return None, "not_found"
+
+
 class _QpSolvers:
     """A qpsolvers back end by name."""
 
@@ -245,6 +282,8 @@ class QPSolver:
             return _Cvxopt(opts)
         if name == "proxqp":
             return _Proxqp(opts)
+        if name == "daqp":
+            return _Daqp(opts)
         return _QpSolvers(name, opts)
 
     def __call__(self, P, q, G, h, lb, ub) -> tuple[np.ndarray | None, str]:
