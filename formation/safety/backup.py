@@ -310,30 +310,50 @@ class ExactCheck:
                 - (wn * P[:, wi]).sum(0)
                 - approach_distance(wn, V[:, wi], self.bw, self.lam, self.ew)
             )
+        sizes = [x.size for x in h0]
         h0 = np.concatenate(h0) if h0 else np.zeros(0)
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
+        # per-block targets, and the position before the input term (U-independent)
+        cuts = np.cumsum(sizes)[:-1]
+        parts = np.split(self.target, cuts) if sizes else []
+        it = iter(parts)
+        self._t_pair = next(it) if i.size else None
+        self._t_obs = next(it) if M else None
+        self._t_wall = next(it) if walls is not None else None
+        self._PV = P + V * dt
+        self._eps = beta * dt
 
     def margin(self, U: np.ndarray) -> float:
         if not self.target.size:
             return np.inf
-        P, V, dt = self.P, self.V, self.dt
-        V1 = V + U * dt
-        s1 = stopping_distance(np.sqrt((V1 * V1).sum(axis=0)), self.beta, self.lam)
+        dt, beta, lam = self.dt, self.beta, self.lam
+        V1 = self.V + U * dt
+        speed = np.sqrt((V1 * V1).sum(axis=0))
+        s1 = stopping_distance(speed, beta, lam)
+        # k(σ) = s(σ)/σ per robot (the approach distance φ = (nᵀv)⁺ k), shared by the
+        # integrators: the same elementwise operations as approach_distance on indexed copies
+        k1 = None
+        if self.ri is not None or self.walls is not None:
+            sig = np.maximum(speed, 1e-9)
+            eps = self._eps
+            root = np.sqrt(sig * sig + eps * eps)
+            k1 = sig / (2.0 * beta) + lam * ((root - eps) / sig)
         worst = np.inf
         for c in self.cs:
-            P1 = P + V * dt + (c * dt * dt) * U
-            parts = []
+            P1 = self._PV + (c * dt * dt) * U
             if self.i.size:
                 dp = P1[:, self.i] - P1[:, self.j]
-                parts.append(np.sqrt((dp * dp).sum(0)) - self.d_min - s1[self.i] - s1[self.j])
+                val = np.sqrt((dp * dp).sum(0)) - self.d_min - s1[self.i] - s1[self.j]
+                worst = min(worst, float((val - self._t_pair).min()))
             if self.ri is not None:
-                dp = P1[:, self.ri] - self.oc
+                ri = self.ri
+                dp = P1[:, ri] - self.oc
                 d = np.sqrt((dp * dp).sum(0))
-                phi = approach_distance(-dp / d, V1[:, self.ri], self.br, self.lam, self.er)
-                parts.append(d - self.od - phi)
+                phi = np.maximum(((-dp / d) * V1[:, ri]).sum(axis=0), 0.0) * k1[ri]
+                worst = min(worst, float((d - self.od - phi - self._t_obs).min()))
             if self.walls is not None:
                 wi, _ww, wn, woff = self.walls
-                phi = approach_distance(wn, V1[:, wi], self.bw, self.lam, self.ew)
-                parts.append(woff - (wn * P1[:, wi]).sum(0) - phi)
-            worst = min(worst, float((np.concatenate(parts) - self.target).min()))
+                phi = np.maximum((wn * V1[:, wi]).sum(axis=0), 0.0) * k1[wi]
+                val = woff - (wn * P1[:, wi]).sum(0) - phi
+                worst = min(worst, float((val - self._t_wall).min()))
         return worst
