@@ -70,6 +70,13 @@ def _k(speed, beta, lam, eps):
     return sig / (2.0 * beta) + lam * g, 1.0 / (2.0 * beta) + lam * dg
 
 
+def _k_terms(V, beta, lam, eps):
+    """Per column of ``V``: ``k``, ``k'`` of :func:`_k` at ``σ = ‖v‖``; ``v̂ = v/max(σ, 1e-9)``."""
+    speed = np.sqrt((V * V).sum(axis=0))
+    k, dk = _k(speed, beta, lam, eps)
+    return k, dk, V / np.maximum(speed, 1e-9)
+
+
 def approach_distance(n: np.ndarray, V: np.ndarray, beta, lam: float, eps) -> np.ndarray:
     """``φ = (nᵀv)⁺ k(σ)`` [m]: how far a robot braking along its velocity gets towards a wall
     with outward normal ``n`` (2, k) (or an obstacle, ``n`` pointing from the robot to its
@@ -186,13 +193,19 @@ def backup_rows(
         d = np.sqrt((dp * dp).sum(axis=0))
         h = d - obs_dmin[oj] - approach_distance(-dp / d, V[:, ri], beta_r, lam, eps_r)
         t = target(h)
+        # the velocity after the backup step is the same for both integrators: its k(σ),
+        # k'(σ) and v̂ per robot once (the elementwise steps of approach_distance/_approach_grad)
+        kb, dkb, vhb = _k_terms(V + Ub * dt, beta, lam, beta * dt)
+        kr, dkr, Vr, vhr = kb[ri], dkb[ri], (V + Ub * dt)[:, ri], vhb[:, ri]
         for c in cs:
-            Pb, Vb1 = _next(P, V, Ub, dt, c)
+            Pb, _Vb1 = _next(P, V, Ub, dt, c)
             db = Pb[:, ri] - obs_centers[:, oj]
             dn = np.sqrt((db * db).sum(axis=0))
             n = db / np.maximum(dn, _TINY)
-            phi = approach_distance(-n, Vb1[:, ri], beta_r, lam, eps_r)
-            gphi = dt * _approach_grad(-n, Vb1[:, ri], beta_r, lam, eps_r)
+            m = -n
+            a = (m * Vr).sum(axis=0)
+            phi = np.maximum(a, 0.0) * kr
+            gphi = dt * ((m * kr + vhr * (a * dkr)) * (a > 0.0))
             ai = (c * dt * dt) * n - gphi
             K = dn - obs_dmin[oj] - phi - (ai * Ub[:, ri]).sum(0)
             _append(out, "obstacle", ri, ri, -ai, 0.0 * ai, K - t, h, obs_index[oj])
@@ -203,10 +216,12 @@ def backup_rows(
         beta_w = beta[wi]
         h = woff - (wn * P[:, wi]).sum(0) - approach_distance(wn, V[:, wi], beta_w, lam, eps_w)
         t = target(h)
+        # φ and its gradient at the backup velocity do not depend on the integrator
+        Vb1 = V + Ub * dt
+        phi = approach_distance(wn, Vb1[:, wi], beta_w, lam, eps_w)
+        gphi = dt * _approach_grad(wn, Vb1[:, wi], beta_w, lam, eps_w)
         for c in cs:
-            Pb, Vb1 = _next(P, V, Ub, dt, c)
-            phi = approach_distance(wn, Vb1[:, wi], beta_w, lam, eps_w)
-            gphi = dt * _approach_grad(wn, Vb1[:, wi], beta_w, lam, eps_w)
+            Pb, _Vb1 = _next(P, V, Ub, dt, c)
             ai = -(c * dt * dt) * wn - gphi
             K = woff - (wn * Pb[:, wi]).sum(0) - phi - (ai * Ub[:, wi]).sum(0)
             _append(out, "arena", wi, wi, -ai, 0.0 * ai, K - t, h, ww)
