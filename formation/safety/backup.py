@@ -287,6 +287,7 @@ class ExactCheck:
         walls,
         cs,
         delta=CHECK_DELTA,
+        alpha=None,
     ):
         self.P, self.V, self.beta, self.dt, self.cs = P, V, beta, dt, cs
         self.lam = 0.5 * dt
@@ -337,10 +338,66 @@ class ExactCheck:
         self._t_wall = next(it) if walls is not None else None
         self._PV = P + V * dt
         self._eps = beta * dt
+        self._full = (
+            self.i,
+            self.j,
+            self._t_pair,
+            self.ri,
+            getattr(self, "oc", None),
+            getattr(self, "od", None),
+            self._t_obs,
+            self.walls,
+            self._t_wall,
+        )
+        self._near = None
+        if alpha is not None and self.target.size:
+            near = self._within_reach(np.asarray(alpha, dtype=float) * np.ones(N))
+            kept = near[0].size + (near[3].size if near[3] is not None else 0)
+            kept += near[7][0].size if near[7] is not None else 0
+            if 2 * kept <= self.target.size:  # worth the box test per call
+                self._near = near
+
+    def _within_reach(self, alpha):
+        """The rows that can come within ``1e-6`` m of failing for some input in the box
+        ``|u_x|, |u_y| ≤ α`` (a lower bound of each row over the box: positions move at most
+        ``c Δt² ‖u‖`` from ``p + vΔt``, and ``φ ≤ s(σ') ≤ s(‖v‖ + ‖u‖Δt)``); rows outside
+        cannot decide :meth:`margin`'s sign test and are skipped while ``U`` is in the box."""
+        self._ulim = alpha * (1.0 + 1e-12)
+        a = np.sqrt(2.0) * alpha * (1.0 + 1e-9)
+        grow = max(self.cs) * self.dt * self.dt
+        PV = self._PV
+        sbig = stopping_distance(
+            np.sqrt((self.V * self.V).sum(0)) + a * self.dt, self.beta, self.lam
+        )
+        floor = 1e-6
+        i, j, tp, ri, oc, od, to, walls, tw = self._full
+        if i.size:
+            dp = PV[:, i] - PV[:, j]
+            low = np.sqrt((dp * dp).sum(0)) - grow * (a[i] + a[j]) - self.d_min
+            k = (low - sbig[i] - sbig[j] - tp) <= floor
+            i, j, tp = i[k], j[k], tp[k]
+        if ri is not None:
+            dp = PV[:, ri] - oc
+            low = np.sqrt((dp * dp).sum(0)) - grow * a[ri] - od - sbig[ri]
+            k = (low - to) <= floor
+            ri, oc, od, to = ri[k], oc[:, k], od[k], to[k]
+        if walls is not None:
+            wi, ww, wn, woff = walls
+            nn = np.sqrt((wn * wn).sum(0))
+            low = woff - (wn * PV[:, wi]).sum(0) - nn * (grow * a[wi] + sbig[wi])
+            k = (low - tw) <= floor
+            walls, tw = (wi[k], ww[k], wn[:, k], woff[k]), tw[k]
+        return (i, j, tp, ri, oc, od, to, walls, tw)
 
     def margin(self, U: np.ndarray) -> float:
+        """Smallest row value; while ``U`` is in the box given as ``alpha``, only over the rows
+        within reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
         if not self.target.size:
             return np.inf
+        rows = self._full
+        if self._near is not None and np.all(np.abs(U) <= self._ulim):
+            rows = self._near
+        i, j, tp, ri, oc, od, to, walls, tw = rows
         dt, beta, lam = self.dt, self.beta, self.lam
         V1 = self.V + U * dt
         speed = np.sqrt((V1 * V1).sum(axis=0))
@@ -348,7 +405,7 @@ class ExactCheck:
         # k(σ) = s(σ)/σ per robot (the approach distance φ = (nᵀv)⁺ k), shared by the
         # integrators: the same elementwise operations as approach_distance on indexed copies
         k1 = None
-        if self.ri is not None or self.walls is not None:
+        if ri is not None or walls is not None:
             sig = np.maximum(speed, 1e-9)
             eps = self._eps
             root = np.sqrt(sig * sig + eps * eps)
@@ -356,19 +413,18 @@ class ExactCheck:
         worst = np.inf
         for c in self.cs:
             P1 = self._PV + (c * dt * dt) * U
-            if self.i.size:
-                dp = P1[:, self.i] - P1[:, self.j]
-                val = np.sqrt((dp * dp).sum(0)) - self.d_min - s1[self.i] - s1[self.j]
-                worst = min(worst, float((val - self._t_pair).min()))
-            if self.ri is not None:
-                ri = self.ri
-                dp = P1[:, ri] - self.oc
+            if i.size:
+                dp = P1[:, i] - P1[:, j]
+                val = np.sqrt((dp * dp).sum(0)) - self.d_min - s1[i] - s1[j]
+                worst = min(worst, float((val - tp).min()))
+            if ri is not None and ri.size:
+                dp = P1[:, ri] - oc
                 d = np.sqrt((dp * dp).sum(0))
                 phi = np.maximum(((-dp / d) * V1[:, ri]).sum(axis=0), 0.0) * k1[ri]
-                worst = min(worst, float((d - self.od - phi - self._t_obs).min()))
-            if self.walls is not None:
-                wi, _ww, wn, woff = self.walls
+                worst = min(worst, float((d - od - phi - to).min()))
+            if walls is not None and walls[0].size:
+                wi, _ww, wn, woff = walls
                 phi = np.maximum((wn * V1[:, wi]).sum(axis=0), 0.0) * k1[wi]
                 val = woff - (wn * P1[:, wi]).sum(0) - phi
-                worst = min(worst, float((val - self._t_wall).min()))
+                worst = min(worst, float((val - tw).min()))
         return worst

@@ -765,6 +765,7 @@ class SafetyFilter:
                     odmin,
                     self._walls,
                     self._cs,
+                    alpha=alpha,
                 ),
                 "pairs": pairs,
                 "d_min": d_min,
