@@ -70,6 +70,13 @@ def _k(speed, beta, lam, eps):
     return sig / (2.0 * beta) + lam * g, 1.0 / (2.0 * beta) + lam * dg
 
 
+def _k_terms(V, beta, lam, eps):
+    """Per column of ``V``: ``k``, ``k'`` of :func:`_k` at ``σ = ‖v‖``; ``v̂ = v/max(σ, 1e-9)``."""
+    speed = np.sqrt((V * V).sum(axis=0))
+    k, dk = _k(speed, beta, lam, eps)
+    return k, dk, V / np.maximum(speed, 1e-9)
+
+
 def approach_distance(n: np.ndarray, V: np.ndarray, beta, lam: float, eps) -> np.ndarray:
     """``φ = (nᵀv)⁺ k(σ)`` [m]: how far a robot braking along its velocity gets towards a wall
     with outward normal ``n`` (2, k) (or an obstacle, ``n`` pointing from the robot to its
@@ -186,13 +193,19 @@ def backup_rows(
         d = np.sqrt((dp * dp).sum(axis=0))
         h = d - obs_dmin[oj] - approach_distance(-dp / d, V[:, ri], beta_r, lam, eps_r)
         t = target(h)
+        # the velocity after the backup step is the same for both integrators: its k(σ),
+        # k'(σ) and v̂ per robot once (the elementwise steps of approach_distance/_approach_grad)
+        kb, dkb, vhb = _k_terms(V + Ub * dt, beta, lam, beta * dt)
+        kr, dkr, Vr, vhr = kb[ri], dkb[ri], (V + Ub * dt)[:, ri], vhb[:, ri]
         for c in cs:
-            Pb, Vb1 = _next(P, V, Ub, dt, c)
+            Pb, _Vb1 = _next(P, V, Ub, dt, c)
             db = Pb[:, ri] - obs_centers[:, oj]
             dn = np.sqrt((db * db).sum(axis=0))
             n = db / np.maximum(dn, _TINY)
-            phi = approach_distance(-n, Vb1[:, ri], beta_r, lam, eps_r)
-            gphi = dt * _approach_grad(-n, Vb1[:, ri], beta_r, lam, eps_r)
+            m = -n
+            a = (m * Vr).sum(axis=0)
+            phi = np.maximum(a, 0.0) * kr
+            gphi = dt * ((m * kr + vhr * (a * dkr)) * (a > 0.0))
             ai = (c * dt * dt) * n - gphi
             K = dn - obs_dmin[oj] - phi - (ai * Ub[:, ri]).sum(0)
             _append(out, "obstacle", ri, ri, -ai, 0.0 * ai, K - t, h, obs_index[oj])
@@ -203,10 +216,12 @@ def backup_rows(
         beta_w = beta[wi]
         h = woff - (wn * P[:, wi]).sum(0) - approach_distance(wn, V[:, wi], beta_w, lam, eps_w)
         t = target(h)
+        # φ and its gradient at the backup velocity do not depend on the integrator
+        Vb1 = V + Ub * dt
+        phi = approach_distance(wn, Vb1[:, wi], beta_w, lam, eps_w)
+        gphi = dt * _approach_grad(wn, Vb1[:, wi], beta_w, lam, eps_w)
         for c in cs:
-            Pb, Vb1 = _next(P, V, Ub, dt, c)
-            phi = approach_distance(wn, Vb1[:, wi], beta_w, lam, eps_w)
-            gphi = dt * _approach_grad(wn, Vb1[:, wi], beta_w, lam, eps_w)
+            Pb, _Vb1 = _next(P, V, Ub, dt, c)
             ai = -(c * dt * dt) * wn - gphi
             K = woff - (wn * Pb[:, wi]).sum(0) - phi - (ai * Ub[:, wi]).sum(0)
             _append(out, "arena", wi, wi, -ai, 0.0 * ai, K - t, h, ww)
@@ -272,6 +287,7 @@ class ExactCheck:
         walls,
         cs,
         delta=CHECK_DELTA,
+        alpha=None,
     ):
         self.P, self.V, self.beta, self.dt, self.cs = P, V, beta, dt, cs
         self.lam = 0.5 * dt
@@ -310,30 +326,105 @@ class ExactCheck:
                 - (wn * P[:, wi]).sum(0)
                 - approach_distance(wn, V[:, wi], self.bw, self.lam, self.ew)
             )
+        sizes = [x.size for x in h0]
         h0 = np.concatenate(h0) if h0 else np.zeros(0)
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
+        # per-block targets, and the position before the input term (U-independent)
+        cuts = np.cumsum(sizes)[:-1]
+        parts = np.split(self.target, cuts) if sizes else []
+        it = iter(parts)
+        self._t_pair = next(it) if i.size else None
+        self._t_obs = next(it) if M else None
+        self._t_wall = next(it) if walls is not None else None
+        self._PV = P + V * dt
+        self._eps = beta * dt
+        self._full = (
+            self.i,
+            self.j,
+            self._t_pair,
+            self.ri,
+            getattr(self, "oc", None),
+            getattr(self, "od", None),
+            self._t_obs,
+            self.walls,
+            self._t_wall,
+        )
+        self._near = None
+        if alpha is not None and self.target.size:
+            near = self._within_reach(np.asarray(alpha, dtype=float) * np.ones(N))
+            kept = near[0].size + (near[3].size if near[3] is not None else 0)
+            kept += near[7][0].size if near[7] is not None else 0
+            if 2 * kept <= self.target.size:  # worth the box test per call
+                self._near = near
+
+    def _within_reach(self, alpha):
+        """The rows that can come within ``1e-6`` m of failing for some input in the box
+        ``|u_x|, |u_y| ≤ α`` (a lower bound of each row over the box: positions move at most
+        ``c Δt² ‖u‖`` from ``p + vΔt``, and ``φ ≤ s(σ') ≤ s(‖v‖ + ‖u‖Δt)``); rows outside
+        cannot decide :meth:`margin`'s sign test and are skipped while ``U`` is in the box."""
+        self._ulim = alpha * (1.0 + 1e-12)
+        a = np.sqrt(2.0) * alpha * (1.0 + 1e-9)
+        grow = max(self.cs) * self.dt * self.dt
+        PV = self._PV
+        sbig = stopping_distance(
+            np.sqrt((self.V * self.V).sum(0)) + a * self.dt, self.beta, self.lam
+        )
+        floor = 1e-6
+        i, j, tp, ri, oc, od, to, walls, tw = self._full
+        if i.size:
+            dp = PV[:, i] - PV[:, j]
+            low = np.sqrt((dp * dp).sum(0)) - grow * (a[i] + a[j]) - self.d_min
+            k = (low - sbig[i] - sbig[j] - tp) <= floor
+            i, j, tp = i[k], j[k], tp[k]
+        if ri is not None:
+            dp = PV[:, ri] - oc
+            low = np.sqrt((dp * dp).sum(0)) - grow * a[ri] - od - sbig[ri]
+            k = (low - to) <= floor
+            ri, oc, od, to = ri[k], oc[:, k], od[k], to[k]
+        if walls is not None:
+            wi, ww, wn, woff = walls
+            nn = np.sqrt((wn * wn).sum(0))
+            low = woff - (wn * PV[:, wi]).sum(0) - nn * (grow * a[wi] + sbig[wi])
+            k = (low - tw) <= floor
+            walls, tw = (wi[k], ww[k], wn[:, k], woff[k]), tw[k]
+        return (i, j, tp, ri, oc, od, to, walls, tw)
 
     def margin(self, U: np.ndarray) -> float:
+        """Smallest row value; while ``U`` is in the box given as ``alpha``, only over the rows
+        within reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
         if not self.target.size:
             return np.inf
-        P, V, dt = self.P, self.V, self.dt
-        V1 = V + U * dt
-        s1 = stopping_distance(np.sqrt((V1 * V1).sum(axis=0)), self.beta, self.lam)
+        rows = self._full
+        if self._near is not None and np.all(np.abs(U) <= self._ulim):
+            rows = self._near
+        i, j, tp, ri, oc, od, to, walls, tw = rows
+        dt, beta, lam = self.dt, self.beta, self.lam
+        V1 = self.V + U * dt
+        speed = np.sqrt((V1 * V1).sum(axis=0))
+        s1 = stopping_distance(speed, beta, lam)
+        # k(σ) = s(σ)/σ per robot (the approach distance φ = (nᵀv)⁺ k), shared by the
+        # integrators: the same elementwise operations as approach_distance on indexed copies
+        k1 = None
+        if ri is not None or walls is not None:
+            sig = np.maximum(speed, 1e-9)
+            eps = self._eps
+            root = np.sqrt(sig * sig + eps * eps)
+            k1 = sig / (2.0 * beta) + lam * ((root - eps) / sig)
         worst = np.inf
         for c in self.cs:
-            P1 = P + V * dt + (c * dt * dt) * U
-            parts = []
-            if self.i.size:
-                dp = P1[:, self.i] - P1[:, self.j]
-                parts.append(np.sqrt((dp * dp).sum(0)) - self.d_min - s1[self.i] - s1[self.j])
-            if self.ri is not None:
-                dp = P1[:, self.ri] - self.oc
+            P1 = self._PV + (c * dt * dt) * U
+            if i.size:
+                dp = P1[:, i] - P1[:, j]
+                val = np.sqrt((dp * dp).sum(0)) - self.d_min - s1[i] - s1[j]
+                worst = min(worst, float((val - tp).min()))
+            if ri is not None and ri.size:
+                dp = P1[:, ri] - oc
                 d = np.sqrt((dp * dp).sum(0))
-                phi = approach_distance(-dp / d, V1[:, self.ri], self.br, self.lam, self.er)
-                parts.append(d - self.od - phi)
-            if self.walls is not None:
-                wi, _ww, wn, woff = self.walls
-                phi = approach_distance(wn, V1[:, wi], self.bw, self.lam, self.ew)
-                parts.append(woff - (wn * P1[:, wi]).sum(0) - phi)
-            worst = min(worst, float((np.concatenate(parts) - self.target).min()))
+                phi = np.maximum(((-dp / d) * V1[:, ri]).sum(axis=0), 0.0) * k1[ri]
+                worst = min(worst, float((d - od - phi - to).min()))
+            if walls is not None and walls[0].size:
+                wi, _ww, wn, woff = walls
+                phi = np.maximum((wn * V1[:, wi]).sum(axis=0), 0.0) * k1[wi]
+                val = woff - (wn * P1[:, wi]).sum(0) - phi
+                worst = min(worst, float((val - tw).min()))
         return worst
