@@ -50,7 +50,7 @@ __all__ = [
 DATA_PREFIX = "robotarium_run"
 _FORMAT = 1
 _SUMMARY_TAG = "robotarium run summary: "
-_QP_NAMES = {0: "nominal", 1: "box", 2: "optimal", 3: "fallback"}
+_QP_NAMES = {0: "nominal", 1: "box", 2: "optimal", 3: "fallback", 4: "relaxed"}
 
 
 @dataclass

@@ -3,6 +3,7 @@ import os
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from hypothesis import HealthCheck, Phase, settings
+from hypothesis.database import DirectoryBasedExampleDatabase
 
 # Local runs ("default"): random examples, and the example database in .hypothesis/ (git-ignored)
 # replays any failure found until it is fixed.  CI ("ci", selected by .ci/run through
@@ -10,7 +11,14 @@ from hypothesis import HealthCheck, Phase, settings
 # function of each test) and without a database, so a CI run never depends on earlier runs or
 # on chance.  Select a profile with HYPOTHESIS_PROFILE=<name> or pytest --hypothesis-profile.
 _COMMON = dict(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("default", **_COMMON)
+# explicit: with CI set in the environment, hypothesis's own defaults derandomize and drop the
+# database, and "default" must stay the random local profile whatever the environment
+settings.register_profile(
+    "default",
+    derandomize=False,
+    database=DirectoryBasedExampleDatabase(".hypothesis/examples"),
+    **_COMMON,
+)
 settings.register_profile("ci", derandomize=True, database=None, print_blob=True, **_COMMON)
 # tools/mutation_check.py: as "ci", without shrinking (only whether a test fails matters there)
 settings.register_profile(

@@ -46,7 +46,8 @@ COMMAND_WORDS = ("harness", "python", "python3", "pip", "pytest", "docker", "cd"
 #: (regex on one ``&&`` part of a command, reason): never run here.
 SKIP = [
     (r"^pip install\b", "installs the package into the running environment (.ci/run does it)"),
-    (r"^pytest\b", "the test suite itself"),
+    (r"^(HYPOTHESIS_PROFILE=\S+ )?pytest\b", "the test suite itself"),
+    (r"^python tools/mutation_check\.py\b", "runs the test suite once per planted bug (minutes)"),
     (r"^docker\b", "needs Docker; tests/experiments/test_exp_docker.py checks the Dockerfile"),
     (r"^harness regress$", "CI's .ci/run runs `harness regress` itself, right after the tests"),
     (

@@ -113,10 +113,11 @@ def test_regress_against_the_committed_golden_passes_and_tolerances_bite(
     monkeypatch.setattr(commands, "run_jobs", run_once)
     assert main(args) == 0
     assert f"{eid}: ok" in capsys.readouterr().out
-    # gamma_final: |m − g| <= 1e-8 + 1e-3·|g| (analysis/regress.TOLERANCES), g ≈ 0.035 m²
+    # gamma_final: |m − g| <= 1e-8 + 1e-3·|g| (analysis/regress.TOLERANCES); the shape start
+    # (side midpoints 0.15 m in, corners 0.075 m out) decays from γ0 ≈ 0.034 m² to ≈ 0.0016 m²
     tol = regress.TOLERANCES["gamma_final"]
     g = committed["metrics"]["gamma_final"]
-    assert 0.03 < g < 0.04
+    assert 0.001 < g < 0.003
     allowed = tol.abs + tol.rel * abs(g)
     monkeypatch.setattr(regress, "GOLDEN_DIR", tmp_path)
     for shift, code in ((0.5 * allowed, 0), (2.0 * allowed, 1)):

@@ -83,7 +83,7 @@ def test_imports_are_only_server_stdlib_rps_or_local(exported):
         # guarded by `except ImportError` (never reached: the export plugs in the cvxopt solver)
         absent = [r for r in check_imports(files) if r.top_level not in allowed]
         assert all(r.optional for r in absent), [r for r in absent if not r.optional]
-        assert {r.top_level for r in absent} <= {"piqp", "qpsolvers", "proxsuite"}
+        assert {r.top_level for r in absent} <= {"piqp", "qpsolvers", "proxsuite", "daqp"}
 
 
 def test_manifest_and_zip(exported):

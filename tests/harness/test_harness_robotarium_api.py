@@ -186,7 +186,7 @@ def test_bad_option_values():
         _r(obstacles=[(0.0, 0.0, 0.1)])
     with pytest.raises(ConfigError, match="line-segment obstacles"):
         _r(obstacles=np.zeros((2, 2, 2)))
-    with pytest.raises(ConfigError, match="use_distance_sensors=True is not supported"):
+    with pytest.raises(ConfigError, match="use_distance_sensors=True needs the V2 rule set"):
         _r(use_distance_sensors=True)
 
 

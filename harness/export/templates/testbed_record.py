@@ -51,7 +51,7 @@ FORMAT = 1
 #: File-name prefix of the saved files.
 PREFIX = "robotarium_run"
 #: Codes of the recorded QP status (the harness run log's ``qp_status``).
-QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3}
+QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3, "relaxed": 4}
 
 # The current collision and arena rules (robotarium-api.md §1.8): centres shifted 0.025 m forward
 # along the heading closer than 0.135 m collide; the arena is [-1.6, 1.6] x [-1, 1] m.
