@@ -234,7 +234,8 @@ def _restore(originals: dict[Path, str]) -> None:
 
 def _pytest(tree: Path, tests: list[str], timeout: float) -> tuple[str, float, str]:
     env = dict(os.environ, HYPOTHESIS_PROFILE="mutation", MPLBACKEND="Agg", PYTHONPATH=str(tree))
-    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests]
+    # serial (-n 0): with -x an xdist run stops with exit 2, which would read as an error
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider", *tests]
     t0 = time.perf_counter()
     try:
         r = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
