@@ -328,6 +328,8 @@ class ExactCheck:
             )
         sizes = [x.size for x in h0]
         h0 = np.concatenate(h0) if h0 else np.zeros(0)
+        #: (rows,) barrier values h at the sample, pairs then static obstacles then walls
+        self.h0 = h0
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
         # per-block targets, and the position before the input term (U-independent)
         cuts = np.cumsum(sizes)[:-1]
@@ -389,18 +391,19 @@ class ExactCheck:
             walls, tw = (wi[k], ww[k], wn[:, k], woff[k]), tw[k]
         return (i, j, tp, ri, oc, od, to, walls, tw)
 
-    def margin(self, U: np.ndarray) -> float:
-        """Smallest row value; while ``U`` is in the box given as ``alpha``, only over the rows
-        within reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
+    def margin(self, U: np.ndarray) -> float | np.ndarray:
+        """Smallest row value at ``U`` (2, N), or per input of a stack ``U`` (K, 2, N) as a (K,)
+        array; while every ``U`` is in the box given as ``alpha``, only over the rows within
+        reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
         if not self.target.size:
-            return np.inf
+            return np.inf if U.ndim == 2 else np.full(U.shape[0], np.inf)
         rows = self._full
         if self._near is not None and np.all(np.abs(U) <= self._ulim):
             rows = self._near
         i, j, tp, ri, oc, od, to, walls, tw = rows
         dt, beta, lam = self.dt, self.beta, self.lam
         V1 = self.V + U * dt
-        speed = np.sqrt((V1 * V1).sum(axis=0))
+        speed = np.sqrt((V1 * V1).sum(axis=-2))
         s1 = stopping_distance(speed, beta, lam)
         # k(σ) = s(σ)/σ per robot (the approach distance φ = (nᵀv)⁺ k), shared by the
         # integrators: the same elementwise operations as approach_distance on indexed copies
@@ -410,21 +413,22 @@ class ExactCheck:
             eps = self._eps
             root = np.sqrt(sig * sig + eps * eps)
             k1 = sig / (2.0 * beta) + lam * ((root - eps) / sig)
-        worst = np.inf
+        worst = np.full(U.shape[:-2], np.inf)
         for c in self.cs:
             P1 = self._PV + (c * dt * dt) * U
             if i.size:
-                dp = P1[:, i] - P1[:, j]
-                val = np.sqrt((dp * dp).sum(0)) - self.d_min - s1[i] - s1[j]
-                worst = min(worst, float((val - tp).min()))
+                dp = P1[..., i] - P1[..., j]
+                val = np.sqrt((dp * dp).sum(-2)) - self.d_min - s1[..., i] - s1[..., j]
+                worst = np.minimum(worst, (val - tp).min(-1))
             if ri is not None and ri.size:
-                dp = P1[:, ri] - oc
-                d = np.sqrt((dp * dp).sum(0))
-                phi = np.maximum(((-dp / d) * V1[:, ri]).sum(axis=0), 0.0) * k1[ri]
-                worst = min(worst, float((d - od - phi - to).min()))
+                dp = P1[..., ri] - oc
+                d = np.sqrt((dp * dp).sum(-2))
+                phi = np.maximum(((-dp / d[..., None, :]) * V1[..., ri]).sum(axis=-2), 0.0)
+                phi = phi * k1[..., ri]
+                worst = np.minimum(worst, (d - od - phi - to).min(-1))
             if walls is not None and walls[0].size:
                 wi, _ww, wn, woff = walls
-                phi = np.maximum((wn * V1[:, wi]).sum(axis=0), 0.0) * k1[wi]
-                val = woff - (wn * P1[:, wi]).sum(0) - phi
-                worst = min(worst, float((val - tw).min()))
-        return worst
+                phi = np.maximum((wn * V1[..., wi]).sum(axis=-2), 0.0) * k1[..., wi]
+                val = woff - (wn * P1[..., wi]).sum(-2) - phi
+                worst = np.minimum(worst, (val - tw).min(-1))
+        return float(worst) if U.ndim == 2 else worst

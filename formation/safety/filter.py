@@ -104,12 +104,16 @@ INTEGRATORS = ("any", "zoh", "euler")
 HARD_KINDS = ("collision", "obstacle", "arena")
 _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
 _SQP_STEPS = 2
-_BISECT_STEPS = 6
+_BISECT_STEPS = 6  # a multiple of 3 (see SafetyFilter._bisect)
+_EIGHTHS = np.arange(1, 8) / 8.0
+_FIRST_THETAS = np.append(_EIGHTHS, 1.0)
 _ACCEPT_THETA = 0.75
 _CHECK_TOL = 1e-9  # [m]; outside the safe set (h < -δ/γ, noise) h may drift by this per step
 
 _ACTIVE_TOL = 1e-6
 _FEAS_TOL = 1e-6
+#: a row violated by more than this (× (1 + |rhs|)) joins the sub-QP's working set
+_ADD_TOL = 1e-12
 
 
 @dataclass
@@ -405,6 +409,8 @@ class SafetyFilter:
             ),
             0,
         )
+        self._eyes: dict[int, np.ndarray] = {}
+        self._checked_obs: ObstacleSet | None = None
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
         self._last_kept = False
@@ -616,6 +622,16 @@ class SafetyFilter:
         """Assemble the QP of method-notes §A.6 for positions ``P``, velocities ``V`` (2, N)
         [m, m/s] and nominal accelerations ``U_nominal`` (2, N) [m/s²]."""
         t0 = time.perf_counter()
+        P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
+        parts = self._pair_parts(P, V, obs)
+        bd = None
+        if self.cbf_form == "backup":
+            bd = self._backup_data(P, V, obs)
+            parts.append(self._backup_part(bd, Uf))
+        return self._assemble(t0, P, V, Uf, parts, bd)
+
+    def _inputs(self, P, V, U_nominal, obstacles):
+        """Validated ``(P, V, U_nominal, ObstacleSet)``; sets up the per-N structure."""
         P = as_array("P", P, (2, None))
         N = P.shape[1]
         if N == 0:
@@ -623,24 +639,44 @@ class SafetyFilter:
         V = as_array("V", V, (2, N))
         Uf = as_array("U_nominal", U_nominal, (2, N))
         obs = obstacle_set(obstacles)
-        self._check_margins(obs)
+        if obs is not self._checked_obs:
+            self._check_margins(obs)
+            if isinstance(obstacles, ObstacleSet):
+                self._checked_obs = obs
         self._setup(N)
+        return P, V, Uf, obs
+
+    def _pair_parts(self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet) -> list[tuple]:
+        """Row parts ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)`` of the pair
+        barriers (one fused evaluation) and of the other row barriers (arena, speed)."""
+        N = P.shape[1]
         alpha = self._alpha
         backup_form = self.cbf_form == "backup"
         M = obs.size
-        spec = self._specs.get(M)
+        # backup form: robot–static-obstacle rows come from the stopping-ball barrier, so the
+        # spec leaves them out (cached per obstacle count and static mask)
+        static = obs.static if (backup_form and M) else None
+        key = (M, None if static is None else static.tobytes())
+        spec = self._specs.get(key)
         if spec is None:
             specs = [b.spec(N, M) for b in self._pair_barriers]
             spec = PairSpec.concat(specs) if specs else None
-            self._specs[M] = spec
+            if spec is not None and static is not None:
+                mask = np.concatenate([np.zeros(N, bool), static, [False]])
+                drop = (spec.kind == KINDS.index("obstacle")) & mask[spec.c]
+                if drop.any():
+                    keep = ~drop
+                    spec = PairSpec(
+                        **{n: getattr(spec, n)[keep] for n in PairSpec.__dataclass_fields__}
+                    )
+            self._specs[key] = spec
         blocks: list[BarrierRows] = []
         if spec is not None and spec.a.size:
-            if backup_form:
-                R = None
-            elif self.sensing_radius == "auto" or (
-                self.sensing_radius is not None and N >= self.sensing_from
+            R = None
+            if not backup_form and (
+                self.sensing_radius == "auto"
+                or (self.sensing_radius is not None and N >= self.sensing_from)
             ):
-                R = None
                 if N >= self.sensing_from and self.d_min is not None:
                     need = self.required_sensing_radius(V)
                     R = need if self.sensing_radius == "auto" else self.sensing_radius
@@ -650,133 +686,192 @@ class SafetyFilter:
                             "braking distance at the robots' current largest closing speed; "
                             f"give sensing_radius='auto' or at least {need:.4g} m"
                         )
-            else:
-                R = None
             exact = self.cbf_form != "paper_eq29"
-            blk = evaluate_pairs(
-                spec,
-                P,
-                V,
-                self._brake,
-                alpha,
-                obs,
-                exact,
-                self.sample_time,
-                R,
-                "SafetyFilter",
-                # moving obstacles: the robot may use this share of its box to get out of the way
-                MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
-            )
-            if backup_form and M:
-                static = np.concatenate([np.zeros(N, bool), obs.static, [False]])
-                obs_code = KINDS.index("obstacle")
-                # robot–static-obstacle rows come from the stopping-ball barrier below
-                drop = (blk.kind == obs_code) & static[N + np.maximum(blk.other, 0)]
-                if drop.any():
-                    keep = ~drop
-                    blk = BarrierRows(
-                        **{
-                            name: getattr(blk, name)[..., keep]
-                            for name in BarrierRows.__dataclass_fields__
-                        }
-                    )
-            blocks.append(blk)
-        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
-        cat = np.concatenate
-        parts = []
-        for blk in blocks:
-            parts.append(
-                (
-                    blk.kind,
-                    blk.a,
-                    blk.b,
-                    blk.coef * blk.wa,
-                    blk.coef * blk.wb,
-                    blk.rhs,
-                    blk.h,
-                    blk.scale,
-                    blk.other,
-                    blk.nu,
-                    np.where(blk.wb != 0.0, blk.b, -1),
-                )
-            )
-        check = None
-        backup_u = None
-        if backup_form:
-            pairs = (
-                self._sensed_pairs(P, V)
-                if self.d_min is not None and N >= 2
-                else (np.zeros(0, np.intp), np.zeros(0, np.intp))
-            )
-            st = obs.static if M else np.zeros(0, bool)
-            sidx = np.flatnonzero(st)
-            centers = obs.centers[:, sidx]
-            if self.obstacle_d_min is not None:
-                odmin = np.full(sidx.size, self.obstacle_d_min)
-            else:
-                odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
-            d_min = self.d_min if self.d_min is not None else 0.0
-            last = self._last_u
-            U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-            args = (
-                P,
-                V,
-                self._brake,
-                self._dt,
-                self.collision_gain,
-                pairs,
-                d_min,
-                centers,
-                odmin,
-                sidx,
-                self._walls,
-                self._cs,
-            )
-            rows = _backup.backup_rows(*args, U0=U0)
-            if rows["rhs"].size:
-                code = rows["kind"]
-                two = rows["b"] != rows["a"]
-                parts.append(
-                    (
-                        code,
-                        rows["a"],
-                        rows["b"],
-                        rows["ca"],
-                        rows["cb"],
-                        rows["rhs"],
-                        rows["h"],
-                        np.full(rows["rhs"].size, np.nan),
-                        rows["other"],
-                        np.full(rows["rhs"].size, np.nan),
-                        np.where(two, rows["b"], -1),
-                    )
-                )
-            backup_u = _backup.backup_input(V, self._brake, self._dt)
-            check = {
-                "exact": _backup.ExactCheck(
+            blocks.append(
+                evaluate_pairs(
+                    spec,
                     P,
                     V,
                     self._brake,
-                    self._dt,
-                    self.collision_gain,
-                    pairs,
-                    d_min,
-                    centers,
-                    odmin,
-                    self._walls,
-                    self._cs,
-                    alpha=alpha,
-                ),
-                "pairs": pairs,
-                "d_min": d_min,
-                "centers": centers,
-                "odmin": odmin,
-                "args": args,
-                "count": int(rows["rhs"].size),
-            }
+                    alpha,
+                    obs,
+                    exact,
+                    self.sample_time,
+                    R,
+                    "SafetyFilter",
+                    # moving obstacles: the robot may use this share of its box to get out of
+                    # the way
+                    MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
+                )
+            )
+        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
+        return [
+            (
+                blk.kind,
+                blk.a,
+                blk.b,
+                blk.coef * blk.wa,
+                blk.coef * blk.wb,
+                blk.rhs,
+                blk.h,
+                blk.scale,
+                blk.other,
+                blk.nu,
+                np.where(blk.wb != 0.0, blk.b, -1),
+            )
+            for blk in blocks
+        ]
+
+    def _backup_data(self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet) -> dict:
+        """Backup form: the sensed pairs, static obstacles, the exact check and the backup."""
+        N = P.shape[1]
+        M = obs.size
+        pairs = (
+            self._sensed_pairs(P, V)
+            if self.d_min is not None and N >= 2
+            else (np.zeros(0, np.intp), np.zeros(0, np.intp))
+        )
+        st = obs.static if M else np.zeros(0, bool)
+        sidx = np.flatnonzero(st)
+        centers = obs.centers[:, sidx]
+        if self.obstacle_d_min is not None:
+            odmin = np.full(sidx.size, self.obstacle_d_min)
+        else:
+            odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
+        d_min = self.d_min if self.d_min is not None else 0.0
+        args = (
+            P,
+            V,
+            self._brake,
+            self._dt,
+            self.collision_gain,
+            pairs,
+            d_min,
+            centers,
+            odmin,
+            sidx,
+            self._walls,
+            self._cs,
+        )
+        exact = _backup.ExactCheck(
+            P,
+            V,
+            self._brake,
+            self._dt,
+            self.collision_gain,
+            pairs,
+            d_min,
+            centers,
+            odmin,
+            self._walls,
+            self._cs,
+            alpha=self._alpha,
+        )
+        return {
+            "exact": exact,
+            "pairs": pairs,
+            "d_min": d_min,
+            "centers": centers,
+            "odmin": odmin,
+            "sidx": sidx,
+            "args": args,
+            "backup": _backup.backup_input(V, self._brake, self._dt),
+            "count": len(self._cs) * int(exact.h0.size),
+        }
+
+    def _backup_part(self, bd: dict, Uf: np.ndarray) -> tuple:
+        """The stopping-ball rows linearized at the last input (or the clipped nominal one)."""
+        last = self._last_u
+        alpha = self._alpha
+        U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
+        rows = _backup.backup_rows(*bd["args"], U0=U0)
+        k = rows["rhs"].size
+        return (
+            rows["kind"],
+            rows["a"],
+            rows["b"],
+            rows["ca"],
+            rows["cb"],
+            rows["rhs"],
+            rows["h"],
+            np.full(k, np.nan),
+            rows["other"],
+            np.full(k, np.nan),
+            np.where(rows["b"] != rows["a"], rows["b"], -1),
+        )
+
+    def _backup_meta(self, bd: dict) -> tuple:
+        """The stopping-ball rows' metadata and barrier values without linearizing them (the
+        fast path): coefficient 0 and right-hand side +inf, in :func:`backup_rows`' order."""
+        N = bd["args"][0].shape[1]
+        i, j = bd["pairs"]
+        sidx = bd["sidx"]
+        cs = len(self._cs)
+        kinds, a_, b_, other = [], [], [], []
+        if i.size:
+            kinds.append(np.full(i.size, KINDS.index("collision"), np.int8))
+            a_.append(i)
+            b_.append(j)
+            other.append(np.full(i.size, -1, np.intp))
+        if sidx.size:
+            ri = np.repeat(np.arange(N), sidx.size)
+            kinds.append(np.full(ri.size, KINDS.index("obstacle"), np.int8))
+            a_.append(ri)
+            b_.append(ri)
+            other.append(np.tile(sidx, N))
+        if self._walls is not None:
+            wi, ww = self._walls[0], self._walls[1]
+            kinds.append(np.full(wi.size, KINDS.index("arena"), np.int8))
+            a_.append(wi)
+            b_.append(wi)
+            other.append(ww)
+        h0 = bd["exact"].h0
+        if not h0.size:
+            z, zi = np.zeros(0), np.zeros(0, np.intp)
+            return (
+                np.zeros(0, np.int8),
+                zi,
+                zi,
+                np.zeros((2, 0)),
+                np.zeros((2, 0)),
+                z,
+                z,
+                z,
+                zi,
+                z,
+                zi,
+            )
+        # one row per integrator gain and barrier, blocks of barriers in order
+        sizes = [x.size for x in kinds]
+        cut = np.cumsum(sizes)[:-1]
+        hs = np.split(h0, cut)
+
+        def rep(xs):
+            return np.concatenate([x for x in xs for _ in range(cs)])
+
+        kind, a, b, oth, h = rep(kinds), rep(a_), rep(b_), rep(other), rep(hs)
+        k = h.size
+        zero = np.zeros((2, k))
+        return (
+            kind,
+            a,
+            b,
+            zero,
+            zero,
+            np.full(k, np.inf),
+            h,
+            np.full(k, np.nan),
+            oth,
+            np.full(k, np.nan),
+            np.where(b != a, b, -1),
+        )
+
+    def _assemble(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict | None) -> SafetyProblem:
+        N = P.shape[1]
+        alpha = self._alpha
         if parts:
             kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
-                cat([p[k] for p in parts], axis=-1) for k in range(11)
+                np.concatenate([p[k] for p in parts], axis=-1) for k in range(11)
             )
         else:
             z = np.zeros(0)
@@ -812,12 +907,60 @@ class SafetyFilter:
             alpha=alpha,
             velocity=V,
             soft=~_HARD_CODES[kind],
-            backup=backup_u,
+            backup=bd["backup"] if bd is not None else None,
             position=P,
-            _check=check,
+            _check=bd,
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
+
+    def _fast(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict) -> SafetyResult | None:
+        """Backup form: the nominal input if it is in the box, satisfies the other rows and
+        passes the exact discrete check of the stopping-ball conditions; None otherwise.
+
+        The filter would return the same input with status ``"nominal"`` after building and
+        checking the linearized stopping-ball rows too (unless the nominal input fails their
+        linearization but passes the exact conditions they approximate; the exact check is
+        what certifies every answer), so they are not built: the result's problem carries
+        them with coefficient 0 and right-hand side +inf (never candidates, never active) and
+        their barrier values in ``barrier``."""
+        alpha = self._alpha
+        if not np.all(np.abs(Uf) <= alpha):
+            return None
+        for p in parts:  # (kind, a, b, ca, cb, rhs, ...)
+            a, b, ca, cb, rhs = p[1], p[2], p[3], p[4], p[5]
+            if not rhs.size:
+                continue
+            reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
+                np.abs(cb[0]) + np.abs(cb[1])
+            ) * alpha[b]
+            lhs = ca[0] * Uf[0, a] + ca[1] * Uf[1, a] + cb[0] * Uf[0, b] + cb[1] * Uf[1, b]
+            if np.any((lhs > rhs) & (reach > rhs)):
+                return None
+        if bd["exact"].margin(Uf) < -_CHECK_TOL:
+            return None
+        problem = self._assemble(t0, P, V, Uf, [*parts, self._backup_meta(bd)], bd)
+        U = Uf.copy()
+        self.counts["cycles"] += 1
+        self.counts["nominal"] += 1
+        self._streak = 0
+        slack = problem.h - problem.lhs(U)
+        active = np.flatnonzero(slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+        self._last_u = U
+        self._last_kept = False
+        return SafetyResult(
+            u=U,
+            status="nominal",
+            active=active,
+            h=problem.barrier,
+            rows=problem.rows,
+            build_time_s=problem.build_time_s,
+            solve_time_s=0.0,
+            fallback=None,
+            problem=problem,
+            theta=1.0,
+            relaxed=False,
+        )
 
     def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
         """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
@@ -832,27 +975,25 @@ class SafetyFilter:
             return x, 1.0
         N = problem.n_robots
         U = x.reshape(N, 2).T
-        if self._exact_margin(problem, U) >= -_CHECK_TOL:
-            return x, 1.0
         Ub = problem.backup
-        theta = self._bisect(problem, Ub, U)
+        # θ = 1 and the first three bisection levels (θ = k/8) in one evaluation
+        ok = self._passes(problem, Ub, U, _FIRST_THETAS)
+        if ok[-1]:
+            return x, 1.0
+        theta = self._bisect(problem, Ub, U, ok[:-1])
         if theta >= _ACCEPT_THETA:
             return (Ub + theta * (U - Ub)).T.ravel(), theta
         # cutting planes (Kelley): with the distance linearized at the backup, each row's set
         # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
         # answer and solve again; the backup stays feasible for all of them.
-        extra_G, extra_h = [], []
         idx = np.flatnonzero(problem.candidate)
-        G0, h0 = problem.dense_rows(idx), problem.h[idx]
+        base = (problem._a[idx], problem._b[idx], problem._ca[:, idx], problem._cb[:, idx])
+        cuts = [(*base, problem.h[idx])]
         best = (Ub + theta * (U - Ub), theta)
         for _ in range(_SQP_STEPS):
-            g, hh = self._cut_rows(problem, U)
-            extra_G.append(g)
-            extra_h.append(hh)
-            G = np.vstack([G0, *extra_G])
-            hc = np.concatenate([h0, *extra_h])
-            x2, _status = self._qp(problem, G, hc)
+            cuts.append(self._cut_rows(problem, U))
+            x2, _status = self._qp(problem, cuts)
             if x2 is None:
                 break
             U = x2.reshape(N, 2).T
@@ -863,15 +1004,29 @@ class SafetyFilter:
             best = (Ub + theta2 * (U - Ub), theta2)
         return best[0].T.ravel(), best[1]
 
-    def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray) -> float:
-        """Largest θ found by bisection with ``Ub + θ(U - Ub)`` passing the exact check."""
+    def _passes(self, problem: SafetyProblem, Ub, U, thetas: np.ndarray) -> np.ndarray:
+        """(K,) bool: ``Ub + θ(U - Ub)`` passes the exact check, for each θ of ``thetas``."""
+        Us = Ub + thetas[:, None, None] * (U - Ub)
+        return problem._check["exact"].margin(Us) >= -_CHECK_TOL
+
+    def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray, ok=None) -> float:
+        """Largest θ found by ``_BISECT_STEPS`` (6) bisection steps with ``Ub + θ(U - Ub)``
+        passing the exact check.  The midpoints of three steps are dyadic (θ = lo + k/8ⁿ), so
+        each group of three is decided from one evaluation of the check at its 7 candidate
+        midpoints (``ok``: those of the first group, if already known); the same θ as six
+        sequential tests, in two evaluations."""
         lo, hi = 0.0, 1.0
-        for _ in range(_BISECT_STEPS):
-            mid = 0.5 * (lo + hi)
-            if self._exact_margin(problem, Ub + mid * (U - Ub)) >= -_CHECK_TOL:
-                lo = mid
-            else:
-                hi = mid
+        for _group in range(_BISECT_STEPS // 3):
+            lo0, width = lo, hi - lo
+            if ok is None:
+                ok = self._passes(problem, Ub, U, lo0 + width * _EIGHTHS)
+            for _ in range(3):
+                mid = 0.5 * (lo + hi)
+                if ok[round((mid - lo0) / width * 8.0) - 1]:
+                    lo = mid
+                else:
+                    hi = mid
+            ok = None
         return lo
 
     @staticmethod
@@ -882,29 +1037,79 @@ class SafetyFilter:
             out[-problem._check["count"] :] = True
         return out
 
-    def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
-        c = problem._check
-        N = problem.n_robots
-        rows = _backup.backup_rows(*c["args"], U0=U0)
-        k = rows["rhs"].shape[0]
-        G = np.zeros((k, 2 * N))
-        r = np.arange(k)
-        a, b = 2 * rows["a"], 2 * rows["b"]
-        ca, cb = rows["ca"], rows["cb"]
-        G[r, a] += ca[0]
-        G[r, a + 1] += ca[1]
-        G[r, b] += cb[0]
-        G[r, b + 1] += cb[1]
-        return G, rows["rhs"]
+    def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Stopping-ball rows linearized at ``U0`` (2, N), compact ``(a, b, ca, cb, rhs)``:
+        outer cuts of the convex set."""
+        rows = _backup.backup_rows(*problem._check["args"], U0=U0)
+        return rows["a"], rows["b"], rows["ca"], rows["cb"], rows["rhs"]
 
-    def _qp(self, problem: SafetyProblem, G: np.ndarray, hc: np.ndarray):
-        x, status = self._cut_solver(problem.P, problem.q, G, hc, problem.lb, problem.ub)
+    def _qp(self, problem: SafetyProblem, blocks: list[tuple[np.ndarray, ...]]):
+        """The cutting-plane QP over compact row blocks ``(a, b, ca, cb, rhs)``."""
+        cat = np.concatenate
+        a, b, rhs = (cat([blk[k] for blk in blocks]) for k in (0, 1, 4))
+        ca, cb = (cat([blk[k] for blk in blocks], axis=1) for k in (2, 3))
+        x, status, lhs = self._subqp(self._cut_solver, problem, a, b, ca, cb, rhs)
         if x is None:
             return None, status
-        if np.any(G @ x - hc > _FEAS_TOL * (1.0 + np.abs(hc))):
+        if np.any(lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))):
             return None, f"inaccurate ({status})"
         return np.clip(x, problem.lb, problem.ub), "optimal"
+
+    def _subqp(self, solver, problem: SafetyProblem, a, b, ca, cb, rhs):
+        """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
+        constraint generation on the sub-QP of the robots in violated rows.
+
+        ``P = I`` and the box are separable, so a robot that appears in no row of the working
+        set gets exactly its box-clipped nominal input, and the QP over the working set's robots
+        alone gives the others.  Start from the clipped nominal input with the rows it violates;
+        solve; add the rows the answer violates; repeat.  The working set only grows, so this
+        ends, and its answer satisfies every row: it is the answer of the full QP (a relaxation
+        whose minimizer is feasible for the full problem is its minimizer, the QP being strictly
+        convex), and an infeasible working set makes the full QP infeasible.  Returns
+        ``(x | None, status, row values at x)``."""
+        N = problem.n_robots
+        lb, ub = problem.lb, problem.ub
+        x = np.clip(-problem.q, lb, ub)
+        X = x.reshape(N, 2).T
+        lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+        tol = _ADD_TOL * (1.0 + np.abs(rhs))
+        new = lhs - rhs > tol
+        work = np.zeros(rhs.shape[0], dtype=bool)
+        status = "optimal"
+        pos = np.empty(N, dtype=np.intp)
+        while new.any():
+            work |= new
+            w = np.flatnonzero(work)
+            aw, bw = a[w], b[w]
+            robots = np.unique(np.concatenate([aw, bw]))
+            R = robots.shape[0]
+            pos[robots] = np.arange(R)
+            cols = np.empty(2 * R, dtype=np.intp)
+            cols[0::2] = 2 * robots
+            cols[1::2] = 2 * robots + 1
+            k = w.shape[0]
+            G = np.zeros((k, 2 * R))
+            r = np.arange(k)
+            pa, pb = 2 * pos[aw], 2 * pos[bw]
+            G[r, pa] = ca[0, w]
+            G[r, pa + 1] = ca[1, w]
+            G[r, pb] += cb[0, w]
+            G[r, pb + 1] += cb[1, w]
+            xs, status = solver(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
+            if xs is None:
+                return None, status, lhs
+            x = np.clip(-problem.q, lb, ub)
+            x[cols] = xs
+            X = x.reshape(N, 2).T
+            lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+            new = (lhs - rhs > tol) & ~work
+        return x, status, lhs
+
+    def _eye(self, n: int) -> np.ndarray:
+        eye = self._eyes.get(n)
+        if eye is None:
+            eye = self._eyes[n] = np.eye(n)
+        return eye
 
     def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None):
         """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables."""
@@ -912,8 +1117,28 @@ class SafetyFilter:
         n = 2 * N
         uf = -problem.q
         lb, ub = problem.lb, problem.ub
-        G = problem.dense_rows(idx)
         hc = problem.h[idx]
+        if soft_idx is None and problem._check is not None:
+            # backup form: the sub-QP of the robots in violated rows (constraint generation)
+            x, status, lhs = self._subqp(
+                self._solver,
+                problem,
+                problem._a[idx],
+                problem._b[idx],
+                problem._ca[:, idx],
+                problem._cb[:, idx],
+                hc,
+            )
+            if x is None:
+                return None, status
+            if (
+                np.any(lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc)))
+                or np.any(x < lb - _FEAS_TOL)
+                or np.any(x > ub + _FEAS_TOL)
+            ):
+                return None, f"inaccurate ({status})"
+            return np.clip(x, lb, ub), "optimal"
+        G = problem.dense_rows(idx)
         if soft_idx is None:
             x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
             if x is not None:
@@ -1128,8 +1353,22 @@ class SafetyFilter:
         U_nominal: Any,
         obstacles: Iterable[Any] | ObstacleSet = (),
     ) -> SafetyResult:
-        """Return the safe input closest to ``U_nominal`` (2, N) [m/s²] (method-notes §A.6)."""
-        return self.solve(self.build(P, V, U_nominal, obstacles))
+        """Return the safe input closest to ``U_nominal`` (2, N) [m/s²] (method-notes §A.6).
+
+        Backup form: when the nominal input is in the box, satisfies the other rows and passes
+        the exact discrete check, it is returned without linearizing the stopping-ball rows or
+        calling a solver (status ``"nominal"``; see :meth:`_fast`)."""
+        if self.cbf_form != "backup":
+            return self.solve(self.build(P, V, U_nominal, obstacles))
+        t0 = time.perf_counter()
+        P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
+        parts = self._pair_parts(P, V, obs)
+        bd = self._backup_data(P, V, obs)
+        fast = self._fast(t0, P, V, Uf, parts, bd)
+        if fast is not None:
+            return fast
+        parts.append(self._backup_part(bd, Uf))
+        return self.solve(self._assemble(t0, P, V, Uf, parts, bd))
 
     __call__ = filter
 

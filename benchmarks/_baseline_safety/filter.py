@@ -1,0 +1,1144 @@
+"""The CBF safety filter: build the QP of method-notes §A.6 from the barriers, solve it, apply the
+infeasibility policy.
+
+The filter returns the input closest to the nominal one (eq. (21) of the paper, ``U_f`` in [22])
+that satisfies every barrier row and the box ``|u_i| ≤ α_i``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from benchmarks._baseline_safety import backup as _backup
+from benchmarks._baseline_safety.solvers import SOLVERS, QPSolver
+from formation.errors import (
+    ConfigError,
+    InfeasibleSafetyQP,
+    RangeError,
+    RobotIdError,
+    ShapeError,
+)
+from formation.safety._pairs import PairSpec
+from formation.safety._pairs import evaluate as evaluate_pairs
+from formation.safety.arena import _NORMALS, ArenaBarrier
+from formation.safety.collision import RobotCollisionBarrier
+from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
+from formation.safety.overstretch import OverstretchBarrier
+from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
+from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
+from formation.safety.velocity import VelocityLimitBarrier
+from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
+
+__all__ = [
+    "CBF_FORMS",
+    "DEFAULTS",
+    "POLICIES",
+    "ObstacleMarginError",
+    "SafetyFilter",
+    "SafetyResult",
+    "SensingRadiusError",
+]
+
+
+class SensingRadiusError(RangeError):
+    """An explicit ``sensing_radius`` smaller than the radius at which no pair can enter the
+    sensed set already in violation (docs/safety.md, *Sensing radius*)."""
+
+
+class ObstacleMarginError(RangeError):
+    """An explicit obstacle ``D_min`` (``obstacle_d_min``, ``sheet_d_min``) not above the
+    radius of an obstacle it is applied to."""
+
+
+#: Control period assumed by the sampled forms when ``sample_time`` is not given [s].
+DEFAULT_SAMPLE_TIME = 0.01
+#: Share of ``accel_max`` used as the braking bound of the default (backup) form.
+BACKUP_BRAKE_SHARE = 0.5
+#: Share of ``accel_max`` assumed for evading a moving obstacle in its rows (backup form).
+MOVING_OBSTACLE_SHARE = 0.5
+#: Relaxation weight (× relax_weight) of the backup-certified rows when the hard rows conflict
+#: (only with moving obstacles); None keeps them hard and relaxes the moving-obstacle rows alone.
+CERTIFIED_WEIGHT: float | None = 100.0
+
+#: Keyword options of :class:`SafetyFilter` and their defaults.
+DEFAULTS: dict[str, Any] = {
+    "d_min": 0.15,
+    "d_max": None,
+    "accel_max": 0.5,
+    "brake_accel": None,
+    "links": None,
+    "contour": None,
+    "obstacle_d_min": None,
+    "sheet_d_min": None,
+    "robot_radius": 0.055,
+    "obstacle_margin": 0.03,
+    "sheet_margin": None,
+    "virtual_agents_per_edge": 0,
+    "arena": None,
+    "arena_margin": None,
+    "collision_gain": 3.0,
+    "stretch_gain": 1.0,
+    "cbf_form": "backup",
+    "sample_time": None,
+    "integrator": "any",
+    "solver": None,
+    "solver_options": None,
+    "on_infeasible": "relax",
+    "relax_weight": 1e6,
+    "sensing_radius": "auto",
+    "sensing_from": 20,
+    "velocity_limit": None,
+    "velocity_gain": 10.0,
+}
+
+POLICIES = ("relax", "raise", "brake", "keep_last")
+CBF_FORMS = ("backup", "exact", "paper_eq29", "sampled")
+INTEGRATORS = ("any", "zoh", "euler")
+#: Row kinds that are hard (never relaxed before the soft ones).
+HARD_KINDS = ("collision", "obstacle", "arena")
+_HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
+_SQP_STEPS = 2
+_BISECT_STEPS = 6
+_ACCEPT_THETA = 0.75
+_CHECK_TOL = 1e-9  # [m]; outside the safe set (h < -δ/γ, noise) h may drift by this per step
+
+_ACTIVE_TOL = 1e-6
+_FEAS_TOL = 1e-6
+
+
+@dataclass
+class SafetyResult:
+    """Outcome of one filter call.
+
+    Attributes
+    ----------
+    u : (2, N) filtered acceleration [m/s²].
+    status : ``"optimal"`` (solver), ``"nominal"`` (the nominal input already satisfied every row;
+        no solver call), ``"box"`` (only the box could bind: the nominal input clipped), or the
+        failing solver's status when a fallback was applied.
+    active : (k,) indices of the rows active at ``u`` (into ``rows``/``h``).
+    h : (m,) barrier value of every row.
+    rows : per-row metadata (:class:`~formation.safety.problem.RowInfo`).
+    build_time_s, solve_time_s : [s].
+    fallback : None, or the fallback applied (``"brake"`` or ``"keep_last"``) instead of a QP
+        solution.
+    problem : the QP that was solved.
+    theta : backup form: the share of the QP answer kept after the exact discrete check
+        (1: the QP answer; 0: the backup brake; in between: moved towards it).
+    relaxed : the soft rows (sheet–obstacle, overstretch, speed) were relaxed (least violation).
+    """
+
+    u: np.ndarray
+    status: str
+    active: np.ndarray
+    h: np.ndarray
+    rows: RowInfo
+    build_time_s: float
+    solve_time_s: float
+    fallback: str | None
+    problem: SafetyProblem
+    theta: float = 1.0
+    relaxed: bool = False
+
+    @property
+    def min_h(self) -> float:
+        """Smallest barrier value (``inf`` with no rows)."""
+        return float(self.h.min()) if self.h.size else math.inf
+
+    @property
+    def worst_hard_h(self) -> float:
+        """Smallest barrier value of the hard rows (robot–robot, obstacle, arena)."""
+        return self.problem.worst_hard_h
+
+
+def _opt_scalar(name, value, **kw):
+    return None if value is None else check_scalar(name, value, **kw)
+
+
+def _per_item(name: str, value: Any, low: float, low_open: bool) -> float | np.ndarray:
+    """A positive scalar or a 1-D array of them (checked against N or L at call time)."""
+    if np.isscalar(value) or isinstance(value, (int, float)):
+        return check_scalar(name, value, low=low, low_open=low_open)
+    arr = as_array(name, value, (None,))
+    if arr.size == 0:
+        raise ShapeError(f"{name} must be a scalar or a non-empty 1-D array, got an empty array")
+    bad = arr <= low if low_open else arr < low
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        op = ">" if low_open else ">="
+        raise RangeError(f"{name} must be {op} {low} everywhere, got {arr[k]} at index {k}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _index_pairs(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ShapeError(f"{name} must be an (L, 2) array of robot index pairs") from None
+    if arr.size == 0:
+        return np.zeros((0, 2), dtype=np.intp)
+    if arr.ndim != 2 or arr.shape[1] != 2 or not np.issubdtype(arr.dtype, np.integer):
+        raise ShapeError(
+            f"{name} must be an (L, 2) integer array of robot index pairs, got an array of "
+            f"shape {arr.shape} and dtype {arr.dtype}"
+        )
+    same = arr[:, 0] == arr[:, 1]
+    if same.any():
+        k = int(np.flatnonzero(same)[0])
+        raise RobotIdError(f"{name}[{k}] links robot {arr[k, 0]} to itself")
+    if (arr < 0).any():
+        raise RobotIdError(f"{name} has a negative robot index {int(arr.min())}")
+    return arr.astype(np.intp)
+
+
+class SafetyFilter:
+    """CBF safety filter for N double-integrator robots ([22] Sect. IV, method-notes §A).
+
+    Keyword options (units SI; unknown names raise :class:`UnknownOptionError`):
+
+    ``d_min`` [m] robot–robot D_min (None: no robot–robot rows); ``d_max`` [m] overstretch D_max,
+    scalar or one per link, ``d_max[k]`` for ``links[k]`` (None: no overstretch rows; must
+    exceed ``d_min``); ``accel_max``
+    [m/s²] α, scalar or one per robot: the box ``|u_ix|, |u_iy| ≤ α_i``; ``brake_accel``
+    [m/s²] the braking bound α_i inside the barriers (scalar or per robot, ≤ ``accel_max``;
+    default ``accel_max`` as in [22]; smaller values leave authority to meet several barriers
+    at once);
+    ``links`` (L, 2) robot pairs held under ``d_max``, kept in the order given (default: the
+    contour neighbours ``(c_k, c_{k+1 mod N})`` in contour order, k = 0..N-1, so a per-link
+    ``d_max`` lists the contour sides in order); ``contour`` robot order around the object
+    (default 0..N-1);
+    ``obstacle_d_min`` [m] fixed robot–obstacle D_min (default the §A.5 rule
+    ``r + robot_radius + obstacle_margin``); ``sheet_d_min`` [m] fixed virtual-agent–obstacle D_min
+    (default ``r + obstacle_margin``); ``robot_radius`` [m]; ``obstacle_margin`` δ [m];
+    ``virtual_agents_per_edge`` (0 disables the sheet rows); ``arena`` (x_min, x_max, y_min,
+    y_max) [m] or None; ``arena_margin`` [m] (default ``robot_radius``); ``collision_gain`` k
+    of ε(h) = k·h [1/s] (collision, obstacle, sheet and arena rows); ``stretch_gain`` k' of
+    ε'(h') = k'·h' [1/s]; ``cbf_form`` ``"exact"`` (continuous-time condition ḣ ≥ -ε(h) with
+    the exact Lie derivative) | ``"paper_eq29"`` (the printed [22] eqs. (29)/(34), without the
+    tangential term) | ``"sampled"`` (the same barriers under the zero-order-hold condition
+    h(t + Δt) ≥ (1 - kΔt) h(t), two rows per pair; robots integrated with the exact ZOH;
+    see *Outside the safe set* below);
+    ``sample_time`` Δt [s], the control step (required by, and only for, ``"sampled"``);
+    ``solver`` a name from
+    :data:`~formation.safety.solvers.SOLVERS` or a callable ``solve(P, q, G, h, lb, ub) ->
+    (x | None, status)``; ``solver_options`` dict passed to the named solver per call;
+    ``on_infeasible`` ``"raise"`` | ``"brake"`` | ``"keep_last"``; ``sensing_radius`` [m]: with
+    at least ``sensing_from`` (20) robots only robot pairs closer than this get collision rows
+    (None: all pairs); ``velocity_limit`` [m/s] adds speed-limit rows (off by default);
+    ``velocity_gain`` [1/s] of those rows.
+
+    Default form ``cbf_form="backup"`` (docs/safety.md): stopping-ball barriers under the
+    discrete condition ``h(x⁺) ≥ (1 - kΔt) h(x)`` for robot pairs, static obstacles and walls,
+    with the braking backup as a certificate (:mod:`formation.safety.backup`); moving obstacles
+    get the sampled rows with their declared ``accel_max`` reserved.  ``sample_time`` Δt [s]
+    (default 0.01 s for ``"backup"``; the Robotarium's is 0.033 s and the experiments pass their
+    ``dt_s``); ``integrator`` ``"any"`` (rows for the exact zero-order hold and the
+    semi-implicit Euler update) | ``"zoh"`` | ``"euler"``; ``brake_accel`` defaults to
+    ``accel_max/2`` there.  ``on_infeasible`` ``"relax"`` (default): slack on the soft rows
+    (sheet–obstacle, overstretch, speed) with weight ``relax_weight``, then least violation of
+    all rows (hard rows 100 × heavier), then the brake.  ``sheet_margin`` [m]: virtual-agent
+    margin δ_s of ``D = r + δ_s`` (default ``obstacle_margin``).  ``sensing_radius``
+    ``"auto"`` (default) computes, at every call, the smallest radius at which no pair can enter
+    in violation (:meth:`required_sensing_radius`); an explicit smaller value raises
+    :class:`SensingRadiusError`.  ``obstacle_d_min``/``sheet_d_min`` not above an obstacle's
+    radius raise :class:`ObstacleMarginError`.
+
+    Outside the safe set (h < 0, e.g. a robot resting on its barrier pushed across it by
+    measurement noise): the continuous forms (``"exact"``, ``"paper_eq29"``) ask for
+    ḣ ≥ -ε(h) > 0, but the input coefficient of a braking-barrier row is ``v⊥ P_ijᵀ``, so at
+    ``v⊥ = 0`` every input gives ḣ = 0 (and for small ``|v⊥|`` the row needs more than the box
+    allows): the row reads ``0 ≤ (d/2) ε(h) < 0`` and the QP is infeasible although pushing the
+    pair apart would raise h over the next instants (its second derivative, not ḣ, carries the
+    input there).  No continuous-time row can express that, so these forms keep the paper's
+    condition and report it: the :class:`~formation.errors.InfeasibleSafetyQP` message (and
+    the fallback's event) names the rows that no input in the box can satisfy.  The
+    ``"sampled"`` form handles it: for a pair coordinate with rate ``w`` its interval
+    ``lo ≤ b ≤ hi`` never empties; when ``(1 - kΔt) h`` is out of reach it shrinks to the
+    ``b = A/2 - w/Δt`` that maximizes ``h(t + Δt)``, which raises h by ``(AΔt + 2w)²/4`` per
+    step (``A²Δt²/4`` at rest, within the box since ``brake_accel ≤ accel_max``), so a pair at
+    rest slightly inside its barrier is steered back (several such rows on one robot can still
+    conflict).  While the nominal input keeps pushing inwards, the per-step QP then rides the
+    boundary h ≈ 0 in a period-2 cycle (``v⊥`` and the radial input flip sign every step, with
+    the nominal input's magnitude); h stays ≥ 0 on it.
+
+    Attributes
+    ----------
+    events : list of dicts, one per fallback (cycle, status, policy, applied, min_h, rows: the
+        indices of the rows no input in the box satisfies on its own, often empty: the rows
+        then conflict only jointly).
+    counts : dict of counters (cycles, optimal, nominal, box, infeasible, brake, keep_last).
+    """
+
+    def __init__(self, **options: Any) -> None:
+        reject_unknown("SafetyFilter", options, DEFAULTS)
+        cfg = {**DEFAULTS, **options}
+        self._cfg = cfg
+        self.d_min = _opt_scalar("d_min", cfg["d_min"], low=0.0, low_open=True)
+        self.d_max = None if cfg["d_max"] is None else _per_item("d_max", cfg["d_max"], 0.0, True)
+        if self.d_max is not None and self.d_min is not None:
+            worst = float(np.min(self.d_max))
+            if worst <= self.d_min:
+                raise ConfigError(
+                    f"d_max must exceed d_min = {self.d_min} m (D_max > D_min), got d_max {worst} m"
+                )
+        self.accel_max = _per_item("accel_max", cfg["accel_max"], 0.0, True)
+        self.brake_accel = (
+            None
+            if cfg["brake_accel"] is None
+            else _per_item("brake_accel", cfg["brake_accel"], 0.0, True)
+        )
+        self.links = None if cfg["links"] is None else _index_pairs("links", cfg["links"])
+        if self.links is not None and isinstance(self.d_max, np.ndarray):
+            if self.d_max.shape[0] != self.links.shape[0]:
+                raise ShapeError(
+                    f"d_max has {self.d_max.shape[0]} entries but links has "
+                    f"{self.links.shape[0]} pairs; give one D_max per link or a scalar"
+                )
+        if cfg["contour"] is None:
+            self.contour = None
+        else:
+            c = np.asarray(cfg["contour"])
+            if c.ndim != 1 or not np.issubdtype(c.dtype, np.integer):
+                raise ShapeError(f"contour must be a 1-D integer array, got {cfg['contour']!r:.60}")
+            if np.unique(c).shape[0] != c.shape[0]:
+                raise RobotIdError(f"contour must not repeat a robot, got {c.tolist()}")
+            self.contour = c.astype(np.intp)
+        self.obstacle_d_min = _opt_scalar(
+            "obstacle_d_min", cfg["obstacle_d_min"], low=0.0, low_open=True
+        )
+        self.sheet_d_min = _opt_scalar("sheet_d_min", cfg["sheet_d_min"], low=0.0, low_open=True)
+        self.robot_radius = check_scalar("robot_radius", cfg["robot_radius"], low=0.0)
+        self.obstacle_margin = check_scalar("obstacle_margin", cfg["obstacle_margin"], low=0.0)
+        self.sheet_margin = (
+            self.obstacle_margin
+            if cfg["sheet_margin"] is None
+            else check_scalar("sheet_margin", cfg["sheet_margin"], low=0.0)
+        )
+        self.virtual_agents_per_edge = check_int(
+            "virtual_agents_per_edge", cfg["virtual_agents_per_edge"], low=0
+        )
+        if cfg["arena"] is None:
+            self.arena = None
+        else:
+            a = as_array("arena", cfg["arena"], (4,))
+            if not (a[0] < a[1] and a[2] < a[3]):
+                raise RangeError(
+                    f"arena must be (x_min, x_max, y_min, y_max) with x_min < x_max and "
+                    f"y_min < y_max, got {tuple(a.tolist())}"
+                )
+            self.arena = tuple(float(x) for x in a)
+        self.arena_margin = (
+            self.robot_radius
+            if cfg["arena_margin"] is None
+            else check_scalar("arena_margin", cfg["arena_margin"], low=0.0)
+        )
+        self.collision_gain = check_scalar(
+            "collision_gain", cfg["collision_gain"], low=0.0, low_open=True
+        )
+        self.stretch_gain = check_scalar(
+            "stretch_gain", cfg["stretch_gain"], low=0.0, low_open=True
+        )
+        self.cbf_form = check_choice("cbf_form", cfg["cbf_form"], CBF_FORMS)
+        self.sample_time = _opt_scalar("sample_time", cfg["sample_time"], low=0.0, low_open=True)
+        if self.cbf_form == "sampled" and self.sample_time is None:
+            raise ConfigError("cbf_form='sampled' needs sample_time [s] (the control step)")
+        if self.cbf_form in ("exact", "paper_eq29") and self.sample_time is not None:
+            raise ConfigError(
+                f"sample_time is only used with cbf_form='backup' or 'sampled', got cbf_form="
+                f"{self.cbf_form!r} and sample_time={self.sample_time}"
+            )
+        if self.cbf_form == "backup" and self.sample_time is None:
+            self.sample_time = DEFAULT_SAMPLE_TIME
+        #: the step used by the brake fallback (never reverse a slow robot)
+        self._dt = self.sample_time if self.sample_time is not None else DEFAULT_SAMPLE_TIME
+        self.integrator = check_choice("integrator", cfg["integrator"], INTEGRATORS)
+        self.relax_weight = check_scalar(
+            "relax_weight", cfg["relax_weight"], low=1.0, low_open=False
+        )
+        solver = cfg["solver"]
+        if solver is None:
+            # the backup form solves a few small QPs per cycle (cutting planes): the dual
+            # active-set daqp is 5-10x faster than piqp at these sizes; piqp for the others
+            solver = "daqp" if self.cbf_form == "backup" else "piqp"
+        if not callable(solver):
+            check_choice("solver", solver, SOLVERS)
+        opts = cfg["solver_options"]
+        if opts is not None and not isinstance(opts, dict):
+            raise ConfigError(f"solver_options must be a dict or None, got {opts!r:.60}")
+        self._solver = QPSolver(solver, opts)
+        self._relax_solver = QPSolver(solver, opts)
+        self._cut_solver = QPSolver(solver, opts)
+        self.on_infeasible = check_choice("on_infeasible", cfg["on_infeasible"], POLICIES)
+        if isinstance(cfg["sensing_radius"], str):
+            check_choice("sensing_radius", cfg["sensing_radius"], ("auto",))
+            self.sensing_radius = "auto"
+        else:
+            self.sensing_radius = _opt_scalar(
+                "sensing_radius", cfg["sensing_radius"], low=0.0, low_open=True
+            )
+        self.sensing_from = check_int("sensing_from", cfg["sensing_from"], low=2)
+        self.velocity_limit = _opt_scalar(
+            "velocity_limit", cfg["velocity_limit"], low=0.0, low_open=True
+        )
+        self.velocity_gain = check_scalar(
+            "velocity_gain", cfg["velocity_gain"], low=0.0, low_open=True
+        )
+        self.events: list[dict[str, Any]] = []
+        self.counts: dict[str, int] = dict.fromkeys(
+            (
+                "cycles",
+                "optimal",
+                "nominal",
+                "box",
+                "infeasible",
+                "relaxed",
+                "backtrack",
+                "brake",
+                "keep_last",
+            ),
+            0,
+        )
+        self._n: int | None = None
+        self._last_u: np.ndarray | None = None
+        self._last_kept = False
+        self._streak = 0
+        #: longest run of consecutive cycles without a QP solution of the hard rows
+        self.max_infeasible_streak = 0
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def options(self) -> dict[str, Any]:
+        """The keyword options as given (plus defaults); ``SafetyFilter(**f.options)`` rebuilds."""
+        return dict(self._cfg)
+
+    @property
+    def solver_name(self) -> str:
+        return self._solver.name
+
+    def barriers(self, n_robots: int) -> list[Any]:
+        """The barrier objects used for ``n_robots`` robots, in row order."""
+        self._setup(n_robots)
+        return list(self._barriers)
+
+    def _setup(self, N: int) -> None:
+        if self._n == N:
+            return
+        exact = self.cbf_form != "paper_eq29"
+        dt = self.sample_time
+        contour = np.arange(N, dtype=np.intp) if self.contour is None else self.contour
+        if contour.size and (contour.max() >= N or contour.min() < 0):
+            bad = int(contour.max()) if contour.max() >= N else int(contour.min())
+            raise RobotIdError(
+                f"contour has robot index {bad}; expected indices 0..{N - 1} (N = {N})"
+            )
+        if self.contour is not None and contour.shape[0] != N:
+            raise ShapeError(f"contour must list all {N} robots once, got {contour.shape[0]}")
+        alpha = self.accel_max
+        if isinstance(alpha, np.ndarray):
+            if alpha.shape[0] != N:
+                raise ShapeError(f"accel_max has {alpha.shape[0]} entries, expected N = {N}")
+            alpha = alpha.astype(float)
+        else:
+            alpha = np.full(N, float(alpha))
+        self._alpha = alpha
+        brake = self.brake_accel
+        if brake is None:
+            brake = BACKUP_BRAKE_SHARE * alpha if self.cbf_form == "backup" else alpha
+        elif isinstance(brake, np.ndarray):
+            if brake.shape[0] != N:
+                raise ShapeError(f"brake_accel has {brake.shape[0]} entries, expected N = {N}")
+            brake = brake.astype(float)
+        else:
+            brake = np.full(N, float(brake))
+        if np.any(brake > alpha):
+            k = int(np.flatnonzero(brake > alpha)[0])
+            raise RangeError(
+                f"brake_accel must not exceed accel_max (robot {k}: {brake[k]} > {alpha[k]} m/s²)"
+            )
+        self._brake = brake
+        self._lb = np.repeat(-alpha, 2)
+        self._ub = np.repeat(alpha, 2)
+        self._P = np.eye(2 * N)
+        edges = contour_edges(contour)
+        barriers: list[Any] = []
+        if self.d_min is not None and N >= 2:
+            barriers.append(
+                RobotCollisionBarrier(
+                    self.d_min,
+                    self.collision_gain,
+                    exact,
+                    None if self.sensing_radius == "auto" else self.sensing_radius,
+                    self.sensing_from,
+                    dt,
+                )
+            )
+        barriers.append(
+            ObstacleBarrier(
+                self.robot_radius,
+                self.obstacle_margin,
+                self.obstacle_d_min,
+                self.collision_gain,
+                exact,
+                dt,
+            )
+        )
+        if self.virtual_agents_per_edge > 0 and edges.shape[0]:
+            barriers.append(
+                SheetObstacleBarrier(
+                    edges,
+                    self.virtual_agents_per_edge,
+                    self.sheet_margin,
+                    self.sheet_d_min,
+                    self.collision_gain,
+                    exact,
+                    dt,
+                )
+            )
+        if self.d_max is not None:
+            # Row k of the overstretch barrier is link k and pairs with d_max[k]: the default
+            # links are the contour edges in contour order (c_k, c_{k+1 mod N}), user links keep
+            # the order given.  Never sort or deduplicate them, or a per-link d_max given in
+            # that order would silently be applied to other links.
+            links = edges if self.links is None else self.links
+            if links.size and links.max() >= N:
+                raise RobotIdError(f"links has robot index {int(links.max())} but N = {N}")
+            d_max = self.d_max
+            if isinstance(d_max, np.ndarray) and d_max.shape[0] != links.shape[0]:
+                raise ShapeError(
+                    f"d_max has {d_max.shape[0]} entries but there are {links.shape[0]} links"
+                )
+            if links.shape[0]:
+                barriers.append(OverstretchBarrier(links, d_max, self.stretch_gain, exact, dt))
+        if self.arena is not None:
+            barriers.append(ArenaBarrier(self.arena, self.arena_margin, self.collision_gain, dt))
+        if self.velocity_limit is not None:
+            barriers.append(VelocityLimitBarrier(self.velocity_limit, self.velocity_gain))
+        self._barriers = barriers
+        self._pair_barriers = [b for b in barriers if hasattr(b, "spec")]
+        self._row_barriers = [b for b in barriers if not hasattr(b, "spec")]
+        if self.cbf_form == "backup":
+            # robot pairs, static obstacles and walls get the stopping-ball rows instead
+            self._pair_barriers = [
+                b for b in self._pair_barriers if not isinstance(b, RobotCollisionBarrier)
+            ]
+            self._row_barriers = [b for b in self._row_barriers if not isinstance(b, ArenaBarrier)]
+            if self.arena is not None:
+                x0, x1, y0, y1 = self.arena
+                off = np.array([-x0, x1, -y0, y1]) - self.arena_margin
+                w = np.tile(np.arange(4), N)
+                self._walls = (np.repeat(np.arange(N), 4), w, _NORMALS[:, w], off[w])
+            else:
+                self._walls = None
+            self._cs = _backup.INTEGRATOR_C[self.integrator]
+        self._specs: dict[int, PairSpec] = {}
+        self._n = N
+        self._last_u = None
+
+    # ------------------------------------------------------------------ build / solve
+    def required_sensing_radius(self, V: np.ndarray, obstacles_ignored: Any = None) -> float:
+        """Smallest sensing radius [m] at which no robot pair can enter the sensed set already
+        in violation, at the current speeds ``V`` (2, N) (docs/safety.md, *Sensing radius*).
+
+        Backup form: ``D_min + 2 s(σ_max) + 2 (σ_max Δt + α_max Δt²)`` with
+        ``s(σ) = σ²/(2β_min) + σΔt/2``; continuous and sampled forms: the braking distance at the
+        largest closing speed ``2σ_max``, ``D_min + (2σ_max)²/(2·2β_min)``, plus the same
+        one-step motion.
+        """
+        if self.d_min is None:
+            return 0.0
+        speed = float(np.sqrt((V * V).sum(axis=0)).max()) if V.size else 0.0
+        beta = float(np.min(self._brake))
+        amax = float(np.max(self._alpha))
+        dt = self._dt
+        step = 2.0 * (speed * dt + amax * dt * dt)
+        if self.cbf_form == "backup":
+            s = _backup.stopping_distance(speed, beta, 0.5 * dt)
+            return self.d_min + 2.0 * s + step
+        return self.d_min + (2.0 * speed) ** 2 / (4.0 * beta) + step
+
+    def _sensed_pairs(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Robot pairs ``i < j`` that get collision rows (all of them below ``sensing_from``)."""
+        from formation.safety.collision import _all_pairs
+
+        N = P.shape[1]
+        R = self.sensing_radius
+        if R is None or N < self.sensing_from:
+            return _all_pairs(N)
+        need = self.required_sensing_radius(V)
+        if R == "auto":
+            R = need
+        elif R < need:
+            raise SensingRadiusError(
+                f"sensing_radius = {R} m is below {need:.4g} m, the D_min plus braking distance "
+                "at the robots' current largest closing speed (plus one step of motion): a pair "
+                "could enter the sensed set already in violation; give sensing_radius='auto' or "
+                f"at least {need:.4g} m"
+            )
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(P.T).query_pairs(R, output_type="ndarray")
+        if pairs.shape[0] == 0:
+            z = np.zeros(0, dtype=np.intp)
+            return z, z
+        i, j = pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+        sw = i > j
+        i[sw], j[sw] = j[sw], i[sw]
+        return i, j
+
+    def _check_margins(self, obs: ObstacleSet) -> None:
+        if not obs.size:
+            return
+        r = float(obs.radii.max())
+        given = (("obstacle_d_min", self.obstacle_d_min), ("sheet_d_min", self.sheet_d_min))
+        for name, value in given:
+            if value is not None and value <= r:
+                k = int(np.argmax(obs.radii))
+                raise ObstacleMarginError(
+                    f"{name} = {value} m is not above the radius {r} m of obstacle {k}; an "
+                    f"explicit D_min must exceed every obstacle's radius (leave {name} unset to "
+                    "derive it from each obstacle's own radius)"
+                )
+
+    def build(
+        self,
+        P: Any,
+        V: Any,
+        U_nominal: Any,
+        obstacles: Iterable[Any] | ObstacleSet = (),
+    ) -> SafetyProblem:
+        """Assemble the QP of method-notes §A.6 for positions ``P``, velocities ``V`` (2, N)
+        [m, m/s] and nominal accelerations ``U_nominal`` (2, N) [m/s²]."""
+        t0 = time.perf_counter()
+        P = as_array("P", P, (2, None))
+        N = P.shape[1]
+        if N == 0:
+            raise ShapeError("P must have at least one robot column, got shape (2, 0)")
+        V = as_array("V", V, (2, N))
+        Uf = as_array("U_nominal", U_nominal, (2, N))
+        obs = obstacle_set(obstacles)
+        self._check_margins(obs)
+        self._setup(N)
+        alpha = self._alpha
+        backup_form = self.cbf_form == "backup"
+        M = obs.size
+        spec = self._specs.get(M)
+        if spec is None:
+            specs = [b.spec(N, M) for b in self._pair_barriers]
+            spec = PairSpec.concat(specs) if specs else None
+            self._specs[M] = spec
+        blocks: list[BarrierRows] = []
+        if spec is not None and spec.a.size:
+            if backup_form:
+                R = None
+            elif self.sensing_radius == "auto" or (
+                self.sensing_radius is not None and N >= self.sensing_from
+            ):
+                R = None
+                if N >= self.sensing_from and self.d_min is not None:
+                    need = self.required_sensing_radius(V)
+                    R = need if self.sensing_radius == "auto" else self.sensing_radius
+                    if R < need:
+                        raise SensingRadiusError(
+                            f"sensing_radius = {R} m is below {need:.4g} m, the D_min plus "
+                            "braking distance at the robots' current largest closing speed; "
+                            f"give sensing_radius='auto' or at least {need:.4g} m"
+                        )
+            else:
+                R = None
+            exact = self.cbf_form != "paper_eq29"
+            blk = evaluate_pairs(
+                spec,
+                P,
+                V,
+                self._brake,
+                alpha,
+                obs,
+                exact,
+                self.sample_time,
+                R,
+                "SafetyFilter",
+                # moving obstacles: the robot may use this share of its box to get out of the way
+                MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
+            )
+            if backup_form and M:
+                static = np.concatenate([np.zeros(N, bool), obs.static, [False]])
+                obs_code = KINDS.index("obstacle")
+                # robot–static-obstacle rows come from the stopping-ball barrier below
+                drop = (blk.kind == obs_code) & static[N + np.maximum(blk.other, 0)]
+                if drop.any():
+                    keep = ~drop
+                    blk = BarrierRows(
+                        **{
+                            name: getattr(blk, name)[..., keep]
+                            for name in BarrierRows.__dataclass_fields__
+                        }
+                    )
+            blocks.append(blk)
+        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
+        cat = np.concatenate
+        parts = []
+        for blk in blocks:
+            parts.append(
+                (
+                    blk.kind,
+                    blk.a,
+                    blk.b,
+                    blk.coef * blk.wa,
+                    blk.coef * blk.wb,
+                    blk.rhs,
+                    blk.h,
+                    blk.scale,
+                    blk.other,
+                    blk.nu,
+                    np.where(blk.wb != 0.0, blk.b, -1),
+                )
+            )
+        check = None
+        backup_u = None
+        if backup_form:
+            pairs = (
+                self._sensed_pairs(P, V)
+                if self.d_min is not None and N >= 2
+                else (np.zeros(0, np.intp), np.zeros(0, np.intp))
+            )
+            st = obs.static if M else np.zeros(0, bool)
+            sidx = np.flatnonzero(st)
+            centers = obs.centers[:, sidx]
+            if self.obstacle_d_min is not None:
+                odmin = np.full(sidx.size, self.obstacle_d_min)
+            else:
+                odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
+            d_min = self.d_min if self.d_min is not None else 0.0
+            last = self._last_u
+            U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
+            args = (
+                P,
+                V,
+                self._brake,
+                self._dt,
+                self.collision_gain,
+                pairs,
+                d_min,
+                centers,
+                odmin,
+                sidx,
+                self._walls,
+                self._cs,
+            )
+            rows = _backup.backup_rows(*args, U0=U0)
+            if rows["rhs"].size:
+                code = rows["kind"]
+                two = rows["b"] != rows["a"]
+                parts.append(
+                    (
+                        code,
+                        rows["a"],
+                        rows["b"],
+                        rows["ca"],
+                        rows["cb"],
+                        rows["rhs"],
+                        rows["h"],
+                        np.full(rows["rhs"].size, np.nan),
+                        rows["other"],
+                        np.full(rows["rhs"].size, np.nan),
+                        np.where(two, rows["b"], -1),
+                    )
+                )
+            backup_u = _backup.backup_input(V, self._brake, self._dt)
+            check = {
+                "exact": _backup.ExactCheck(
+                    P,
+                    V,
+                    self._brake,
+                    self._dt,
+                    self.collision_gain,
+                    pairs,
+                    d_min,
+                    centers,
+                    odmin,
+                    self._walls,
+                    self._cs,
+                    alpha=alpha,
+                ),
+                "pairs": pairs,
+                "d_min": d_min,
+                "centers": centers,
+                "odmin": odmin,
+                "args": args,
+                "count": int(rows["rhs"].size),
+            }
+        if parts:
+            kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
+                cat([p[k] for p in parts], axis=-1) for k in range(11)
+            )
+        else:
+            z = np.zeros(0)
+            zi = np.zeros(0, dtype=np.intp)
+            kind, a, b, rhs, hb, scale, nu = np.zeros(0, np.int8), zi, zi, z, z, z, z
+            other, rob_b = zi, zi
+            ca = cb = np.zeros((2, 0))
+        # max over the box of each row's left side: rows that cannot bind are left to no solver
+        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
+            np.abs(cb[0]) + np.abs(cb[1])
+        ) * alpha[b]
+        rows_info = RowInfo(
+            kind_code=kind,
+            robots=np.stack([a, rob_b], axis=1),
+            other=other,
+            nu=nu,
+        )
+        problem = SafetyProblem(
+            n_robots=N,
+            P=self._P,
+            q=-Uf.ravel(order="F"),
+            h=rhs,
+            lb=self._lb,
+            ub=self._ub,
+            barrier=hb,
+            scale=scale,
+            rows=rows_info,
+            candidate=reach > rhs,
+            _a=a,
+            _b=b,
+            _ca=ca,
+            _cb=cb,
+            alpha=alpha,
+            velocity=V,
+            soft=~_HARD_CODES[kind],
+            backup=backup_u,
+            position=P,
+            _check=check,
+        )
+        problem.build_time_s = time.perf_counter() - t0
+        return problem
+
+    def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
+        """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
+        return problem._check["exact"].margin(U)
+
+    def _verified(self, problem: SafetyProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """Move ``x`` towards the backup until the exact discrete conditions hold.
+
+        Returns the input and θ (1: the QP answer kept, 0: the backup).  The backup always
+        satisfies them (module :mod:`formation.safety.backup`)."""
+        if problem._check is None:
+            return x, 1.0
+        N = problem.n_robots
+        U = x.reshape(N, 2).T
+        if self._exact_margin(problem, U) >= -_CHECK_TOL:
+            return x, 1.0
+        Ub = problem.backup
+        theta = self._bisect(problem, Ub, U)
+        if theta >= _ACCEPT_THETA:
+            return (Ub + theta * (U - Ub)).T.ravel(), theta
+        # cutting planes (Kelley): with the distance linearized at the backup, each row's set
+        # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
+        # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
+        # answer and solve again; the backup stays feasible for all of them.
+        extra_G, extra_h = [], []
+        idx = np.flatnonzero(problem.candidate)
+        G0, h0 = problem.dense_rows(idx), problem.h[idx]
+        best = (Ub + theta * (U - Ub), theta)
+        for _ in range(_SQP_STEPS):
+            g, hh = self._cut_rows(problem, U)
+            extra_G.append(g)
+            extra_h.append(hh)
+            G = np.vstack([G0, *extra_G])
+            hc = np.concatenate([h0, *extra_h])
+            x2, _status = self._qp(problem, G, hc)
+            if x2 is None:
+                break
+            U = x2.reshape(N, 2).T
+            if self._exact_margin(problem, U) >= -_CHECK_TOL:
+                return x2, 1.0
+        theta2 = self._bisect(problem, Ub, U)
+        if theta2 > 0.0:
+            best = (Ub + theta2 * (U - Ub), theta2)
+        return best[0].T.ravel(), best[1]
+
+    def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray) -> float:
+        """Largest θ found by bisection with ``Ub + θ(U - Ub)`` passing the exact check."""
+        lo, hi = 0.0, 1.0
+        for _ in range(_BISECT_STEPS):
+            mid = 0.5 * (lo + hi)
+            if self._exact_margin(problem, Ub + mid * (U - Ub)) >= -_CHECK_TOL:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    @staticmethod
+    def _certified(problem: SafetyProblem) -> np.ndarray:
+        """(m,) bool: the stopping-ball rows (backup form), jointly feasible at the backup."""
+        out = np.zeros(problem.h.shape[0], dtype=bool)
+        if problem._check is not None and problem._check["count"]:
+            out[-problem._check["count"] :] = True
+        return out
+
+    def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
+        c = problem._check
+        N = problem.n_robots
+        rows = _backup.backup_rows(*c["args"], U0=U0)
+        k = rows["rhs"].shape[0]
+        G = np.zeros((k, 2 * N))
+        r = np.arange(k)
+        a, b = 2 * rows["a"], 2 * rows["b"]
+        ca, cb = rows["ca"], rows["cb"]
+        G[r, a] += ca[0]
+        G[r, a + 1] += ca[1]
+        G[r, b] += cb[0]
+        G[r, b + 1] += cb[1]
+        return G, rows["rhs"]
+
+    def _qp(self, problem: SafetyProblem, G: np.ndarray, hc: np.ndarray):
+        x, status = self._cut_solver(problem.P, problem.q, G, hc, problem.lb, problem.ub)
+        if x is None:
+            return None, status
+        if np.any(G @ x - hc > _FEAS_TOL * (1.0 + np.abs(hc))):
+            return None, f"inaccurate ({status})"
+        return np.clip(x, problem.lb, problem.ub), "optimal"
+
+    def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None):
+        """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables."""
+        N = problem.n_robots
+        n = 2 * N
+        uf = -problem.q
+        lb, ub = problem.lb, problem.ub
+        G = problem.dense_rows(idx)
+        hc = problem.h[idx]
+        if soft_idx is None:
+            x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
+            if x is not None:
+                tol = _FEAS_TOL * (1.0 + np.abs(hc))
+                if (
+                    np.any(G @ x - hc > tol)
+                    or np.any(x < lb - _FEAS_TOL)
+                    or np.any(x > ub + _FEAS_TOL)
+                ):
+                    return None, f"inaccurate ({status})"
+                return np.clip(x, lb, ub), "optimal"
+            return None, status
+        # relaxation: slack e_k ≥ 0 on the rows of soft_idx (positions within idx)
+        k = soft_idx.shape[0]
+        w = np.full(k, self.relax_weight)
+        if hard_weight is not None:
+            w = hard_weight
+        Gs = np.zeros((idx.shape[0], n + k))
+        Gs[:, :n] = G
+        Gs[soft_idx, n + np.arange(k)] = -1.0
+        Ps = np.zeros((n + k, n + k))
+        Ps[:n, :n] = problem.P
+        Ps[n + np.arange(k), n + np.arange(k)] = w
+        qs = np.concatenate([problem.q, np.sqrt(w)])
+        lbs = np.concatenate([lb, np.zeros(k)])
+        ubs = np.concatenate([ub, np.full(k, np.inf)])
+        x, status = self._relax_solver(Ps, qs, Gs, hc, lbs, ubs)
+        if x is None:
+            return None, status
+        slack = np.maximum(x[n:], 0.0)
+        xs = np.clip(x[:n], lb, ub)
+        viol = G @ xs - hc
+        viol[soft_idx] -= slack
+        if np.any(viol > 1e-6 * (1.0 + np.abs(hc))):
+            return None, f"inaccurate ({status})"
+        del uf
+        return xs, "relaxed"
+
+    def solve(self, problem: SafetyProblem) -> SafetyResult:
+        """Solve a built problem and apply the ``on_infeasible`` policy."""
+        t0 = time.perf_counter()
+        N = problem.n_robots
+        uf = -problem.q
+        lb, ub = problem.lb, problem.ub
+        idx = np.flatnonzero(problem.candidate)
+        fallback = None
+        theta = 1.0
+        self.counts["cycles"] += 1
+        hard_ok = True
+        certified_ok = False
+        if idx.size == 0:
+            x = np.clip(uf, lb, ub)
+            status = "nominal" if np.array_equal(x, uf) else "box"
+        elif (
+            np.all(uf >= lb)
+            and np.all(uf <= ub)
+            and np.all(problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx])
+        ):
+            x, status = uf, "nominal"
+        else:
+            x, status = self._solve_rows(problem, idx)
+            if x is None and self.on_infeasible == "relax":
+                soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
+                x2, st2 = (None, status)
+                if soft.any():
+                    x2, st2 = self._solve_rows(problem, idx, np.flatnonzero(soft))
+                certified = self._certified(problem)[idx]
+                if x2 is None and certified.any() and CERTIFIED_WEIGHT is None:
+                    # the hard rows the backup certifies (robot pairs, static obstacles, walls)
+                    # are jointly feasible: keep them, relax the moving-obstacle rows too
+                    # (weighted 100 × the soft rows), with the least violation
+                    loose = np.flatnonzero(~certified)
+                    w = np.where(soft[loose], self.relax_weight, 100.0 * self.relax_weight)
+                    x2, st2 = self._solve_rows(problem, idx, loose, w)
+                    hard_ok = False
+                    certified_ok = x2 is not None
+                if x2 is None:
+                    # hard rows conflict too: least violation, hard rows weighted 100 × more
+                    # than the soft ones (the certified ones CERTIFIED_WEIGHT ×)
+                    w = np.where(soft, self.relax_weight, 100.0 * self.relax_weight)
+                    if CERTIFIED_WEIGHT is not None:
+                        w = np.where(certified, CERTIFIED_WEIGHT * self.relax_weight, w)
+                    x2, st2 = self._solve_rows(problem, idx, np.arange(idx.size), w)
+                    hard_ok = False
+                    certified_ok = False
+                if x2 is not None:
+                    x, status = x2, "relaxed"
+                    self.counts["relaxed"] += 1
+                    self._event(problem, f"infeasible -> {st2}", "relax", "relax")
+                else:
+                    status = st2
+            if x is None:
+                hard_ok = False
+                x, fallback = self._fallback(problem, status)
+        if problem._check is not None and fallback is None and (hard_ok or certified_ok):
+            x, theta = self._verified(problem, x)
+            if theta < 1.0:
+                self.counts["backtrack"] += 1
+        counted = status if status in self.counts else "infeasible"
+        if fallback is None and status != "relaxed":
+            self.counts[counted] += 1
+        if hard_ok:
+            self._streak = 0
+        else:
+            self._streak += 1
+            self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
+        U = x.reshape(N, 2).T.copy()
+        slack = problem.h - problem.lhs(U)
+        active = np.flatnonzero(slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+        self._last_u = U
+        self._last_kept = fallback == "keep_last"
+        return SafetyResult(
+            u=U,
+            status=status,
+            active=active,
+            h=problem.barrier,
+            rows=problem.rows,
+            build_time_s=problem.build_time_s,
+            solve_time_s=time.perf_counter() - t0,
+            fallback=fallback,
+            problem=problem,
+            theta=theta,
+            relaxed=status == "relaxed",
+        )
+
+    @staticmethod
+    def _unsatisfiable_rows(problem: SafetyProblem) -> np.ndarray:
+        """Rows that no input in the box satisfies on their own (``min_box Gx > h``)."""
+        lb, ub = problem.lb, problem.ub
+        low = np.zeros(problem.h.shape[0])
+        for blk, c in ((problem._a, problem._ca), (problem._b, problem._cb)):
+            for k in (0, 1):  # x and y component of the block
+                col = 2 * blk + k
+                low += np.minimum(c[k] * lb[col], c[k] * ub[col])
+        return np.flatnonzero(low > problem.h + _FEAS_TOL * (1.0 + np.abs(problem.h)))
+
+    def _describe_rows(self, problem: SafetyProblem, idx: np.ndarray, limit: int = 3) -> str:
+        rows = problem.rows
+        parts = []
+        for r in idx[:limit]:
+            a, b = rows.robots[r]
+            who = f"robot {a}" if b < 0 else f"robots {a}, {b}"
+            if rows.other[r] >= 0:
+                label = {"arena": "wall", "velocity": "octagon face"}.get(rows.kind[r], "obstacle")
+                who += f", {label} {rows.other[r]}"
+            parts.append(f"row {r} ({rows.kind[r]}: {who}, h = {problem.barrier[r]:.3g})")
+        more = f" and {idx.size - limit} more" if idx.size > limit else ""
+        hint = (
+            " (h < 0: the row needs ḣ ≥ -ε(h) > 0, but its input coefficient v⊥ P_ijᵀ vanishes "
+            "as the approach speed v⊥ → 0; cbf_form='sampled' steers a pair at rest back)"
+            if self.cbf_form != "sampled"
+            and np.any((problem.barrier[idx] < 0) & (rows.kind[idx] != "velocity"))
+            else ""
+        )
+        return "; no input in the box satisfies " + ", ".join(parts) + more + hint
+
+    def _event(self, problem: SafetyProblem, status: str, policy: str, applied: str) -> None:
+        min_h = float(problem.barrier.min()) if problem.barrier.size else math.inf
+        self.events.append(
+            {
+                "cycle": self.counts["cycles"] - 1,
+                "status": status,
+                "policy": policy,
+                "applied": applied,
+                "min_h": min_h,
+                "worst_hard_h": problem.worst_hard_h,
+                "rows": self._unsatisfiable_rows(problem).tolist(),
+            }
+        )
+
+    def brake_input(self, problem: SafetyProblem) -> np.ndarray:
+        """(2, N) brake along each robot's velocity, ``-min(β_i, σ_i/Δt) v̂_i`` [m/s²]: in the
+        box (``β ≤ α``) and never reversing a slow robot (``Δt`` = ``sample_time``, default
+        0.01 s)."""
+        return _backup.backup_input(problem.velocity, self._brake, self._dt)
+
+    def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
+        """Apply ``on_infeasible``; returns the input and the fallback actually applied."""
+        self.counts["infeasible"] += 1
+        min_h = float(problem.barrier.min()) if problem.barrier.size else math.inf
+        if self.on_infeasible == "raise":
+            bad = self._unsatisfiable_rows(problem)
+            why = self._describe_rows(problem, bad) if bad.size else ""
+            raise InfeasibleSafetyQP(
+                f"SafetyFilter: the safety QP has no solution (solver {self.solver_name!r}, "
+                f"status {status!r}, {problem.h.shape[0]} rows, min barrier h = {min_h:.3g})"
+                f"{why}; choose on_infeasible='relax' (least violation of the soft rows, then "
+                "brake) or 'brake' to fall back instead",
+                problem,
+            )
+        policy = self.on_infeasible
+        if (
+            policy == "keep_last"
+            and self._last_u is not None
+            and self._last_u.shape[1] == problem.n_robots
+            and not self._last_kept
+        ):
+            # at most one step of the last command, then brake
+            x = self._last_u.T.ravel()
+            applied = "keep_last"
+        else:
+            x = self.brake_input(problem).T.ravel()
+            applied = "brake"
+        self.counts[applied] += 1
+        self._event(problem, status, policy, applied)
+        return x, applied
+
+    def filter(
+        self,
+        P: Any,
+        V: Any,
+        U_nominal: Any,
+        obstacles: Iterable[Any] | ObstacleSet = (),
+    ) -> SafetyResult:
+        """Return the safe input closest to ``U_nominal`` (2, N) [m/s²] (method-notes §A.6)."""
+        return self.solve(self.build(P, V, U_nominal, obstacles))
+
+    __call__ = filter
+
+    def reset(self) -> None:
+        """Forget the last command and clear events and counters."""
+        self._last_u = None
+        self.events.clear()
+        for key in self.counts:
+            self.counts[key] = 0
+        self._last_kept = False
+        self._streak = 0
+        self.max_infeasible_streak = 0

@@ -1,0 +1,314 @@
+"""QP back ends for the safety filter, imported lazily (none is needed to import the package).
+
+A solver is either a name from :data:`SOLVERS` or a callable
+``solve(P, q, G, h, lb, ub) -> (x | None, status)`` where ``status == "optimal"`` means solved;
+exported testbed scripts plug in :func:`cvxopt_qp` (or their own adapter) that way.
+
+Names: ``"piqp"`` (default; called natively, warm-started when the problem size repeats),
+``"proxqp"`` (called natively: its infeasibility tolerances must be set, which qpsolvers cannot
+pass), ``"daqp"`` (called natively with the arrays qpsolvers would pass), ``"quadprog"``,
+``"osqp"`` through qpsolvers, and ``"cvxopt"`` called
+directly with its options passed per call (``cvxopt.solvers.options`` is never written; qpsolvers
+writes it when imported, so the import below restores the caller's options).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from formation.errors import ConfigError, SolverError
+from formation.validation import did_you_mean
+
+__all__ = ["DEFAULT_OPTIONS", "SOLVERS", "QPSolver", "cvxopt_qp", "make_solver"]
+
+#: Selectable solver names.
+SOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "cvxopt")
+
+#: Per-solver options used unless overridden (tight, so all back ends agree to ~1e-7).
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500},
+    "daqp": {},
+    "quadprog": {},
+    # proxqp's default primal/dual infeasibility tolerance (1e-4) reports feasible CBF QPs as
+    # infeasible when the box binds (rows scale with v⊥·d, often ~0.1): keep it at 1e-12.
+    "proxqp": {
+        "eps_abs": 1e-12,
+        "eps_rel": 0.0,
+        "max_iter": 10000,
+        "eps_primal_inf": 1e-12,
+        "eps_dual_inf": 1e-12,
+    },
+    "osqp": {
+        "eps_abs": 1e-10,
+        "eps_rel": 1e-10,
+        "max_iter": 200000,
+        "polishing": True,
+        "verbose": False,
+        "raise_error": False,
+    },
+    "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10, "maxiters": 200},
+}
+
+SolveFn = Callable[..., tuple[Any, str]]
+
+
+def cvxopt_qp(
+    P: np.ndarray,
+    q: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    options: Mapping[str, Any] | None = None,
+) -> tuple[np.ndarray | None, str]:
+    """Solve the QP with ``cvxopt.solvers.qp``, box bounds stacked as rows, options per call.
+
+    Depends on numpy and cvxopt only, so it runs on the Robotarium server.
+    """
+    try:
+        import cvxopt
+        from cvxopt import solvers
+    except ImportError as exc:  # pragma: no cover - cvxopt is installed in CI
+        raise SolverError(f"solver 'cvxopt' is not available: {exc}") from None
+    n = q.shape[0]
+    eye = np.eye(n)
+    Gs = np.vstack([G, eye, -eye])
+    hs = np.concatenate([h, ub, -lb])
+    opts = {"show_progress": False, **DEFAULT_OPTIONS["cvxopt"], **dict(options or {})}
+    try:
+        res = solvers.qp(
+            cvxopt.matrix(np.asarray(P, dtype=float)),
+            cvxopt.matrix(np.asarray(q, dtype=float)),
+            cvxopt.matrix(Gs),
+            cvxopt.matrix(hs),
+            options=opts,
+        )
+    except (ValueError, ArithmeticError) as exc:
+        return None, f"cvxopt: {exc}"
+    if res["status"] != "optimal":
+        return None, str(res["status"])
+    return np.array(res["x"]).reshape(-1), "optimal"
+
+
+def _import_qpsolvers():
+    """Import qpsolvers without leaving its write to ``cvxopt.solvers.options`` behind."""
+    try:
+        from cvxopt import solvers as cvx_solvers
+    except ImportError:  # pragma: no cover
+        cvx_solvers = None
+    saved = dict(cvx_solvers.options) if cvx_solvers is not None else None
+    try:
+        import qpsolvers
+    except ImportError as exc:  # pragma: no cover
+        raise SolverError(f"qpsolvers is not available: {exc}") from None
+    finally:
+        if cvx_solvers is not None:
+            cvx_solvers.options.clear()
+            cvx_solvers.options.update(saved)
+    return qpsolvers
+
+
+class _Piqp:
+    """Native piqp dense solver, re-set-up when the size changes, updated (warm) otherwise."""
+
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        try:
+            import piqp
+        except ImportError as exc:
+            raise SolverError(f"solver 'piqp' is not available: {exc}") from None
+        self._piqp = piqp
+        self._options = dict(options)
+        self._solver = None
+        self._shape: tuple[int, int] | None = None
+
+    def __call__(self, P, q, G, h, lb, ub):
+        piqp = self._piqp
+        Gf = np.asfortranarray(G)
+        shape = Gf.shape
+        if self._solver is None or shape != self._shape:
+            s = piqp.DenseSolver()
+            s.settings.verbose = False
+            for key, value in self._options.items():
+                if not hasattr(s.settings, key):
+                    names = [k for k in dir(s.settings) if not k.startswith("_")]
+                    raise ConfigError(
+                        f"solver_options: piqp has no setting {key!r}{did_you_mean(key, names)}"
+                    )
+                setattr(s.settings, key, value)
+            s.setup(np.asfortranarray(P), q, None, None, Gf, None, h, lb, ub)
+            self._solver, self._shape = s, shape
+        else:
+            self._solver.update(c=q, G=Gf, h_u=h, x_l=lb, x_u=ub)
+        status = self._solver.solve()
+        if status == piqp.PIQP_SOLVED:
+            return np.array(self._solver.result.x), "optimal"
+        if status == piqp.PIQP_PRIMAL_INFEASIBLE:
+            self._solver = None
+            return None, "infeasible"
+        self._solver = None
+        return None, f"piqp: {status}"
+
+
+class _Proxqp:
+    """Native proxsuite dense ProxQP with box constraints, settings on the instance only."""
+
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        try:
+            from proxsuite import proxqp
+        except ImportError as exc:
+            raise SolverError(f"solver 'proxqp' is not available: {exc}") from None
+        self._proxqp = proxqp
+        self._options = dict(options)
+
+    def __call__(self, P, q, G, h, lb, ub):
+        proxqp = self._proxqp
+        n, m = q.shape[0], G.shape[0]
+        qp = proxqp.dense.QP(n, 0, m, True)
+        qp.settings.verbose = False
+        for key, value in self._options.items():
+            if key.startswith("_") or not hasattr(qp.settings, key):
+                names = [k for k in dir(qp.settings) if not k.startswith("_")]
+                raise ConfigError(
+                    f"solver_options: proxqp has no setting {key!r}{did_you_mean(key, names)}"
+                )
+            setattr(qp.settings, key, value)
+        qp.init(np.asarray(P, dtype=float), q, None, None, G, np.full(m, -np.inf), h, lb, ub)
+        qp.solve()
+        status = qp.results.info.status
+        if status == proxqp.PROXQP_SOLVED:
+            return np.array(qp.results.x), "optimal"
+        if status == proxqp.PROXQP_PRIMAL_INFEASIBLE:
+            return None, "infeasible"
+        return None, f"proxqp: {status}"
+
+
+class _Daqp:
+    """Native daqp (dual active set), called as qpsolvers calls it (same arrays, so the same
+    answer) without building a qpsolvers ``Problem`` per call: box bounds as the first ``n``
+    simple constraints, then the rows ``G x ≤ h`` (lower bound -1e30)."""
+
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        try:
+            import daqp
+        except ImportError as exc:
+            raise SolverError(f"solver 'daqp' is not available: {exc}") from None
+        from ctypes import c_int
+
+        self._solve = daqp.solve
+        self._c_int = c_int
+        self._options = dict(options)
+
+    def __call__(self, P, q, G, h, lb, ub):
+        n, m = q.shape[0], G.shape[0]
+        bupper = np.empty(n + m)
+        bupper[:n] = ub
+        bupper[n:] = h
+        blower = np.full(n + m, -1e30)
+        blower[:n] = lb
+        A = G if m else np.zeros((0, n))
+        sense = np.zeros(n + m, dtype=self._c_int)
+        try:
+            x, _obj, exitflag, _info = self._solve(
+                P, q, A, bupper, blower, sense, primal_start=None, **self._options
+            )
+        except Exception as exc:  # daqp's own argument errors
+            return None, f"daqp: {type(exc).__name__}: {exc}"
+        if exitflag > 0:
+            return x, "optimal"
+        return None, "not_found"
+
+
+class _QpSolvers:
+    """A qpsolvers back end by name."""
+
+    def __init__(self, name: str, options: Mapping[str, Any]) -> None:
+        qpsolvers = _import_qpsolvers()
+        if name not in qpsolvers.available_solvers:
+            raise SolverError(
+                f"solver {name!r} is not installed (qpsolvers has {qpsolvers.available_solvers})"
+            )
+        self._qp = qpsolvers
+        self._name = name
+        self._options = dict(options)
+        self._sparse = name == "osqp"
+
+    def __call__(self, P, q, G, h, lb, ub):
+        P_, G_ = P, G
+        if self._sparse:
+            from scipy import sparse
+
+            P_, G_ = sparse.csc_matrix(P), sparse.csc_matrix(G)
+        problem = self._qp.Problem(
+            P_, q, G_ if G.shape[0] else None, h if G.shape[0] else None, lb=lb, ub=ub
+        )
+        try:
+            sol = self._qp.solve_problem(problem, solver=self._name, **self._options)
+        except Exception as exc:  # the back end's own error types differ per solver
+            return None, f"{self._name}: {type(exc).__name__}: {exc}"
+        if not sol.found or sol.x is None:
+            return None, "not_found"
+        return np.asarray(sol.x, dtype=float), "optimal"
+
+
+class _Cvxopt:
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        self._options = dict(options)
+
+    def __call__(self, P, q, G, h, lb, ub):
+        return cvxopt_qp(P, q, G, h, lb, ub, self._options)
+
+
+class QPSolver:
+    """A named back end (or a user callable) with a uniform call ``(P, q, G, h, lb, ub)``.
+
+    The back end is created on first call, so constructing this imports nothing.
+    """
+
+    def __init__(self, solver: str | SolveFn = "piqp", options: Mapping[str, Any] | None = None):
+        self.solver = solver
+        self.name = solver if isinstance(solver, str) else getattr(solver, "__name__", "callable")
+        self._user_options = dict(options or {})
+        self._impl: SolveFn | None = None if isinstance(solver, str) else solver
+
+    def _make(self) -> SolveFn:
+        name = self.solver
+        opts = {**DEFAULT_OPTIONS[name], **self._user_options}
+        if name == "piqp":
+            return _Piqp(opts)
+        if name == "cvxopt":
+            return _Cvxopt(opts)
+        if name == "proxqp":
+            return _Proxqp(opts)
+        if name == "daqp":
+            return _Daqp(opts)
+        return _QpSolvers(name, opts)
+
+    def __call__(self, P, q, G, h, lb, ub) -> tuple[np.ndarray | None, str]:
+        """Solve; returns ``(x, "optimal")`` or ``(None, status)``."""
+        if self._impl is None:
+            self._impl = self._make()
+        out = self._impl(P, q, G, h, lb, ub)
+        try:
+            x, status = out
+        except (TypeError, ValueError):
+            raise SolverError(
+                f"solver {self.name!r} must return (x or None, status str), got {out!r:.80}"
+            ) from None
+        if x is None:
+            return None, str(status)
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape[0] != q.shape[0]:
+            raise SolverError(
+                f"solver {self.name!r} returned x of length {x.shape[0]}, expected {q.shape[0]}"
+            )
+        if not np.all(np.isfinite(x)):
+            return None, "non_finite_solution"
+        return x, str(status)
+
+
+def make_solver(solver: str | SolveFn = "piqp", options: Mapping[str, Any] | None = None):
+    """Return a :class:`QPSolver` for a name from :data:`SOLVERS` or a callable."""
+    return QPSolver(solver, options)
