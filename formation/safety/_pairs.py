@@ -96,6 +96,70 @@ def _coincident(spec: PairSpec, k: int, n_robots: int, what: str) -> str:
     )
 
 
+#: robots from which sensed robot pairs are found with a k-d tree instead of all N(N-1)/2
+_KDTREE_FROM = 64
+_LUTS: dict[int, tuple] = {}
+
+
+def _lut(spec: PairSpec, n_robots: int):
+    """``(lut, other_rows)`` of a spec whose sensed rows are robot pairs ``p_a - p_b`` (cached
+    per spec object): ``lut[i, j]`` (``i < j``) the sensed row of pair (i, j) or -1, and the
+    rows that are not sensed.  None if a sensed row is of another shape."""
+    hit = _LUTS.get(id(spec))
+    if hit is not None and hit[0] is spec and hit[1] == n_robots:
+        return hit[2], hit[3]
+    rows = np.flatnonzero(spec.sensed)
+    a, b = spec.a[rows], spec.b[rows]
+    N = n_robots
+    pairs_ok = (
+        np.all(spec.wa[rows] == 1.0)
+        and np.all(spec.wb[rows] == -1.0)
+        and np.all(spec.c[rows] == spec.c.max())  # the origin (index N + M)
+        and np.all(a < N)
+        and np.all(b < N)
+        and np.all(a != b)
+    )
+    if not pairs_ok:
+        out = None
+    else:
+        lut = np.full((N, N), -1, dtype=np.intp)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        if np.unique(lo * N + hi).size != rows.size:
+            out = None  # a pair with two sensed rows: keep the full evaluation
+        else:
+            lut[lo, hi] = rows
+            out = (lut, np.flatnonzero(~spec.sensed))
+    if len(_LUTS) > 32:
+        _LUTS.clear()
+    _LUTS[id(spec)] = (spec, n_robots, *(out if out is not None else (None, None)))
+    return out
+
+
+def _near_rows(spec: PairSpec, P: np.ndarray, radius: float) -> np.ndarray | None:
+    """Rows of ``spec`` to evaluate when sensed pairs farther apart than ``radius`` are dropped:
+    every row that is not sensed, and the sensed robot pairs a k-d tree finds within
+    ``radius (1 + 1e-9) + 1e-12`` (``scipy.spatial.cKDTree.query_pairs``), in spec order.
+
+    Conservative: ``query_pairs(r)`` returns every pair at Euclidean distance ``≤ r``, and the
+    radius is widened by more than the rounding of a distance, so every pair that the exact test
+    ``‖p_a - p_b‖² ≤ radius²`` (applied after) keeps is among them; the rows therefore are the
+    same as with all N(N-1)/2 pairs evaluated.  None when the spec does not allow it."""
+    info = _lut(spec, P.shape[1])
+    if info is None:
+        return None
+    lut, other = info
+    from scipy.spatial import cKDTree
+
+    found = cKDTree(P.T).query_pairs(radius * (1.0 + 1e-9) + 1e-12, output_type="ndarray")
+    if found.shape[0]:
+        i, j = found[:, 0], found[:, 1]
+        rows = lut[np.minimum(i, j), np.maximum(i, j)]
+        rows = rows[rows >= 0]
+    else:
+        rows = np.zeros(0, dtype=np.intp)
+    return np.sort(np.concatenate([other, rows]))
+
+
 def evaluate(
     spec: PairSpec,
     P: np.ndarray,
@@ -113,11 +177,17 @@ def evaluate(
 
     ``brake`` (N,) is the braking bound α_i inside the barriers and ``box`` (N,) the input box
     (only the sampled form's margin uses it) [m/s²]; ``sensing_radius`` [m] drops ``sensed`` pairs
-    farther apart than it (None keeps all).
+    farther apart than it (None keeps all).  From ``_KDTREE_FROM`` (64) robots on, the sensed
+    robot pairs within the radius are found with a k-d tree before any pair is evaluated
+    (:func:`_near_rows`: the same rows, without the N(N-1)/2 positions).
     """
     N = P.shape[1]
     X = np.concatenate([P, obs.centers, np.zeros((2, 1))], axis=1)
     XV = np.concatenate([V, obs.velocities, np.zeros((2, 1))], axis=1)
+    if sensing_radius is not None and N >= _KDTREE_FROM and spec.sensed.any():
+        near = _near_rows(spec, P, sensing_radius)
+        if near is not None:
+            spec = PairSpec(**{n: getattr(spec, n)[near] for n in PairSpec.__dataclass_fields__})
     a, b, c, wa, wb = spec.a, spec.b, spec.c, spec.wa, spec.wb
     Pr = X[:, a] * wa + X[:, b] * wb - X[:, c]
     keep = None

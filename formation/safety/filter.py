@@ -106,7 +106,6 @@ _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
 _SQP_STEPS = 2
 _BISECT_STEPS = 6  # a multiple of 3 (see SafetyFilter._bisect)
 _EIGHTHS = np.arange(1, 8) / 8.0
-_FIRST_THETAS = np.append(_EIGHTHS, 1.0)
 _ACCEPT_THETA = 0.75
 _CHECK_TOL = 1e-9  # [m]; outside the safe set (h < -δ/γ, noise) h may drift by this per step
 
@@ -114,6 +113,8 @@ _ACTIVE_TOL = 1e-6
 _FEAS_TOL = 1e-6
 #: a row violated by more than this (× (1 + |rhs|)) joins the sub-QP's working set
 _ADD_TOL = 1e-12
+#: robots from which the exact check is told the box (to skip rows out of reach)
+_REACH_FROM = 20
 
 
 @dataclass
@@ -410,7 +411,7 @@ class SafetyFilter:
             0,
         )
         self._eyes: dict[int, np.ndarray] = {}
-        self._checked_obs: ObstacleSet | None = None
+        self._checked_radii: np.ndarray | None = None
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
         self._last_kept = False
@@ -639,10 +640,10 @@ class SafetyFilter:
         V = as_array("V", V, (2, N))
         Uf = as_array("U_nominal", U_nominal, (2, N))
         obs = obstacle_set(obstacles)
-        if obs is not self._checked_obs:
+        if obs.radii is not self._checked_radii:
             self._check_margins(obs)
-            if isinstance(obstacles, ObstacleSet):
-                self._checked_obs = obs
+            if isinstance(obstacles, ObstacleSet):  # read-only radii: checked once
+                self._checked_radii = obs.radii
         self._setup(N)
         return P, V, Uf, obs
 
@@ -765,7 +766,8 @@ class SafetyFilter:
             odmin,
             self._walls,
             self._cs,
-            alpha=self._alpha,
+            # the box lets the check skip rows out of reach: worth its set-up cost with many rows
+            alpha=self._alpha if N >= _REACH_FROM else None,
         )
         return {
             "exact": exact,
@@ -976,11 +978,9 @@ class SafetyFilter:
         N = problem.n_robots
         U = x.reshape(N, 2).T
         Ub = problem.backup
-        # θ = 1 and the first three bisection levels (θ = k/8) in one evaluation
-        ok = self._passes(problem, Ub, U, _FIRST_THETAS)
-        if ok[-1]:
+        if self._exact_margin(problem, U) >= -_CHECK_TOL:
             return x, 1.0
-        theta = self._bisect(problem, Ub, U, ok[:-1])
+        theta = self._bisect(problem, Ub, U)
         if theta >= _ACCEPT_THETA:
             return (Ub + theta * (U - Ub)).T.ravel(), theta
         # cutting planes (Kelley): with the distance linearized at the backup, each row's set
@@ -1065,10 +1065,26 @@ class SafetyFilter:
         solve; add the rows the answer violates; repeat.  The working set only grows, so this
         ends, and its answer satisfies every row: it is the answer of the full QP (a relaxation
         whose minimizer is feasible for the full problem is its minimizer, the QP being strictly
-        convex), and an infeasible working set makes the full QP infeasible.  Returns
+        convex), and an infeasible working set makes the full QP infeasible.  When the rows
+        involve more than half of the robots, the full QP is solved at once instead.  Returns
         ``(x | None, status, row values at x)``."""
         N = problem.n_robots
         lb, ub = problem.lb, problem.ub
+        used = np.zeros(N, dtype=bool)
+        used[a] = True
+        used[b] = True
+        if 2 * np.count_nonzero(used) > N:
+            # rows on most robots: one solve of the full QP (every row, every robot)
+            k = rhs.shape[0]
+            G = np.zeros((k, 2 * N))
+            r = np.arange(k)
+            G[r, 2 * a] = ca[0]
+            G[r, 2 * a + 1] = ca[1]
+            two = (cb[0] != 0.0) | (cb[1] != 0.0)
+            G[r[two], 2 * b[two]] += cb[0, two]
+            G[r[two], 2 * b[two] + 1] += cb[1, two]
+            x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
+            return x, status, (G @ x if x is not None else None)
         x = np.clip(-problem.q, lb, ub)
         X = x.reshape(N, 2).T
         lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]

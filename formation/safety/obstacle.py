@@ -68,13 +68,82 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class ObstacleSet:
-    """M obstacles as arrays: ``centers`` (2, M) [m], ``velocities`` (2, M) [m/s], ``radii`` (M,)
-    [m], ``accels`` (M,) declared acceleration bounds [m/s²] (None: all zero)."""
+    """M circular obstacles as arrays, validated once: pass the same set to every
+    :meth:`~formation.safety.SafetyFilter.filter` call instead of building :class:`Obstacle`
+    objects each cycle (the filter accepts either).
+
+    Parameters
+    ----------
+    centers : (2, M) measured centres [m].
+    velocities : (2, M) measured velocities [m/s] (default zeros: static obstacles).
+    radii : (M,) circumscribed radii [m], > 0.
+    accels : (M,) declared acceleration bounds [m/s²], ≥ 0 (None: all zero, as in [22]).
+
+    The arrays are copied and made read-only.  For obstacles that move, :meth:`moved` returns
+    the set at new centres (and velocities) with the same radii and bounds, validating only the
+    new arrays; the filter checks the radii against explicit margins once per radii array.
+    An obstacle with zero velocity and zero bound is *static* (:attr:`static`).
+
+    Example: ``obs = ObstacleSet([[0.0, 0.5], [0.0, 0.2]], radii=[0.16, 0.1])`` then
+    ``f.filter(P, V, U, obs)`` each cycle, or ``obs = obs.moved(c, v)`` for moving ones.
+    """
 
     centers: np.ndarray
-    velocities: np.ndarray
-    radii: np.ndarray
+    velocities: np.ndarray | None = None
+    radii: np.ndarray | None = None
     accels: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        c = _frozen(as_array("ObstacleSet centers", self.centers, (2, None)))
+        M = c.shape[1]
+        if self.radii is None:
+            raise RangeError(
+                "ObstacleSet radii must be given ((M,) positive numbers in m), got None"
+            )
+        r = _frozen(as_array("ObstacleSet radii", self.radii, (M,)))
+        if r.size and np.any(r <= 0.0):
+            k = int(np.flatnonzero(r <= 0.0)[0])
+            raise RangeError(f"ObstacleSet radii must be > 0 m, got {r[k]} at index {k}")
+        v = (
+            _frozen(np.zeros((2, M)))
+            if self.velocities is None
+            else _frozen(as_array("ObstacleSet velocities", self.velocities, (2, M)))
+        )
+        acc = None
+        if self.accels is not None:
+            acc = _frozen(as_array("ObstacleSet accels", self.accels, (M,)))
+            if acc.size and np.any(acc < 0.0):
+                k = int(np.flatnonzero(acc < 0.0)[0])
+                raise RangeError(f"ObstacleSet accels must be >= 0 m/s², got {acc[k]} at index {k}")
+        object.__setattr__(self, "centers", c)
+        object.__setattr__(self, "velocities", v)
+        object.__setattr__(self, "radii", r)
+        object.__setattr__(self, "accels", acc)
+
+    @classmethod
+    def _trusted(cls, centers, velocities, radii, accels) -> ObstacleSet:
+        """A set from arrays already validated (read-only), without checking them again."""
+        obj = object.__new__(cls)
+        for name, value in (
+            ("centers", centers),
+            ("velocities", velocities),
+            ("radii", radii),
+            ("accels", accels),
+        ):
+            object.__setattr__(obj, name, value)
+        return obj
+
+    def moved(self, centers: Any, velocities: Any = None) -> ObstacleSet:
+        """The same obstacles (radii, bounds) at ``centers`` (2, M) [m] with ``velocities``
+        (2, M) [m/s] (default: unchanged)."""
+        M = self.size
+        c = _frozen(as_array("ObstacleSet centers", centers, (2, M)))
+        v = (
+            self.velocities
+            if velocities is None
+            else _frozen(as_array("ObstacleSet velocities", velocities, (2, M)))
+        )
+        return ObstacleSet._trusted(c, v, self.radii, self.accels)
 
     @property
     def accel(self) -> np.ndarray:
@@ -89,6 +158,12 @@ class ObstacleSet:
     @property
     def size(self) -> int:
         return int(self.radii.shape[0])
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    out = np.array(arr, dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 _EMPTY = ObstacleSet(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0), np.zeros(0))
@@ -132,7 +207,9 @@ def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
     velocities = np.stack([o.velocity for o in out], axis=1)
     radii = np.array([o.radius for o in out])
     accels = np.array([o.accel_max for o in out])
-    return ObstacleSet(centers, velocities, radii, accels)
+    for arr in (centers, velocities, radii, accels):
+        arr.setflags(write=False)
+    return ObstacleSet._trusted(centers, velocities, radii, accels)
 
 
 class ObstacleBarrier(PairBarrier):
