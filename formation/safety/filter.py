@@ -115,6 +115,8 @@ _FEAS_TOL = 1e-6
 _ADD_TOL = 1e-12
 #: robots from which the exact check is told the box (to skip rows out of reach)
 _REACH_FROM = 20
+#: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
+_FULL_QP_SHARE = 0.5
 
 
 @dataclass
@@ -1073,7 +1075,7 @@ class SafetyFilter:
         used = np.zeros(N, dtype=bool)
         used[a] = True
         used[b] = True
-        if 2 * np.count_nonzero(used) > N:
+        if np.count_nonzero(used) > _FULL_QP_SHARE * N:
             # rows on most robots: one solve of the full QP (every row, every robot)
             k = rhs.shape[0]
             G = np.zeros((k, 2 * N))

@@ -1,0 +1,113 @@
+"""``ObstacleSet``: obstacles passed once as arrays, validated at construction; the filter gives
+the same answers as with ``Obstacle`` objects."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation.errors import HarnessError, NonFiniteError, RangeError, ShapeError
+from formation.safety import Obstacle, ObstacleMarginError, ObstacleSet, SafetyFilter
+
+
+def test_arrays_are_copied_read_only_and_defaults_filled():
+    c = np.array([[0.0, 1.0], [0.5, -0.5]])
+    obs = ObstacleSet(c, radii=[0.16, 0.1])
+    c[0, 0] = 9.0  # the set keeps its own copy
+    assert obs.centers[0, 0] == 0.0
+    assert obs.size == 2
+    np.testing.assert_array_equal(obs.velocities, np.zeros((2, 2)))
+    np.testing.assert_array_equal(obs.accel, np.zeros(2))
+    np.testing.assert_array_equal(obs.static, [True, True])
+    for arr in (obs.centers, obs.velocities, obs.radii):
+        with pytest.raises(ValueError):
+            arr[0] = 1.0
+    moving = ObstacleSet(c, [[0.0, 0.3], [0.0, 0.0]], [0.16, 0.1], [0.0, 0.05])
+    np.testing.assert_array_equal(moving.static, [True, False])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "words"),
+    [
+        (dict(centers=[0.0, 1.0], radii=[0.1]), ShapeError, "centers must have shape (2, any)"),
+        (dict(centers=[[0.0], [1.0]], radii=[0.1, 0.2]), ShapeError, "radii must have shape (1)"),
+        (dict(centers=[[0.0], [1.0]]), RangeError, "radii must be given"),
+        (dict(centers=[[0.0], [1.0]], radii=[0.0]), RangeError, "radii must be > 0 m, got 0.0"),
+        (dict(centers=[[0.0], [1.0]], radii=[-1.0]), RangeError, "got -1.0 at index 0"),
+        (dict(centers=[[np.nan], [1.0]], radii=[0.1]), NonFiniteError, "centers must be finite"),
+        (
+            dict(centers=[[0.0], [1.0]], radii=[0.1], velocities=[[0.0, 1.0], [0.0, 0.0]]),
+            ShapeError,
+            "velocities must have shape (2, 1)",
+        ),
+        (
+            dict(centers=[[0.0], [1.0]], radii=[0.1], accels=[-0.1]),
+            RangeError,
+            "accels must be >= 0",
+        ),
+    ],
+)
+def test_bad_arrays_are_refused_with_a_named_error(kwargs, error, words):
+    with pytest.raises(error) as info:
+        ObstacleSet(**kwargs)
+    assert isinstance(info.value, HarnessError)
+    assert words in str(info.value)
+
+
+def test_moved_keeps_radii_and_bounds_and_validates_the_new_centres():
+    obs = ObstacleSet([[0.0], [0.0]], [[0.0], [0.3]], [0.16], [0.1])
+    later = obs.moved([[0.0], [0.03]])
+    assert later.radii is obs.radii and later.accels is obs.accels
+    np.testing.assert_array_equal(later.centers, [[0.0], [0.03]])
+    np.testing.assert_array_equal(later.velocities, obs.velocities)
+    with pytest.raises(ShapeError):
+        obs.moved([[0.0, 1.0], [0.0, 1.0]])
+    with pytest.raises(NonFiniteError):
+        obs.moved([[np.inf], [0.0]])
+
+
+def _run(obstacles_at, steps=80):
+    ang = np.linspace(0, 2 * np.pi, 6, endpoint=False)
+    P = 0.9 * np.stack([np.cos(ang), np.sin(ang)])
+    goals = -P
+    V = np.zeros_like(P)
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    out = []
+    for k in range(steps):
+        U = np.clip(goals - P - 1.6 * V, -1.0, 1.0)
+        res = f.filter(P, V, U, obstacles_at(k))
+        out.append((res.status, res.u.copy()))
+        P, V = P + 0.01 * V + 0.5e-4 * res.u, V + 0.01 * res.u
+    return out
+
+
+def test_the_filter_answers_the_same_for_a_set_and_for_obstacle_objects():
+    def centre(k):
+        return np.array([0.6 * np.cos(0.005 * k), 0.0]), np.array([-0.003 * np.sin(0.005 * k), 0])
+
+    base = ObstacleSet([[0.0, 0.0], [0.0, 0.0]], radii=[0.16, 0.12], accels=[0.15, 0.0])
+
+    def as_objects(k):
+        c, v = centre(k)
+        return [Obstacle(c, v, 0.16, accel_max=0.15), Obstacle((0.0, 0.6), (0.0, 0.0), 0.12)]
+
+    def as_set(k):
+        c, v = centre(k)
+        return base.moved(np.stack([c, [0.0, 0.6]], axis=1), np.stack([v, [0.0, 0.0]], axis=1))
+
+    a, b = _run(as_objects), _run(as_set)
+    assert [s for s, _ in a] == [s for s, _ in b]
+    for (_, ua), (_, ub) in zip(a, b):
+        np.testing.assert_array_equal(ua, ub)
+
+
+def test_an_explicit_margin_below_a_radius_is_refused_for_a_set_too():
+    f = SafetyFilter(d_min=0.15, accel_max=1.0, obstacle_d_min=0.2)
+    obs = ObstacleSet([[0.0], [0.0]], radii=[0.25])
+    P = np.array([[1.0, 1.5], [0.0, 0.0]])
+    with pytest.raises(ObstacleMarginError):
+        f.filter(P, np.zeros((2, 2)), np.zeros((2, 2)), obs)
+    with pytest.raises(ObstacleMarginError):  # checked again for a set with new radii
+        f.filter(P, np.zeros((2, 2)), np.zeros((2, 2)), ObstacleSet([[0.0], [0.0]], radii=[0.3]))
+    ok = ObstacleSet([[0.0], [0.0]], radii=[0.1])
+    assert f.filter(P, np.zeros((2, 2)), np.zeros((2, 2)), ok).status == "nominal"
