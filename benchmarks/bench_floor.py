@@ -7,13 +7,20 @@ the box ``lb ≤ x ≤ ub`` and the cost ``½ xᵀ P x + qᵀ x``. The rows time
 of one process (:func:`benchmarks.bench_sheet.alternating`):
 
 - ``filter call``: ``SafetyFilter.filter`` with the default solver (build + solve + checks);
+- ``previous implementation``: the same call on the filter as it was before the fast path, the
+  sub-QP and the batched exact check (``benchmarks/_baseline_safety``, a frozen copy), same QP
+  rows, same decisions;
+- ``control cycle``: the formation controller (eq. (21), desired shape the ring itself) plus
+  the filter call on its output, the issue-13 target (≤ 100 µs at N = 6, ≤ 500 µs at N = 50,
+  ≤ 3 ms at N = 200);
 - ``build only``: ``SafetyFilter.build``;
 - ``floor: raw daqp``: ``daqp.solve`` on the same matrices, pre-built (the box as simple bounds),
   i.e. the time the solver itself needs. Its solution is checked against the filter's to 1e-4
   (they differ by 1–3e-5 on this scene: daqp's default primal tolerance is 1e-6).
 
-The last row gives the scaling exponent ``p`` of the filter call from N = 50 to N = 200,
-``t(200)/t(50) = 4^p`` (medians; issue target p ≤ 1.3 with the sensing radius).
+The last rows give the scaling exponent ``p`` of the filter call and of the control cycle from
+N = 50 to N = 200, ``t(200)/t(50) = 4^p`` (medians; issue target p ≤ 1.3 with the sensing
+radius).
 """
 
 from __future__ import annotations
@@ -22,11 +29,13 @@ import math
 
 import numpy as np
 
+from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import row
 from benchmarks.bench_sheet import alternating
 from formation.safety import Obstacle, SafetyFilter
 
 SIZES = (6, 50, 100, 200)
+CYCLE_TARGET_US = {6: 100.0, 50: 500.0, 200: 3000.0}
 
 
 def _bind(fn, *args):
@@ -73,19 +82,37 @@ def _daqp_floor(problem):
     return call, idx.size
 
 
+def _cycle(filt, P, V, obstacles):
+    """Controller (desired shape: the ring as given) then the filter on its output."""
+    from formation import FormationController, Gains
+
+    ctrl = FormationController(P.copy(), Gains.paper_simulation())
+
+    def call():
+        return filt.filter(P, V, ctrl(P, V), obstacles)
+
+    return call
+
+
 def run(quick: bool = False) -> list[dict]:
     rows: list[dict] = []
     repeat, warmup = (30, 5) if quick else (200, 20)
     sizes = (6, 50, 200) if quick else SIZES
-    filter_median = {}
+    medians: dict[str, dict[int, float]] = {"filter call": {}, "control cycle": {}}
     for N in sizes:
         P, V, U, obstacles, options = _scene(N)
         filt = SafetyFilter(**options)
         res = filt.filter(P, V, U, obstacles)
         problem = filt.build(P, V, U, obstacles)
         args = (P, V, U, obstacles)
+        base = BaselineFilter(**options)
+        ref = base.filter(*args)
+        if ref.status != res.status or not np.allclose(ref.u, res.u, atol=1e-9, rtol=0):
+            raise AssertionError(f"N={N}: the filter and its previous implementation disagree")
         fns = {
             "filter call (default solver)": _bind(filt.filter, *args),
+            "previous implementation (baseline)": _bind(base.filter, *args),
+            "control cycle (controller + filter)": _cycle(SafetyFilter(**options), P, V, obstacles),
             "build only": _bind(filt.build, *args),
         }
         floor = _daqp_floor(problem)
@@ -93,27 +120,34 @@ def run(quick: bool = False) -> list[dict]:
         if floor is not None:
             call, n_rows = floor
             x, _, exitflag, _ = call()
-            if exitflag >= 1 and res.status == "optimal":  # the same QP: the same solution
-                u = res.u.T.ravel()
+            if exitflag >= 1 and res.status == "optimal" and res.theta == 1.0:
+                u = res.u.T.ravel()  # the same QP: the same solution
                 if not np.allclose(np.asarray(x), u, atol=1e-4):
                     raise AssertionError(f"N={N}: daqp and the filter disagree")
             fns[f"floor: raw daqp ({n_rows} rows, {2 * N} vars)"] = call
         rep = max(20, repeat // 4) if N >= 200 else repeat
         stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5)
-        filter_median[N] = stats["filter call (default solver)"]["median_us"]
-        case = f"N={N}, status {res.status}, {problem.h.size} rows"
-        for impl, st in stats.items():
-            rows.append(row("safety.floor", case, impl, st))
-    if 50 in filter_median and 200 in filter_median:
-        p = math.log(filter_median[200] / filter_median[50]) / math.log(4.0)
-        rows.append(
-            row(
-                "safety.floor",
-                f"growth N=50→200: N^{p:.2f} (target ≤ N^1.3)",
-                "filter call (default solver), N=200",
-                {"median_us": filter_median[200], "p95_us": float("nan"), "n": 0},
-            )
+        medians["filter call"][N] = stats["filter call (default solver)"]["median_us"]
+        medians["control cycle"][N] = stats["control cycle (controller + filter)"]["median_us"]
+        new, old = (
+            stats["filter call (default solver)"]["median_us"],
+            stats["previous implementation (baseline)"]["median_us"],
         )
+        case = f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline"
+        for impl, st in stats.items():
+            target = CYCLE_TARGET_US.get(N) if impl.startswith("control cycle") else None
+            rows.append(row("safety.floor", case, impl, st, target))
+    for name, med in medians.items():
+        if 50 in med and 200 in med:
+            p = math.log(med[200] / med[50]) / math.log(4.0)
+            rows.append(
+                row(
+                    "safety.floor",
+                    f"growth N=50→200: N^{p:.2f} (target ≤ N^1.3)",
+                    f"{name}, N=200",
+                    {"median_us": med[200], "p95_us": float("nan"), "n": 0},
+                )
+            )
     return rows
 
 

@@ -8,16 +8,21 @@ Robotarium unicycle barrier certificate with boundary (``rps``, single-integrato
 unicycle, its own QP through cvxopt) for the same N, in the same run.
 
 The default form (``cbf_form="backup"``: stopping-ball rows, daqp, cutting planes and the exact
-discrete check) is timed beside the former default (``cbf_form="exact"``, piqp) on the same
-scene, and on states taken from the issue's conflict scenarios (six robots swapping through
-the centre; 50 robots with random goals in the arena), mid-run.
+discrete check) is timed beside its previous implementation (``benchmarks/_baseline_safety``:
+the same decisions without the fast path, the sub-QP and the batched exact check) and the
+former default (``cbf_form="exact"``, piqp), in alternating rounds of one process, on the same
+scene and on states taken from the issue's conflict scenarios (six robots swapping through the
+centre; 50 robots with random goals in the arena), mid-run.  The case label gives the ratio
+baseline / new of the same run.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import measure, row
+from benchmarks.bench_sheet import alternating
 from formation.safety import SOLVERS, Obstacle, SafetyFilter
 
 SIZES = (4, 6, 10, 20, 50)
@@ -72,6 +77,30 @@ def _conflict_state(N: int, steps: int = 150):
     return P, V, U, opts
 
 
+def _side_by_side(case, options, args, repeat, target):
+    """New default, its previous implementation and the old default, alternating rounds."""
+    new, base = SafetyFilter(**options), BaselineFilter(**options)
+    old = SafetyFilter(**options, **OLD_DEFAULT)
+    r_new, r_base = new.filter(*args), base.filter(*args)
+    if r_new.status != r_base.status or not np.allclose(r_new.u, r_base.u, atol=1e-9, rtol=0):
+        raise AssertionError(f"{case}: the filter and its previous implementation disagree")
+    fns = {
+        "build+solve new default (backup, daqp)": _bind(new.filter, *args),
+        "build+solve previous implementation (baseline)": _bind(base.filter, *args),
+        "build+solve old default (exact, piqp)": _bind(old.filter, *args),
+    }
+    stats = alternating(fns, repeat=repeat, warmup=5, rounds=5)
+    ratio = (
+        stats["build+solve previous implementation (baseline)"]["median_us"]
+        / stats["build+solve new default (backup, daqp)"]["median_us"]
+    )
+    label = f"{case} [{r_new.status}, θ {r_new.theta:.3g}; {ratio:.2f}x baseline]"
+    return [
+        row("safety", label, impl, st, target if impl.startswith("build+solve new") else None)
+        for impl, st in stats.items()
+    ]
+
+
 def _rps_case(N: int):
     from rps.utilities.barrier_certificates import (
         create_unicycle_barrier_certificate_with_boundary,
@@ -105,30 +134,13 @@ def run(quick: bool = False) -> list[dict]:
                 measure(_bind(base.build, P, V, U, obstacles), repeat=repeat),
             )
         )
-        new = SafetyFilter(**options)
-        rows.append(
-            row(
-                "safety",
-                case,
-                "build+solve new default (backup, daqp)",
-                measure(_bind(new.filter, P, V, U, obstacles), repeat=repeat),
-                TARGET_US.get(N),
-            )
-        )
+        rows.extend(_side_by_side(case, options, (P, V, U, obstacles), repeat, TARGET_US.get(N)))
         if N in (6, 50):
             Pc, Vc, Uc, oc = _conflict_state(N)
             label = "swap mid-run" if N == 6 else "random goals mid-run, arena"
-            for name, extra in (("new default", {}), ("old default", OLD_DEFAULT)):
-                f = SafetyFilter(**oc, **extra)
-                rows.append(
-                    row(
-                        "safety",
-                        f"N={N}, {label}",
-                        f"build+solve {name}",
-                        measure(_bind(f.filter, Pc, Vc, Uc), repeat=repeat),
-                        TARGET_US.get(N) if name == "new default" else None,
-                    )
-                )
+            rows.extend(
+                _side_by_side(f"N={N}, {label}", oc, (Pc, Vc, Uc, ()), repeat, TARGET_US.get(N))
+            )
         for solver in solvers:
             f = SafetyFilter(**{**options, **OLD_DEFAULT, "solver": solver})
             reps = repeat if solver not in ("osqp", "cvxopt", "proxqp") else max(20, repeat // 5)

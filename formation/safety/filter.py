@@ -31,7 +31,7 @@ from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
 from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
 from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
-from formation.safety.solvers import SOLVERS, QPSolver
+from formation.safety.solvers import LARGE_QP_VARS, SOLVERS, QPSolver
 from formation.safety.velocity import VelocityLimitBarrier
 from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
 
@@ -382,6 +382,10 @@ class SafetyFilter:
         self._solver = QPSolver(solver, opts)
         self._relax_solver = QPSolver(solver, opts)
         self._cut_solver = QPSolver(solver, opts)
+        #: default backup form: large QPs go to piqp's sparse solver (LARGE_QP_VARS)
+        self._large_solver = (
+            QPSolver("piqp_sparse") if cfg["solver"] is None and self.cbf_form == "backup" else None
+        )
         self.on_infeasible = check_choice("on_infeasible", cfg["on_infeasible"], POLICIES)
         if isinstance(cfg["sensing_radius"], str):
             check_choice("sensing_radius", cfg["sensing_radius"], ("auto",))
@@ -1085,6 +1089,8 @@ class SafetyFilter:
             two = (cb[0] != 0.0) | (cb[1] != 0.0)
             G[r[two], 2 * b[two]] += cb[0, two]
             G[r[two], 2 * b[two] + 1] += cb[1, two]
+            if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
+                solver = self._large_solver
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
         x = np.clip(-problem.q, lb, ub)
@@ -1113,7 +1119,10 @@ class SafetyFilter:
             G[r, pa + 1] = ca[1, w]
             G[r, pb] += cb[0, w]
             G[r, pb + 1] += cb[1, w]
-            xs, status = solver(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
+            use = solver
+            if self._large_solver is not None and 2 * R >= LARGE_QP_VARS:
+                use = self._large_solver
+            xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
             if xs is None:
                 return None, status, lhs
             x = np.clip(-problem.q, lb, ub)

@@ -26,6 +26,9 @@ __all__ = ["DEFAULT_OPTIONS", "SOLVERS", "QPSolver", "cvxopt_qp", "make_solver"]
 
 #: Selectable solver names.
 SOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "cvxopt")
+#: Variables from which the default safety filter (backup form) hands a QP to piqp's sparse
+#: solver instead of daqp (``"piqp_sparse"``, internal; see :class:`_PiqpSparse`).
+LARGE_QP_VARS = 160
 
 #: Per-solver options used unless overridden (tight, so all back ends agree to ~1e-7).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
@@ -152,6 +155,39 @@ class _Piqp:
         return None, f"piqp: {status}"
 
 
+class _PiqpSparse:
+    """Native piqp sparse solver, set up per call (the sizes change from cycle to cycle).
+
+    Used by the default safety filter for large coupled QPs (:data:`LARGE_QP_VARS` variables or
+    more), where the dense daqp's cost grows as n³ and its primal tolerance (1e-6) let it stop
+    2.7e-4 away from the optimum on a 400-variable filter QP that piqp and quadprog agreed on to
+    3e-11.  Not a selectable name."""
+
+    def __init__(self, options: Mapping[str, Any]) -> None:
+        try:
+            import piqp
+            from scipy import sparse
+        except ImportError as exc:
+            raise SolverError(f"solver 'piqp' (sparse) is not available: {exc}") from None
+        self._piqp = piqp
+        self._sparse = sparse
+        self._options = dict(options)
+
+    def __call__(self, P, q, G, h, lb, ub):
+        piqp, sparse = self._piqp, self._sparse
+        s = piqp.SparseSolver()
+        s.settings.verbose = False
+        for key, value in self._options.items():
+            setattr(s.settings, key, value)
+        s.setup(sparse.csc_matrix(P), q, None, None, sparse.csc_matrix(G), None, h, lb, ub)
+        status = s.solve()
+        if status == piqp.PIQP_SOLVED:
+            return np.array(s.result.x), "optimal"
+        if status == piqp.PIQP_PRIMAL_INFEASIBLE:
+            return None, "infeasible"
+        return None, f"piqp: {status}"
+
+
 class _Proxqp:
     """Native proxsuite dense ProxQP with box constraints, settings on the instance only."""
 
@@ -275,7 +311,7 @@ class QPSolver:
 
     def _make(self) -> SolveFn:
         name = self.solver
-        opts = {**DEFAULT_OPTIONS[name], **self._user_options}
+        opts = {**DEFAULT_OPTIONS.get(name, {}), **self._user_options}
         if name == "piqp":
             return _Piqp(opts)
         if name == "cvxopt":
@@ -284,6 +320,8 @@ class QPSolver:
             return _Proxqp(opts)
         if name == "daqp":
             return _Daqp(opts)
+        if name == "piqp_sparse":
+            return _PiqpSparse({**DEFAULT_OPTIONS["piqp"], **self._user_options})
         return _QpSolvers(name, opts)
 
     def __call__(self, P, q, G, h, lb, ub) -> tuple[np.ndarray | None, str]:
