@@ -328,8 +328,6 @@ class ExactCheck:
             )
         sizes = [x.size for x in h0]
         h0 = np.concatenate(h0) if h0 else np.zeros(0)
-        #: (rows,) barrier values h at the sample, pairs then static obstacles then walls
-        self.h0 = h0
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
         # per-block targets, and the position before the input term (U-independent)
         cuts = np.cumsum(sizes)[:-1]

@@ -784,7 +784,7 @@ class SafetyFilter:
             "sidx": sidx,
             "args": args,
             "backup": _backup.backup_input(V, self._brake, self._dt),
-            "count": len(self._cs) * int(exact.h0.size),
+            "count": len(self._cs) * int(exact.target.size),
         }
 
     def _backup_part(self, bd: dict, Uf: np.ndarray) -> tuple:
@@ -806,72 +806,6 @@ class SafetyFilter:
             rows["other"],
             np.full(k, np.nan),
             np.where(rows["b"] != rows["a"], rows["b"], -1),
-        )
-
-    def _backup_meta(self, bd: dict) -> tuple:
-        """The stopping-ball rows' metadata and barrier values without linearizing them (the
-        fast path): coefficient 0 and right-hand side +inf, in :func:`backup_rows`' order."""
-        N = bd["args"][0].shape[1]
-        i, j = bd["pairs"]
-        sidx = bd["sidx"]
-        cs = len(self._cs)
-        kinds, a_, b_, other = [], [], [], []
-        if i.size:
-            kinds.append(np.full(i.size, KINDS.index("collision"), np.int8))
-            a_.append(i)
-            b_.append(j)
-            other.append(np.full(i.size, -1, np.intp))
-        if sidx.size:
-            ri = np.repeat(np.arange(N), sidx.size)
-            kinds.append(np.full(ri.size, KINDS.index("obstacle"), np.int8))
-            a_.append(ri)
-            b_.append(ri)
-            other.append(np.tile(sidx, N))
-        if self._walls is not None:
-            wi, ww = self._walls[0], self._walls[1]
-            kinds.append(np.full(wi.size, KINDS.index("arena"), np.int8))
-            a_.append(wi)
-            b_.append(wi)
-            other.append(ww)
-        h0 = bd["exact"].h0
-        if not h0.size:
-            z, zi = np.zeros(0), np.zeros(0, np.intp)
-            return (
-                np.zeros(0, np.int8),
-                zi,
-                zi,
-                np.zeros((2, 0)),
-                np.zeros((2, 0)),
-                z,
-                z,
-                z,
-                zi,
-                z,
-                zi,
-            )
-        # one row per integrator gain and barrier, blocks of barriers in order
-        sizes = [x.size for x in kinds]
-        cut = np.cumsum(sizes)[:-1]
-        hs = np.split(h0, cut)
-
-        def rep(xs):
-            return np.concatenate([x for x in xs for _ in range(cs)])
-
-        kind, a, b, oth, h = rep(kinds), rep(a_), rep(b_), rep(other), rep(hs)
-        k = h.size
-        zero = np.zeros((2, k))
-        return (
-            kind,
-            a,
-            b,
-            zero,
-            zero,
-            np.full(k, np.inf),
-            h,
-            np.full(k, np.nan),
-            oth,
-            np.full(k, np.nan),
-            np.where(b != a, b, -1),
         )
 
     def _assemble(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict | None) -> SafetyProblem:
@@ -921,54 +855,6 @@ class SafetyFilter:
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
-
-    def _fast(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict) -> SafetyResult | None:
-        """Backup form: the nominal input if it is in the box, satisfies the other rows and
-        passes the exact discrete check of the stopping-ball conditions; None otherwise.
-
-        The filter would return the same input with status ``"nominal"`` after building and
-        checking the linearized stopping-ball rows too (unless the nominal input fails their
-        linearization but passes the exact conditions they approximate; the exact check is
-        what certifies every answer), so they are not built: the result's problem carries
-        them with coefficient 0 and right-hand side +inf (never candidates, never active) and
-        their barrier values in ``barrier``."""
-        alpha = self._alpha
-        if not np.all(np.abs(Uf) <= alpha):
-            return None
-        for p in parts:  # (kind, a, b, ca, cb, rhs, ...)
-            a, b, ca, cb, rhs = p[1], p[2], p[3], p[4], p[5]
-            if not rhs.size:
-                continue
-            reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
-                np.abs(cb[0]) + np.abs(cb[1])
-            ) * alpha[b]
-            lhs = ca[0] * Uf[0, a] + ca[1] * Uf[1, a] + cb[0] * Uf[0, b] + cb[1] * Uf[1, b]
-            if np.any((lhs > rhs) & (reach > rhs)):
-                return None
-        if bd["exact"].margin(Uf) < -_CHECK_TOL:
-            return None
-        problem = self._assemble(t0, P, V, Uf, [*parts, self._backup_meta(bd)], bd)
-        U = Uf.copy()
-        self.counts["cycles"] += 1
-        self.counts["nominal"] += 1
-        self._streak = 0
-        slack = problem.h - problem.lhs(U)
-        active = np.flatnonzero(slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
-        self._last_u = U
-        self._last_kept = False
-        return SafetyResult(
-            u=U,
-            status="nominal",
-            active=active,
-            h=problem.barrier,
-            rows=problem.rows,
-            build_time_s=problem.build_time_s,
-            solve_time_s=0.0,
-            fallback=None,
-            problem=problem,
-            theta=1.0,
-            relaxed=False,
-        )
 
     def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
         """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
@@ -1382,20 +1268,10 @@ class SafetyFilter:
     ) -> SafetyResult:
         """Return the safe input closest to ``U_nominal`` (2, N) [m/s²] (method-notes §A.6).
 
-        Backup form: when the nominal input is in the box, satisfies the other rows and passes
-        the exact discrete check, it is returned without linearizing the stopping-ball rows or
-        calling a solver (status ``"nominal"``; see :meth:`_fast`)."""
-        if self.cbf_form != "backup":
-            return self.solve(self.build(P, V, U_nominal, obstacles))
-        t0 = time.perf_counter()
-        P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
-        parts = self._pair_parts(P, V, obs)
-        bd = self._backup_data(P, V, obs)
-        fast = self._fast(t0, P, V, Uf, parts, bd)
-        if fast is not None:
-            return fast
-        parts.append(self._backup_part(bd, Uf))
-        return self.solve(self._assemble(t0, P, V, Uf, parts, bd))
+        A nominal input in the box that satisfies every candidate row is checked (backup form:
+        against the exact discrete conditions) and returned without a solver call (status
+        ``"nominal"``)."""
+        return self.solve(self.build(P, V, U_nominal, obstacles))
 
     __call__ = filter
 

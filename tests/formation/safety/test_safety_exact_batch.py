@@ -1,6 +1,5 @@
 """Speed paths of the default (backup) form that must not change its answers: the exact check
-on a stack of inputs, the bisection decided in two batched evaluations, and the fast path for
-a nominal input that passes the exact check."""
+on a stack of inputs, and the bisection decided in two batched evaluations."""
 
 from __future__ import annotations
 
@@ -69,38 +68,7 @@ def test_batched_bisection_gives_the_sequential_theta():
     assert len(thetas) >= 5  # the comparison covered several outcomes, not only 0 or 1
 
 
-def test_fast_path_returns_what_the_full_build_and_solve_return():
-    """Identical answers, except where the nominal input passes the exact conditions but not
-    their linearization at the last input: the fast path then returns the nominal input (which
-    the exact check certifies) where build + solve projected it onto the linear rows."""
-    states, obstacles = _states(20, 150, 2, gain=0.3)
-    fast = SafetyFilter(d_min=0.15, accel_max=1.0, arena=ARENA)
-    full = SafetyFilter(d_min=0.15, accel_max=1.0, arena=ARENA)
-    same_nominal = changed = 0
-    for P, V, u in states:
-        full._last_u = None if fast._last_u is None else fast._last_u.copy()  # same history
-        r_fast = fast.filter(P, V, u, obstacles)
-        r_full = full.solve(full.build(P, V, u, obstacles))
-        assert r_fast.h.size == r_full.h.size
-        np.testing.assert_allclose(np.sort(r_fast.h), np.sort(r_full.h), rtol=0, atol=1e-12)
-        assert r_fast.worst_hard_h == pytest.approx(r_full.worst_hard_h, abs=1e-12)
-        assert list(r_fast.rows.kind) == list(r_full.rows.kind)
-        if r_fast.status == r_full.status:
-            np.testing.assert_array_equal(r_fast.u, r_full.u)
-            same_nominal += r_fast.status == "nominal"
-        else:
-            assert (r_fast.status, r_full.status) == ("nominal", "optimal")
-            np.testing.assert_array_equal(r_fast.u, u)
-            changed += 1
-        if r_fast.status == "nominal":
-            # the nominal input passes the exact discrete check and is in the box
-            assert r_full.problem._check["exact"].margin(r_fast.u) >= -1e-9
-            assert np.all(np.abs(r_fast.u) <= 1.0)
-    assert same_nominal >= 5
-    assert changed < 0.2 * len(states)
-
-
-def test_fast_path_refuses_a_nominal_input_outside_the_box_or_failing_the_check():
+def test_a_nominal_input_outside_the_box_or_failing_the_check_is_not_returned():
     f = SafetyFilter(d_min=0.15, accel_max=1.0)
     P = np.array([[0.0, 0.4], [0.0, 0.0]])
     V = np.array([[0.5, -0.5], [0.0, 0.0]])  # closing at 1 m/s, 0.4 m apart
