@@ -33,6 +33,7 @@ from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import row
 from benchmarks.bench_sheet import alternating
 from formation.safety import Obstacle, SafetyFilter
+from formation.safety.solvers import LARGE_QP_VARS
 
 SIZES = (6, 50, 100, 200)
 CYCLE_TARGET_US = {6: 100.0, 50: 500.0, 200: 3000.0}
@@ -107,7 +108,10 @@ def run(quick: bool = False) -> list[dict]:
         args = (P, V, U, obstacles)
         base = BaselineFilter(**options)
         ref = base.filter(*args)
-        if ref.status != res.status or not np.allclose(ref.u, res.u, atol=1e-9, rtol=0):
+        # from LARGE_QP_VARS variables the new default solves with piqp's sparse solver, where
+        # the baseline's daqp stopped up to ~3e-4 from the optimum (docs/safety.md)
+        tol = 1e-9 if 2 * N < LARGE_QP_VARS else 1e-3
+        if ref.status != res.status or not np.allclose(ref.u, res.u, atol=tol, rtol=0):
             raise AssertionError(f"N={N}: the filter and its previous implementation disagree")
         fns = {
             "filter call (default solver)": _bind(filt.filter, *args),
