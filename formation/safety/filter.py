@@ -31,7 +31,7 @@ from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
 from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
 from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
-from formation.safety.solvers import SOLVERS, QPSolver
+from formation.safety.solvers import QPSolver, check_solver_name
 from formation.safety.velocity import VelocityLimitBarrier
 from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
 
@@ -368,7 +368,7 @@ class SafetyFilter:
             # active-set daqp is 5-10x faster than piqp at these sizes; piqp for the others
             solver = "daqp" if self.cbf_form == "backup" else "piqp"
         if not callable(solver):
-            check_choice("solver", solver, SOLVERS)
+            check_solver_name(solver)  # in SOLVERS; a withdrawn one (proxqp) names the reason
         opts = cfg["solver_options"]
         if opts is not None and not isinstance(opts, dict):
             raise ConfigError(f"solver_options must be a dict or None, got {opts!r:.60}")

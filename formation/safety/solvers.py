@@ -5,11 +5,12 @@ A solver is either a name from :data:`SOLVERS` or a callable
 exported testbed scripts plug in :func:`cvxopt_qp` (or their own adapter) that way.
 
 Names: ``"piqp"`` (default; called natively, warm-started when the problem size repeats),
-``"proxqp"`` (called natively: its infeasibility tolerances must be set, which qpsolvers cannot
-pass), ``"daqp"`` (called natively with the arrays qpsolvers would pass), ``"quadprog"``,
+``"daqp"`` (called natively with the arrays qpsolvers would pass), ``"quadprog"``,
 ``"osqp"`` through qpsolvers, and ``"cvxopt"`` called
 directly with its options passed per call (``cvxopt.solvers.options`` is never written; qpsolvers
 writes it when imported, so the import below restores the caller's options).
+
+``"proxqp"`` is no longer selectable (:data:`WITHDRAWN`, docs/safety.md *QP corpus*).
 """
 
 from __future__ import annotations
@@ -20,27 +21,50 @@ from typing import Any
 import numpy as np
 
 from formation.errors import ConfigError, SolverError
-from formation.validation import did_you_mean
+from formation.validation import check_choice, did_you_mean
 
-__all__ = ["DEFAULT_OPTIONS", "SOLVERS", "QPSolver", "cvxopt_qp", "make_solver"]
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "SOLVERS",
+    "WITHDRAWN",
+    "QPSolver",
+    "check_solver_name",
+    "cvxopt_qp",
+    "make_solver",
+]
 
 #: Selectable solver names.
-SOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "cvxopt")
+SOLVERS = ("piqp", "daqp", "quadprog", "osqp", "cvxopt")
+
+#: Solvers no longer selectable, with the reason (measured on the QP corpus of
+#: tests/formation/safety/data, tools/record_qp_corpus.py).
+WITHDRAWN: dict[str, str] = {
+    "proxqp": (
+        "no proxqp (proxsuite) settings were found that are both accurate and terminating "
+        "on the filter's QPs: at eps_abs 1e-12 it runs to max_iter (10,000 iterations, "
+        "minutes) on the relaxation QPs (slack weights 1e6-1e8) and the filter then brakes; at "
+        "eps_abs 1e-9 its answers are off by up to 1.1e-4 (it checks no complementarity), and "
+        "with its duality-gap check it again hits max_iter on 2 of 137 corpus QPs (225 s on one)"
+    ),
+}
+
+
+def check_solver_name(name: str) -> str:
+    """Return ``name`` if it is in :data:`SOLVERS`; a withdrawn name raises
+    :class:`~formation.errors.ConfigError` with the reason, any other name a ``RangeError``."""
+    if name in WITHDRAWN:
+        raise ConfigError(
+            f"solver {name!r} is no longer selectable: {WITHDRAWN[name]}; choose one of "
+            f"{', '.join(map(repr, SOLVERS))} (or pass a callable solve(P, q, G, h, lb, ub))"
+        )
+    return check_choice("solver", name, SOLVERS)
+
 
 #: Per-solver options used unless overridden (tight, so all back ends agree to ~1e-7).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500},
     "daqp": {},
     "quadprog": {},
-    # proxqp's default primal/dual infeasibility tolerance (1e-4) reports feasible CBF QPs as
-    # infeasible when the box binds (rows scale with v⊥·d, often ~0.1): keep it at 1e-12.
-    "proxqp": {
-        "eps_abs": 1e-12,
-        "eps_rel": 0.0,
-        "max_iter": 10000,
-        "eps_primal_inf": 1e-12,
-        "eps_dual_inf": 1e-12,
-    },
     "osqp": {
         "eps_abs": 1e-10,
         "eps_rel": 1e-10,
@@ -152,39 +176,6 @@ class _Piqp:
         return None, f"piqp: {status}"
 
 
-class _Proxqp:
-    """Native proxsuite dense ProxQP with box constraints, settings on the instance only."""
-
-    def __init__(self, options: Mapping[str, Any]) -> None:
-        try:
-            from proxsuite import proxqp
-        except ImportError as exc:
-            raise SolverError(f"solver 'proxqp' is not available: {exc}") from None
-        self._proxqp = proxqp
-        self._options = dict(options)
-
-    def __call__(self, P, q, G, h, lb, ub):
-        proxqp = self._proxqp
-        n, m = q.shape[0], G.shape[0]
-        qp = proxqp.dense.QP(n, 0, m, True)
-        qp.settings.verbose = False
-        for key, value in self._options.items():
-            if key.startswith("_") or not hasattr(qp.settings, key):
-                names = [k for k in dir(qp.settings) if not k.startswith("_")]
-                raise ConfigError(
-                    f"solver_options: proxqp has no setting {key!r}{did_you_mean(key, names)}"
-                )
-            setattr(qp.settings, key, value)
-        qp.init(np.asarray(P, dtype=float), q, None, None, G, np.full(m, -np.inf), h, lb, ub)
-        qp.solve()
-        status = qp.results.info.status
-        if status == proxqp.PROXQP_SOLVED:
-            return np.array(qp.results.x), "optimal"
-        if status == proxqp.PROXQP_PRIMAL_INFEASIBLE:
-            return None, "infeasible"
-        return None, f"proxqp: {status}"
-
-
 class _Daqp:
     """Native daqp (dual active set), called as qpsolvers calls it (same arrays, so the same
     answer) without building a qpsolvers ``Problem`` per call: box bounds as the first ``n``
@@ -268,6 +259,8 @@ class QPSolver:
     """
 
     def __init__(self, solver: str | SolveFn = "piqp", options: Mapping[str, Any] | None = None):
+        if isinstance(solver, str):
+            check_solver_name(solver)
         self.solver = solver
         self.name = solver if isinstance(solver, str) else getattr(solver, "__name__", "callable")
         self._user_options = dict(options or {})
@@ -280,8 +273,6 @@ class QPSolver:
             return _Piqp(opts)
         if name == "cvxopt":
             return _Cvxopt(opts)
-        if name == "proxqp":
-            return _Proxqp(opts)
         if name == "daqp":
             return _Daqp(opts)
         return _QpSolvers(name, opts)
