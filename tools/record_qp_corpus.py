@@ -39,9 +39,12 @@ of the solvers under test:
   numerically with a margin of at least 1e-9 relative to the certificate's scale.
 
 Problems that are neither (LP margin within ±1e-7 of zero) are dropped as ambiguous.  ``x₀``,
-``x_f`` and ``y`` are stored so the test re-checks every label.  The selection keeps a few
-problems per (source, N, form, kind), spread over the run, plus the first problem of a bucket
-on which a selectable solver disagreed with daqp during recording (``--hunt``, on by default).
+``x_f`` and ``y`` are stored so the test re-checks every label.  The selection keeps up to two
+problems per (source, N, form, kind, relaxation QP or not), spread over the run; ``--hunt`` adds
+the first further problem of a bucket on which a selectable solver misses the test's 1e-6
+agreement (off by default: the committed fixture was written without it).  ``--report`` prints,
+per solver, the worst ``‖x - x_ref‖∞`` and the problems missing 1e-6 (the test's
+``KNOWN_GAPS``), with ``x_ref`` from daqp at tolerances 1e-12 as in the test.
 """
 
 from __future__ import annotations
@@ -355,9 +358,17 @@ def solve_all(item) -> dict[str, tuple]:
     return out
 
 
+def reference(item) -> np.ndarray | None:
+    """daqp at primal/dual tolerances 1e-12 (the test's reference)."""
+    x, _status = solvers.QPSolver("daqp", {"primal_tol": 1e-12, "dual_tol": 1e-12})(
+        item["P"].toarray(), item["q"], item["G"].toarray(), item["h"], item["lb"], item["ub"]
+    )
+    return x
+
+
 def disagreement(item, lab, answers) -> dict[str, float | str]:
-    """Per solver: max |x - x_daqp| (feasible) or a note (wrong infeasibility verdict)."""
-    ref = answers["daqp"][0]
+    """Per solver: max |x - x_ref| (feasible) or a note (wrong infeasibility verdict)."""
+    ref = reference(item)
     res = {}
     for name, (x, status) in answers.items():
         if lab["kind"] == "infeasible":
@@ -365,7 +376,7 @@ def disagreement(item, lab, answers) -> dict[str, float | str]:
         elif x is None:
             res[name] = f"no solution ({status})"
         elif ref is None:
-            res[name] = "daqp: no solution"
+            res[name] = "reference daqp: no solution"
         else:
             res[name] = float(np.max(np.abs(x - ref)))
     return res
@@ -477,7 +488,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
-    ap.add_argument("--no-hunt", action="store_true", help="no solver sweep during selection")
+    ap.add_argument("--hunt", action="store_true", help="add problems a solver misses (slow)")
     ap.add_argument("--report", action="store_true", help="per-solver agreement table")
     ap.add_argument(
         "--cache", type=Path, default=None, help="pickle of the recorded QPs (reused if present)"
@@ -499,7 +510,7 @@ def main(argv=None) -> int:
         if args.cache is not None:
             with open(args.cache, "wb") as fh:
                 pickle.dump(items, fh)
-    chosen = select(items, hunt=not args.no_hunt)
+    chosen = select(items, hunt=args.hunt)
     save(chosen, args.out)
     kinds: dict[str, int] = {}
     for it in chosen:
@@ -507,16 +518,18 @@ def main(argv=None) -> int:
     size = args.out.stat().st_size
     print(f"wrote {args.out} ({len(chosen)} problems {kinds}, {size / 1024:.0f} KiB)")
     if args.report:
-        worst: dict[str, float | str] = {}
-        for it in chosen:
-            d = disagreement(it, it, solve_all(it))
-            for name, v in d.items():
-                if isinstance(v, str):
-                    print(f"  {it['source']} N={it['N']} {it['form']} {it['kind']}: {name}: {v}")
-                    worst[name] = "fails"
-                elif not isinstance(worst.get(name), str):
-                    worst[name] = max(float(worst.get(name, 0.0)), v)
-        print("max |x - x_daqp| per solver:", worst)
+        worst: dict[str, float] = {}
+        misses: dict[str, list[str]] = {}
+        for k, it in enumerate(chosen):
+            for name, v in disagreement(it, it, solve_all(it)).items():
+                if isinstance(v, str) or v > 1e-6:
+                    misses.setdefault(name, []).append(f"p{k:03d}")
+                if not isinstance(v, str):
+                    worst[name] = max(worst.get(name, 0.0), v)
+        for name in solvers.SOLVERS:
+            keys = misses.get(name, [])
+            print(f"{name}: worst |x - x_ref| {worst.get(name, 0.0):.2g}, {len(keys)} miss 1e-6:")
+            print("   ", " ".join(keys))
     return 0
 
 
