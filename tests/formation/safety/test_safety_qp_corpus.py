@@ -269,6 +269,7 @@ def _cases():
     ]
 
 
+@pytest.mark.filterwarnings("ignore:OSQP exited with status:UserWarning")  # its verdict
 @pytest.mark.parametrize(("solver", "key"), _cases())
 def test_qp_corpus_solver_agrees_with_daqp(solver, key, request):
     """The solver as the filter configures it (``QPSolver(name)``, default options)."""
