@@ -26,7 +26,10 @@ solver with an infeasibility verdict, which the relaxation policy relies on) mus
 (status ``"infeasible"``).  Solvers whose package is not installed are skipped.  The
 (solver, problem) pairs where a solver with its default options misses 1e-6 are listed in
 ``KNOWN_GAPS`` with the cause (strict xfail: a fix shows up as XPASS).  proxqp is withdrawn
-(``formation.safety.solvers.WITHDRAWN``): selecting it raises with the reason.
+(``formation.safety.solvers.WITHDRAWN``): selecting it raises with the reason.  The pairs that
+take seconds each (the N ≥ 100 stopping-ball QPs for every solver but daqp, osqp on the
+relaxation QPs) are marked ``slow``: ``pytest tests/formation/safety/test_safety_qp_corpus.py
+-m slow`` runs them.
 """
 
 from __future__ import annotations
