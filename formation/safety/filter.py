@@ -23,6 +23,7 @@ from formation.errors import (
     ShapeError,
 )
 from formation.safety import backup as _backup
+from formation.safety import moving as _moving
 from formation.safety._pairs import PairSpec
 from formation.safety._pairs import evaluate as evaluate_pairs
 from formation.safety.arena import _NORMALS, ArenaBarrier
@@ -634,6 +635,11 @@ class SafetyFilter:
             spec = PairSpec.concat(specs) if specs else None
             self._specs[M] = spec
         blocks: list[BarrierRows] = []
+        frame = (
+            _moving.frame_obstacle(obs, self._brake)
+            if backup_form and self._walls is None
+            else None
+        )
         if spec is not None and spec.a.size:
             if backup_form:
                 R = None
@@ -670,8 +676,11 @@ class SafetyFilter:
             if backup_form and M:
                 static = np.concatenate([np.zeros(N, bool), obs.static, [False]])
                 obs_code = KINDS.index("obstacle")
-                # robot–static-obstacle rows come from the stopping-ball barrier below
-                drop = (blk.kind == obs_code) & static[N + np.maximum(blk.other, 0)]
+                # robot–static-obstacle rows come from the stopping-ball barrier below (and
+                # every obstacle row in the moving obstacle's frame, formation.safety.moving)
+                drop = (blk.kind == obs_code) & (
+                    static[N + np.maximum(blk.other, 0)] | (frame is not None)
+                )
                 if drop.any():
                     keep = ~drop
                     blk = BarrierRows(
@@ -702,7 +711,9 @@ class SafetyFilter:
             )
         check = None
         backup_u = None
-        if backup_form:
+        if frame is not None:
+            check, backup_u = _moving.frame_problem(self, P, V, obs, frame, parts)
+        elif backup_form:
             pairs = (
                 self._sensed_pairs(P, V)
                 if self.d_min is not None and N >= 2
@@ -886,7 +897,7 @@ class SafetyFilter:
         """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
         c = problem._check
         N = problem.n_robots
-        rows = _backup.backup_rows(*c["args"], U0=U0)
+        rows = c.get("rows_fn", _backup.backup_rows)(*c["args"], U0=U0)
         k = rows["rhs"].shape[0]
         G = np.zeros((k, 2 * N))
         r = np.arange(k)
@@ -1088,6 +1099,8 @@ class SafetyFilter:
         """(2, N) brake along each robot's velocity, ``-min(β_i, σ_i/Δt) v̂_i`` [m/s²]: in the
         box (``β ≤ α``) and never reversing a slow robot (``Δt`` = ``sample_time``, default
         0.01 s)."""
+        if problem.backup is not None:  # backup form: the certified backup (frame or world)
+            return problem.backup
         return _backup.backup_input(problem.velocity, self._brake, self._dt)
 
     def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
