@@ -35,7 +35,11 @@ def nominal(P, V, goals, accel=ACCEL, bias=0.3):
     return np.clip(KP * e - KD * V + right, -accel, accel)
 
 
-def swap_start(n=6, radius=0.9):
+def swap_start(n=6, radius=None):
+    """N robots on a circle (radius 0.9 m, or larger so that neighbours start 0.25 m apart)
+    and their antipodal goals."""
+    if radius is None:
+        radius = max(0.9, 0.25 * n / (2 * np.pi))
     ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False) + 0.1
     P0 = radius * np.stack([np.cos(ang), np.sin(ang)])
     return P0, -P0
@@ -61,6 +65,19 @@ def moving_obstacle(t):
     c = np.array([0.6 * np.cos(0.5 * t), 0.0])
     v = np.array([-0.3 * np.sin(0.5 * t), 0.0])
     return c, v, 0.6 * 0.25
+
+
+CHASE_ACCEL = 0.15  # [m/s²] declared and used by the pursuing obstacle
+CHASE_SPEED = 0.4  # [m/s] the speed it steers towards
+
+
+def chase_accel(c, v, P):
+    """Acceleration (|a| = CHASE_ACCEL) of an obstacle pursuing the nearest robot: towards the
+    velocity ``CHASE_SPEED`` along the line to it (an adversary within its declared bound)."""
+    near = P[:, int(np.argmin(np.hypot(*(P - c[:, None]))))]
+    to = (near - c) / max(float(np.hypot(*(near - c))), 1e-9)
+    dv = CHASE_SPEED * to - v
+    return CHASE_ACCEL * dv / max(float(np.hypot(*dv)), 1e-9)
 
 
 @dataclass
@@ -89,7 +106,8 @@ def run(
     bias: float = 0.3,
     **options,
 ) -> Outcome:
-    """Run one scenario: ``kind`` in swap, swap_static, swap_moving, random."""
+    """Run one scenario: ``kind`` in swap, swap_static, swap_moving, swap_chase (an obstacle
+    pursuing the nearest robot at its declared acceleration bound), random."""
     rng = np.random.default_rng(seed + 1000)
     arena = None
     if kind == "random":
@@ -109,6 +127,7 @@ def run(
     still = 0
     import time
 
+    chase_c, chase_v = np.array([0.6, 0.0]), np.zeros(2)
     for k in range(steps):
         t = k * DT
         obs = []
@@ -117,6 +136,8 @@ def run(
         elif kind == "swap_moving":
             c, v, a = moving_obstacle(t)
             obs = [Obstacle(c, v, R_OBS, accel_max=a)]
+        elif kind == "swap_chase":
+            obs = [Obstacle(chase_c, chase_v, R_OBS, accel_max=CHASE_ACCEL)]
         Pm, Vm = P, V
         if noise:
             Pm = P + rng.normal(0.0, 0.002, P.shape)
@@ -137,8 +158,14 @@ def run(
         # independent clearances at the true state
         i, j = np.triu_indices(n, 1)
         out.min_pair = min(out.min_pair, float(np.hypot(*(P[:, i] - P[:, j])).min()))
+        if kind == "swap_chase":  # the obstacle's acceleration, held over the step, exact
+            a = chase_accel(chase_c, chase_v, P)
+            chase_c = chase_c + chase_v * DT + 0.5 * a * DT * DT
+            chase_v = chase_v + a * DT
         if obs:
-            c1 = np.zeros(2) if kind == "swap_static" else moving_obstacle(t + DT)[0]
+            c1 = {"swap_static": np.zeros(2), "swap_chase": chase_c}.get(kind)
+            if c1 is None:
+                c1 = moving_obstacle(t + DT)[0]
             out.min_obstacle_clearance = min(
                 out.min_obstacle_clearance, float(np.hypot(*(P - c1[:, None])).min() - OBS_DMIN)
             )

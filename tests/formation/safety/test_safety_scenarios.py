@@ -2,11 +2,14 @@
 and, for the random-goal runs, the arena given).
 
 Noise-free runs must keep every pair ≥ d_min − 1 mm, every robot centre ≥ its obstacle's D_min −
-1 mm (static obstacle, and an obstacle moving within its declared acceleration bound), the arena
-margin, and no fallback streak longer than 0.5 s; they must not raise.  Noisy runs report their
-figures.  2,000 steps each here (the CI subset, one integrator per case); the full 10,000-step
-matrix over both integrators is marked ``heavy``.  Every clearance is recomputed from the true
-state in ``_scenarios.run``.
+1 mm (static obstacle; an obstacle moving within its declared acceleration bound: the issue's
+(0.6 cos 0.5t, 0), and one pursuing the nearest robot at its bound), the arena margin, and no
+fallback streak longer than 0.5 s; they must not raise.  Scenes the default form certifies by a
+backup argument (no walls; at most one obstacle) must also need no relaxation and no fallback.
+N = 50 swaps start on a larger circle (neighbours 0.25 m apart, ``_scenarios.swap_start``).
+Noisy runs report their figures.  2,000 steps each here (the CI subset, one integrator per
+case); the full 10,000-step matrix over both integrators is marked ``heavy``.  Every
+clearance is recomputed from the true state in ``_scenarios.run``.
 """
 
 from __future__ import annotations
@@ -33,23 +36,23 @@ S = _load_scenarios()
 
 TOL = 1e-3
 
-#: Known gap (docs/safety.md, *Moving obstacles*): the moving obstacle sweeps through the robots
-#: while they cross the centre; its rows are not covered by the braking backup, the hard rows
-#: conflict and the least-violation relaxation gives way on pairs by ~2.5 cm and on the obstacle
-#: by ~5 mm (measured, 2,000 steps ZOH: min pair 0.126 m, obstacle clearance -0.0048 m).
-MOVING_GAP = pytest.mark.xfail(
-    strict=True, reason="moving-obstacle rows are not backup-certified: known violation"
-)
+#: Scenes the default form certifies with a backup (docs/safety.md): besides the clearances,
+#: no relaxation and no fallback may occur.  The moving-obstacle scenes (one obstacle, no walls)
+#: are certified in the obstacle's frame.
+CERTIFIED = ("swap", "swap_static", "swap_moving", "swap_chase")
 
 CI_CASES = [
     ("swap", 6, "zoh"),
     ("swap_static", 6, "euler"),
-    pytest.param("swap_moving", 6, "zoh", marks=MOVING_GAP),
+    ("swap_moving", 6, "zoh"),
+    ("swap_chase", 6, "euler"),
     ("random", 20, "euler"),
 ]
 
 
-def _check(out):
+def _check(out, kind=None):
+    if kind in CERTIFIED:
+        assert out.relaxed == 0 and out.fallbacks == 0, out.counts
     assert out.min_pair >= S.D_MIN - TOL, f"pair distance {out.min_pair:.4f} m"
     assert out.min_obstacle_clearance >= -TOL, f"obstacle clearance {out.min_obstacle_clearance}"
     assert out.min_wall_clearance >= -TOL, f"wall clearance {out.min_wall_clearance}"
@@ -60,7 +63,7 @@ def _check(out):
 @pytest.mark.parametrize(("kind", "n", "integrator"), CI_CASES)
 def test_safety_scenario_defaults_hold(kind, n, integrator):
     out = S.run(kind, n=n, steps=2000, integrator=integrator)
-    _check(out)
+    _check(out, kind)
 
 
 @pytest.mark.slow
@@ -99,14 +102,16 @@ def test_safety_scenario_symmetric_swap_deadlock_is_detected():
     [
         ("swap", 6),
         ("swap_static", 6),
-        pytest.param("swap_moving", 6, marks=MOVING_GAP),
+        ("swap_moving", 6),
+        ("swap_moving", 50),
+        ("swap_chase", 6),
         ("random", 20),
         ("random", 50),
     ],
 )
 def test_safety_scenario_ten_thousand_steps(kind, n, integrator):
     out = S.run(kind, n=n, steps=10_000, integrator=integrator)
-    _check(out)
+    _check(out, kind)
 
 
 @pytest.mark.slow
