@@ -233,7 +233,9 @@ def safety_metrics(log: RunLog) -> dict[str, Any]:
 
 def _hard_violations(log: RunLog, opts: dict[str, Any]) -> int:
     """Logged samples where a hard barrier's geometric clearance is violated by > 1 mm."""
-    P = np.asarray(log["P"], dtype=float)  # (T, 2, N) controlled points
+    # (T, 2, N) controlled points: the true ones when measurement noise was on (logged as
+    # P_true), since a violation is a fact about where the robots were, not where they seemed
+    P = np.asarray(log["P_true" if "P_true" in log else "P"], dtype=float)
     T, _, n = P.shape
     bad = np.zeros(T, dtype=bool)
     tol = HARD_TOLERANCE_M

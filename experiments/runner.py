@@ -229,6 +229,8 @@ class HarnessHooks:
         row = {name: data[name] for name in ("P", "V", "u_nom", "u", "gamma", "e_s", "e_theta")}
         row["e_g"] = data["e_g"]
         row["timing_cycle_s"] = data["timing_cycle_s"]
+        if "P_true" in data:  # true controlled points (measurement noise on)
+            row["P_true"] = data["P_true"]
         if "x" in data:
             row["x"] = data["x"]
             row["dxu"] = data["dxu"]

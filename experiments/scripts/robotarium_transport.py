@@ -158,6 +158,10 @@ def main(config: dict, hooks=None) -> dict:
             "e_theta": errors.e_theta,
             "timing_cycle_s": cycle_s,
         }
+        if getattr(r, "noise", None) is not None and hasattr(r, "poses"):
+            # with measurement noise, the controlled points of the true poses (what the
+            # geometric safety metrics count; the controller only sees the measured ones)
+            data["P_true"] = uni_to_si(r.poses)
         if result is not None:
             data["qp"] = result
             data["qp_totals"] = {

@@ -155,7 +155,10 @@ def backup_rows(
     s = stopping_distance(speed, beta, lam)
 
     def target(h):
-        return np.where(h >= 0.0, (1.0 - g) * h, h)
+        # recovery: (1 - γ)h also for h < 0 (noise put the state outside: ask to come back);
+        # the certified target min(h, (1 - γ)h), which the backup always meets, goes to
+        # "rhs_safe" (the filter falls back to it when the recovery rows are infeasible)
+        return (1.0 - g) * h
 
     out: dict[str, list] = {k: [] for k in ("kind", "a", "b", "ca", "cb", "rhs", "h", "other")}
     i, j = pairs
@@ -235,6 +238,7 @@ def backup_rows(
             "ca": np.zeros((2, 0)),
             "cb": np.zeros((2, 0)),
             "rhs": z,
+            "rhs_safe": z,
             "h": z,
             "other": zi,
         }
@@ -242,12 +246,15 @@ def backup_rows(
         k: np.concatenate(v, axis=-1) if k in ("ca", "cb") else np.concatenate(v)
         for k, v in out.items()
     }
+    # certified right-hand side: target min(h, (1 - γ)h) instead of the recovery (1 - γ)h
+    res["rhs_safe"] = res["rhs"] + np.maximum(-g * res["h"], 0.0)
     # unit-norm rows: the raw coefficients are O(Δt²), badly scaled for a solver's tolerances
     norm = np.sqrt((res["ca"] ** 2).sum(0) + (res["cb"] ** 2).sum(0))
     norm = np.maximum(norm, _TINY)
     res["ca"] = res["ca"] / norm
     res["cb"] = res["cb"] / norm
     res["rhs"] = res["rhs"] / norm
+    res["rhs_safe"] = res["rhs_safe"] / norm
     return res
 
 

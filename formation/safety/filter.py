@@ -784,6 +784,8 @@ class SafetyFilter:
                 "odmin": odmin,
                 "args": args,
                 "count": int(rows["rhs"].size),
+                # the certified targets, where the recovery targets of h < 0 rows differ
+                "rhs_safe": rows["rhs_safe"] if np.any(rows["h"] < 0.0) else None,
             }
         if parts:
             kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
@@ -898,6 +900,8 @@ class SafetyFilter:
         c = problem._check
         N = problem.n_robots
         rows = c.get("rows_fn", _backup.backup_rows)(*c["args"], U0=U0)
+        if c.get("used_safe"):
+            rows["rhs"] = rows["rhs_safe"]
         k = rows["rhs"].shape[0]
         G = np.zeros((k, 2 * N))
         r = np.arange(k)
@@ -986,6 +990,13 @@ class SafetyFilter:
             x, status = uf, "nominal"
         else:
             x, status = self._solve_rows(problem, idx)
+            safe = problem._check.get("rhs_safe") if problem._check is not None else None
+            if x is None and safe is not None:
+                # rows outside the safe set asked for recovery and cannot all get it: the
+                # certified targets ("no worse"), which the backup meets
+                problem.h = np.concatenate([problem.h[: -safe.size], safe])
+                problem._check["used_safe"] = True
+                x, status = self._solve_rows(problem, idx)
             if x is None and self.on_infeasible == "relax":
                 soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
                 x2, st2 = (None, status)

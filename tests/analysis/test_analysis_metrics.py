@@ -129,3 +129,28 @@ def test_settling_time_metric_uses_the_commanded_variable():
     assert compute_metrics(log)["settling_time_s"] is None
     log.signals["gamma"] = np.array([0.25, 0.1, 0.006, 0.0, 0, 0, 0, 0, 0, 0, 0])  # band 0.005
     assert compute_metrics(log)["settling_time_s"] == 3.0
+
+
+def test_hard_barrier_violations_count_true_positions_when_logged():
+    """With measurement noise the run logs the true controlled points as ``P_true``: a violation
+    is counted where the robots were, not where the noisy measurement put them."""
+    from analysis.metrics import safety_metrics
+
+    log = _di_log()
+    T = len(log["t"])
+    opts = {"d_min": 0.15, "robot_radius": 0.11, "obstacle_margin": 0.06}
+    log.config = {"kind": "robotarium", "safety": {"enabled": True, "options": opts}}
+    log.add("qp_status", np.zeros(T, dtype=int))
+    C = np.zeros((T, 2, 1))  # one obstacle of radius 0.16 at the origin: D = 0.33
+    log.add("obstacle_centers", C)
+    log.add("obstacle_radii", np.array([0.16]), time=None)
+    P = np.tile(np.array([[1.0, 3.0, 0.0], [0.0, 0.0, 4.0]]), (T, 1, 1))
+    measured = P.copy()
+    measured[2:5, 0, 0] = 0.33 - 2e-3  # the measurement 2 mm inside D at three samples
+    log.signals["P"] = measured
+    assert safety_metrics(log)["hard_barrier_violations"] == 3  # measured only: counted
+    true = P.copy()
+    true[2:5, 0, 0] = 0.33 - 5e-4  # truly 0.5 mm inside (within the 1 mm tolerance)
+    true[7, 0, 0] = 0.33 - 1.5e-3  # truly 1.5 mm inside once, measured outside
+    log.add("P_true", true)
+    assert safety_metrics(log)["hard_barrier_violations"] == 1

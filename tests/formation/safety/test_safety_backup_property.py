@@ -24,7 +24,7 @@ BETA = 0.5 * ACCEL  # the default braking bound of the backup form
 D_MIN = 0.15
 R_ROBOT, MARGIN = 0.055, 0.03
 ARENA = (-1.0, 1.0, -1.0, 1.0)
-DELTA = 1e-5
+DELTA = 1e-5 + 1e-9  # the check tolerance δ plus its absolute slack (filter._CHECK_TOL)
 
 
 def _s(V):

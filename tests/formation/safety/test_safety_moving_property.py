@@ -30,7 +30,7 @@ BETA = 0.5 * ACCEL
 D_MIN = 0.15
 R_OBS = 0.16
 D = R_OBS + 0.055 + 0.03
-DELTA = 1e-5
+DELTA = 1e-5 + 1e-9  # the check tolerance δ plus its absolute slack (filter._CHECK_TOL)
 
 
 def _barriers(P, V, c, v_o, a_o):
