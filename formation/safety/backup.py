@@ -138,7 +138,10 @@ def backup_rows(
     cs : integrator position gains (one row per gain and barrier).
 
     Returns a dict with ``kind`` ("collision"/"obstacle"/"arena" codes as strings), ``a``, ``b``,
-    ``ca``, ``cb`` (2, m), ``rhs``, ``h`` (m,), ``other``.
+    ``ca``, ``cb`` (2, m), ``rhs``, ``rhs_safe``, ``h`` (m,), ``other``.  ``rhs`` asks for the
+    recovery target ``(1 - γ)h`` at every ``h`` (also ``h < 0``: come back into the safe set);
+    ``rhs_safe`` for the certified ``min(h, (1 - γ)h)``, which the backup always meets (the
+    filter solves with it when the recovery rows are jointly infeasible).
     """
     lam = 0.5 * dt
     g = min(1.0, gain * dt)

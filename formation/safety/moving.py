@@ -1,37 +1,27 @@
-"""Stopping-ball barriers in the frame of a moving obstacle (default form, one moving obstacle).
+"""Barriers in the frame of a moving obstacle (default form, one moving obstacle, no walls).
 
 Braking to rest cannot certify a robot against an obstacle that keeps moving: a robot at rest in
-its path is run over.  When the scene has exactly one moving obstacle (velocity ``v_o``, declared
-acceleration bound ``a_o`` [m/s²]) and no static obstacle or wall, every robot gets the same
-*evasive* backup: brake the velocity **relative to the obstacle**,
+its path is run over.  When the scene has exactly one obstacle, moving (velocity ``v_o``,
+declared acceleration bound ``a_o`` [m/s²]), and no wall, every robot gets the same *evasive*
+backup: brake the velocity relative to the obstacle's motion plus an outward drift,
 
-    w_i = v_i - v_o,     u_b,i = -min(β_i, ‖w_i‖/Δt) ŵ_i        (in the box: ‖u_b,i‖ ≤ β_i ≤ α_i)
+    w̃_i = v_i - v_o - κ m̂_i,   m̂_i = (p_i - c)/‖p_i - c‖,   κ = 2 a_o Δt,
+    u_b,i = -min(β_i, ‖w̃_i‖/Δt) ŵ̃_i                 (in the box: ‖u_b,i‖ ≤ β_i ≤ α_i)
 
-i.e. come to rest in the obstacle's frame and then ride along with it.  The obstacle's unknown
-acceleration ``ā`` (``‖ā‖ ≤ a_o``) acts on ``w`` as a disturbance, so the relative speed falls
-by at least ``β_i - a_o`` per unit time, and the stopping distance in that frame is the ball of
-:func:`formation.safety.backup.stopping_distance` with ``β' = β - a_o``:
+i.e. come to rest in the obstacle's frame and ride along with it, drifting away at κ (which
+cancels the velocity the obstacle can gain within a held step).  With ``β' = (1 - ν)β - a_o``,
+``σ̄ = max(‖w̃‖, σ_f)`` and ``s̄ = s'(σ̄)`` the stopping ball with ``β'``:
 
-    s'_i = s'(‖w_i‖),  s'(σ) = σ²/(2β') + λ(√(σ² + ε'²) - ε'),  λ = Δt/2, ε' = β'Δt.
+    h_ij = ‖p_i - p_j‖ - d_min - min(s̄_i + s̄_j, B2_ij)                       (robot pair)
+    B2 = (‖w̃_i - w̃_j‖ + κ(s̄_i + s̄_j)/D) (max(σ̄_i, σ̄_j)/β' + Δt)          (co-moving bound)
+    h_io = ‖p_i - c‖ - D - (a_i)⁺ s̄_i/σ̄_i - a_o σ̄_i²/(4β'²),  a_i = -m̂_iᵀw̃_i   (obstacle)
 
-Barriers (hard rows):
-
-    h_ij = ‖p_i - p_j‖ - d_min - s'_i - s'_j          (robot pair)
-    h_io = ‖p_i - c_o‖ - D_o - s'_i                   (robot - moving obstacle)
-
-Along the backup of all robots at once each ``s'_i`` falls by at least the distance robot i
-travels *in the obstacle's frame*; a pair's distance changes by at most the sum of those (the
-obstacle's own motion is common to both and cancels), and the distance to the obstacle by at most
-that one.  So every ``h`` is non-decreasing along the backup, for both integrators and for every
-obstacle acceleration within its bound (docs/safety.md, *Moving obstacle: the obstacle's frame*).
-
-The rows are the discrete condition ``h(x⁺) ≥ min(h, (1 - γ)h)`` made robust to the obstacle's
-motion within the step (its position may deviate by ``½a_oΔt²`` from ``c + v_oΔt``, its velocity
-by ``a_oΔt``): the next relative speed is bounded by ``‖w + uΔt‖ + a_oΔt`` and the next
-obstacle distance by ``‖p⁺ - c - v_oΔt‖ - ½a_oΔt²``.  Linearized as in
-:func:`formation.safety.backup.backup_rows` (distance tangent at the backup, a lower bound exact
-there; tangent of the convex ``s'(‖w + uΔt‖ + a_oΔt)`` at ``U0``, a lower bound), so the backup
-is a feasible point whenever it meets the exact robust condition.
+Every ``h`` is non-decreasing along the backup of all robots at once, for every obstacle
+acceleration within its bound (docs/safety.md, *Moving obstacle: the obstacle's frame*, with the
+assumptions and what is not guaranteed).  The rows are the discrete condition
+``h(x⁺) ≥ min(h, (1 - γ)h)`` made robust to the obstacle's motion within the step (centre within
+``½a_oΔt²`` of ``c + v_oΔt``, velocity within ``a_oΔt`` of ``v_o``) and linearized so that the
+backup is a feasible point; :class:`FrameCheck` evaluates the exact robust condition.
 """
 
 from __future__ import annotations
@@ -200,9 +190,12 @@ def frame_rows(
     center, v_o : (2,) obstacle centre [m] and velocity [m/s]; a_o its declared acceleration
     bound [m/s²]; D its robot D_min [m]; index its index among the obstacles;
     cs : integrator position gains (½ ZOH, 1 semi-implicit Euler); U0 (2, N) linearization
-    point of the stopping distance (default: the backup).
+    point of the stopping distance (default: the backup); cut: linearize everything at ``U0``
+    (cutting planes at a QP answer) instead of the distances, the co-moving bound and the
+    obstacle term at the backup.
 
-    Returns the dict of :func:`formation.safety.backup.backup_rows` (unit-norm rows).
+    Returns the dict of :func:`formation.safety.backup.backup_rows` (unit-norm rows; the
+    target is the certified ``min(h, (1 - γ)h)``, no ``rhs_safe``).
     """
     bp, kappa, floor = params(beta, a_o, dt, D)
     g = min(1.0, gain * dt)
