@@ -124,7 +124,7 @@ def run(
     out = Outcome(steps=steps)
     streak = 0
     times = []
-    still = 0
+    errs: list[float] = []
     import time
 
     chase_c, chase_v = np.array([0.6, 0.0]), np.zeros(2)
@@ -174,9 +174,11 @@ def run(
             wall = np.minimum.reduce([P[0] - x0, x1 - P[0], P[1] - y0, y1 - P[1]])
             out.min_wall_clearance = min(out.min_wall_clearance, float(wall.min()) - R_ROBOT)
         err = float(np.hypot(*(P - goals)).max())
-        moving = float(np.hypot(*V).max())
-        still = still + 1 if (moving < 1e-3 and err > 0.05) else 0
-        if still * DT >= 2.0:
+        # deadlock: far from the goals and no progress over 2 s (the largest goal error fell by
+        # less than 1 mm); robots may still jitter in place (the recovery rows keep them moving)
+        errs.append(err)
+        window = round(2.0 / DT)
+        if len(errs) > window and err > 0.05 and errs[-1 - window] - err < 1e-3:
             out.deadlock = True
     out.final_goal_error = float(np.hypot(*(P - goals)).max())
     out.fallbacks = f.counts["brake"] + f.counts["keep_last"]
