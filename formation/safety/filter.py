@@ -23,6 +23,7 @@ from formation.errors import (
     ShapeError,
 )
 from formation.safety import backup as _backup
+from formation.safety import moving as _moving
 from formation.safety._pairs import PairSpec
 from formation.safety._pairs import evaluate as evaluate_pairs
 from formation.safety.arena import _NORMALS, ArenaBarrier
@@ -630,9 +631,19 @@ class SafetyFilter:
         [m, m/s] and nominal accelerations ``U_nominal`` (2, N) [m/s²]."""
         t0 = time.perf_counter()
         P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
-        parts = self._pair_parts(P, V, obs)
+        # backup form with one moving obstacle and no walls: every row in the obstacle's frame
+        # (formation.safety.moving); the pair evaluation then leaves out all obstacle rows
+        frame = (
+            _moving.frame_obstacle(obs, self._brake)
+            if self.cbf_form == "backup" and self._walls is None
+            else None
+        )
+        parts = self._pair_parts(P, V, obs, frame is not None)
         bd = None
-        if self.cbf_form == "backup":
+        if frame is not None:
+            bd, backup_u = _moving.frame_problem(self, P, V, obs, frame, parts)
+            bd["backup"] = backup_u
+        elif self.cbf_form == "backup":
             bd = self._backup_data(P, V, obs)
             parts.append(self._backup_part(bd, Uf))
         return self._assemble(t0, P, V, Uf, parts, bd)
@@ -653,9 +664,12 @@ class SafetyFilter:
         self._setup(N)
         return P, V, Uf, obs
 
-    def _pair_parts(self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet) -> list[tuple]:
+    def _pair_parts(
+        self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet, frame: bool = False
+    ) -> list[tuple]:
         """Row parts ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)`` of the pair
-        barriers (one fused evaluation) and of the other row barriers (arena, speed)."""
+        barriers (one fused evaluation) and of the other row barriers (arena, speed).
+        ``frame``: the obstacle rows come from the moving obstacle's frame, so none here."""
         N = P.shape[1]
         alpha = self._alpha
         backup_form = self.cbf_form == "backup"
@@ -663,6 +677,8 @@ class SafetyFilter:
         # backup form: robot–static-obstacle rows come from the stopping-ball barrier, so the
         # spec leaves them out (cached per obstacle count and static mask)
         static = obs.static if (backup_form and M) else None
+        if frame and static is not None:
+            static = np.ones(M, bool)  # drop every robot–obstacle row
         key = (M, None if static is None else static.tobytes())
         spec = self._specs.get(key)
         if spec is None:
@@ -794,6 +810,8 @@ class SafetyFilter:
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
         rows = _backup.backup_rows(*bd["args"], U0=U0)
         k = rows["rhs"].size
+        # the certified targets, where the recovery targets of h < 0 rows differ
+        bd["rhs_safe"] = rows["rhs_safe"] if np.any(rows["h"] < 0.0) else None
         return (
             rows["kind"],
             rows["a"],
@@ -899,7 +917,10 @@ class SafetyFilter:
     def _passes(self, problem: SafetyProblem, Ub, U, thetas: np.ndarray) -> np.ndarray:
         """(K,) bool: ``Ub + θ(U - Ub)`` passes the exact check, for each θ of ``thetas``."""
         Us = Ub + thetas[:, None, None] * (U - Ub)
-        return problem._check["exact"].margin(Us) >= -_CHECK_TOL
+        check = problem._check["exact"]
+        if isinstance(check, _backup.ExactCheck):  # takes the stack at once
+            return check.margin(Us) >= -_CHECK_TOL
+        return np.array([check.margin(u) for u in Us]) >= -_CHECK_TOL
 
     def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray, ok=None) -> float:
         """Largest θ found by ``_BISECT_STEPS`` (6) bisection steps with ``Ub + θ(U - Ub)``
@@ -932,7 +953,10 @@ class SafetyFilter:
     def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, ...]:
         """Stopping-ball rows linearized at ``U0`` (2, N), compact ``(a, b, ca, cb, rhs)``:
         outer cuts of the convex set."""
-        rows = _backup.backup_rows(*problem._check["args"], U0=U0)
+        c = problem._check
+        rows = c.get("rows_fn", _backup.backup_rows)(*c["args"], U0=U0)
+        if c.get("used_safe"):
+            rows["rhs"] = rows["rhs_safe"]
         return rows["a"], rows["b"], rows["ca"], rows["cb"], rows["rhs"]
 
     def _qp(self, problem: SafetyProblem, blocks: list[tuple[np.ndarray, ...]]):
@@ -1113,6 +1137,13 @@ class SafetyFilter:
             x, status = uf, "nominal"
         else:
             x, status = self._solve_rows(problem, idx)
+            safe = problem._check.get("rhs_safe") if problem._check is not None else None
+            if x is None and safe is not None:
+                # rows outside the safe set asked for recovery and cannot all get it: the
+                # certified targets ("no worse"), which the backup meets
+                problem.h = np.concatenate([problem.h[: -safe.size], safe])
+                problem._check["used_safe"] = True
+                x, status = self._solve_rows(problem, idx)
             if x is None and self.on_infeasible == "relax":
                 soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
                 x2, st2 = (None, status)
@@ -1226,6 +1257,8 @@ class SafetyFilter:
         """(2, N) brake along each robot's velocity, ``-min(β_i, σ_i/Δt) v̂_i`` [m/s²]: in the
         box (``β ≤ α``) and never reversing a slow robot (``Δt`` = ``sample_time``, default
         0.01 s)."""
+        if problem.backup is not None:  # backup form: the certified backup (frame or world)
+            return problem.backup
         return _backup.backup_input(problem.velocity, self._brake, self._dt)
 
     def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
