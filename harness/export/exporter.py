@@ -649,11 +649,23 @@ def _finish(
     return ExportResult(out_dir=out, zip_path=zip_path, files=all_files, manifest=manifest)
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _write_atomic(path: Path, write) -> None:
-    """``write(fh)`` into a hidden temporary beside ``path``, fsync, then ``os.replace`` it."""
+    """``write(fh)`` into a hidden temporary beside ``path``, fsync, then ``os.replace`` it.
+
+    The file gets the usual mode under the user's umask (``0o666 & ~umask``, 0644 with umask
+    022), as ``open(path, "w")`` would give; :func:`tempfile.mkstemp` alone makes it 0600.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), 0o666 & ~_umask())
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
