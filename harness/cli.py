@@ -119,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--rps-path", default=None, help="dry-run on the rps code in this folder (holds rps/)"
     )
     p.add_argument("--skip-startup", action="store_true", help="dry run: no V2 start-up phase")
+    p.add_argument("--quiet", action="store_true", help="no progress bar for the dry run")
 
     p = sub.add_parser(
         "analyze",

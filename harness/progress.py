@@ -28,7 +28,7 @@ def stream_is_terminal(stream: TextIO | None = None) -> bool:
 
 
 def progress_bar(
-    total: int,
+    total: int | None,
     desc: str,
     *,
     unit: str = "it",
@@ -40,13 +40,14 @@ def progress_bar(
 
     Shown only when ``stream`` is a terminal (or ``force``) and not ``quiet``. Use it as a
     context manager (it closes, and clears its line, at the end) and call ``update(n)``.
+    ``total=None``: the count is not known beforehand (a count and a rate, no ETA).
     """
     from tqdm.auto import tqdm
 
     stream = sys.stderr if stream is None else stream
     show = not quiet and (force or stream_is_terminal(stream))
     return tqdm(
-        total=int(total),
+        total=None if total is None else int(total),
         desc=desc,
         unit=unit,
         file=stream,

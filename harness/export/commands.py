@@ -20,7 +20,9 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from formation.errors import ExportError
@@ -84,13 +86,37 @@ def cmd_export(args: argparse.Namespace) -> int:
     for note in m["notes"]:
         print(f"note: {note}")
     if getattr(args, "dry_run", False):
-        res = dry_run(
-            result.out_dir,
-            rps_path=getattr(args, "rps_path", None),
-            skip_startup=bool(getattr(args, "skip_startup", False)),
-        )
+        from harness.progress import progress_bar
+
+        # an experiment's script steps round(duration_s / dt_s) times; a plain script's count is
+        # unknown beforehand (the bar then shows the count and the rate, without an ETA)
+        total = None
+        if not str(args.target).endswith(".py"):
+            total = round(float(config["duration_s"]) / float(config["dt_s"]))
+        quiet = bool(getattr(args, "quiet", False))
+        with progress_bar(total, "export dry run", unit="step", quiet=quiet) as bar:
+            res = dry_run(
+                result.out_dir,
+                rps_path=getattr(args, "rps_path", None),
+                skip_startup=bool(getattr(args, "skip_startup", False)),
+                progress=None if bar.disable else _bar_progress(bar),
+            )
         return _print_dry_run(res)
     return 0
+
+
+def _bar_progress(bar):
+    """A :func:`dry_run` ``progress(kind, k)`` that drives the tqdm ``bar``."""
+
+    def progress(kind: str, k: int) -> None:
+        if kind == "i":
+            bar.set_postfix_str(f"V2 start-up phase, step {k}")
+        else:
+            if bar.postfix:
+                bar.set_postfix_str("", refresh=False)
+            bar.update(k - bar.n)
+
+    return progress
 
 
 def _check_rps_path(rps_path) -> None:
@@ -109,12 +135,15 @@ def dry_run(
     out_dir: str | os.PathLike | None = None,
     timeout_s: float = 3600.0,
     script_args=(),
+    progress: Callable[[str, int], object] | None = None,
 ) -> dict:
     """Run an export headless in a new process; return the runner's result (a dict).
 
     On the harness (``rps_path=None``) or on the rps code in ``rps_path``.  Data files and
     ``log.txt`` go to ``out_dir`` (default ``<export_dir>.dry-run``); ``script_args`` are the
-    script's command-line arguments.
+    script's command-line arguments. ``progress(kind, k)`` is called from a reader thread while
+    the run goes on: ``("s", k)`` after experiment step k, ``("i", k)`` during V2's start-up
+    phase (the runner's ``--progress-fd`` lines, at most every 0.1 s, and the final count).
 
     Raises
     ------
@@ -134,16 +163,65 @@ def dry_run(
     cmd += ["--rps-path", str(rps_path)] if rps_path is not None else ["--harness"]
     if skip_startup:
         cmd.append("--skip-startup")
+    read_fd = write_fd = None
+    if progress is not None:
+        read_fd, write_fd = os.pipe()
+        cmd += ["--progress-fd", str(write_fd)]
     if script_args:
         cmd += ["--", *map(str, script_args)]
     root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ, MPLBACKEND="Agg")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout_s)
+    reader = None
+    try:
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            pass_fds=() if write_fd is None else (write_fd,),
+        )
+    except BaseException:
+        if read_fd is not None:
+            os.close(read_fd)
+        raise
+    finally:
+        if write_fd is not None:
+            os.close(write_fd)  # the child holds its copy: EOF here when the child ends
+    if read_fd is not None:
+        reader = threading.Thread(target=_read_progress, args=(read_fd, progress), daemon=True)
+        reader.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    except BaseException:  # a timeout or Ctrl-C: the child must not outlive the command
+        proc.kill()
+        proc.communicate()
+        raise
+    finally:
+        if reader is not None:
+            reader.join()
     if proc.returncode != 0 or not js.is_file():
-        tail = "\n".join((proc.stderr or proc.stdout).splitlines()[-12:])
+        tail = "\n".join((stderr or stdout).splitlines()[-12:])
         raise ExportError(f"dry run of {export_dir} failed:\n{tail}")
     return json.loads(js.read_text(encoding="utf-8"))
+
+
+def _read_progress(fd: int, progress: Callable[[str, int], object]) -> None:
+    """Read the runner's progress lines (``s K`` / ``i K``) from ``fd`` until EOF; call
+    ``progress(kind, K)`` for each well-formed line. A failing callback stops the calls, never
+    the run."""
+    with os.fdopen(fd, "rb") as fh:
+        for raw in fh:
+            parts = raw.split()
+            if len(parts) != 2 or parts[0] not in (b"s", b"i") or not parts[1].isdigit():
+                continue
+            if progress is None:
+                continue
+            try:
+                progress(parts[0].decode(), int(parts[1]))
+            except Exception:
+                progress = None  # keep draining the pipe, so the child never blocks on it
 
 
 def _print_dry_run(res: dict) -> int:

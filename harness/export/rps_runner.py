@@ -23,6 +23,10 @@ The run's working directory is ``--out`` (default ``DIR.dry-run`` beside the exp
 exported script's data files (``robotarium_run_*.npy``) land there, with ``log.txt`` holding its
 stdout, i.e. what the testbed returns, ready for ``harness analyze``.
 
+With ``--progress-fd FD`` it reports its progress on that (inherited) file descriptor, for the
+caller's progress bar: a line ``s K`` after experiment step K, and ``i K`` during V2's start-up
+phase, at most every 0.1 s and once at the end.
+
 It prints and (with ``--json``) writes: the script's summary line, rps's own error counters
 (``r._errors``), the same checks under the current rules (centres offset 0.025 m forward,
 ≤ 0.135 m; arena) from the poses of every experiment step (start-up excluded) with
@@ -105,6 +109,7 @@ def run_export(
     seed: int | None = 0,
     echo: bool = True,
     script_args=(),
+    progress_fd: int | None = None,
 ) -> dict:
     """Run ``export_dir/main.py`` headless; return the summary and error counts.
 
@@ -128,6 +133,9 @@ def run_export(
     script_args
         The script's command-line arguments (``sys.argv[1:]``), e.g. an example's
         ``--iterations 300``.
+    progress_fd
+        A file descriptor open for writing: progress lines ``s K`` (experiment steps) and
+        ``i K`` (V2 start-up steps) go there, at most every 0.1 s (see :class:`_Progress`).
     """
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib
@@ -169,6 +177,7 @@ def run_export(
 
     instances = []
     trace = []
+    report = _Progress(progress_fd)
     cwd = os.getcwd()
     log_path = out / "log.txt"
     with redirect, open(log_path, "w", encoding="utf-8") as log:
@@ -190,6 +199,9 @@ def run_export(
                 def step(self, *args, **kwargs):
                     if not getattr(self, "initializing", False):
                         trace.append((np.array(self._poses, float), np.array(self._velocities)))
+                        report.step(len(trace))
+                    else:
+                        report.startup()
                     return super().step(*args, **kwargs)
 
         else:
@@ -216,6 +228,7 @@ def run_export(
                     if vel is None:
                         vel = self._velocities
                     trace.append((np.array(poses, dtype=float), np.array(vel, float)))
+                    report.step(len(trace))
                     return super().step(*args, **kwargs)
 
         rps.robotarium.Robotarium = HeadlessRobotarium
@@ -234,6 +247,7 @@ def run_export(
                 runpy.run_path(str(main_py), run_name="__main__")
         finally:
             wall = time.perf_counter() - t0
+            report.close(len(trace))
             os.chdir(cwd)
             sys.argv = argv
             rps.robotarium.Robotarium = base
@@ -279,6 +293,44 @@ def run_export(
     }
 
 
+class _Progress:
+    """Progress lines on a file descriptor (``None``: nothing): ``s K`` after experiment step
+    K, ``i K`` after V2 start-up step K; at most one line per ``interval_s`` (and the last
+    count at :meth:`close`), so a fast run makes few system calls. A reader that went away
+    (a closed pipe) silences it; the run itself is never disturbed."""
+
+    def __init__(self, fd: int | None, interval_s: float = 0.1) -> None:
+        self.fd = fd
+        self.interval_s = interval_s
+        self._next = 0.0
+        self._startup = 0
+        self._sent = None
+
+    def _send(self, line: str, force: bool = False) -> None:
+        if self.fd is None:
+            return
+        now = time.monotonic()
+        if not force and now < self._next:
+            return
+        self._next = now + self.interval_s
+        try:
+            os.write(self.fd, line.encode("ascii"))
+            self._sent = line
+        except OSError:  # the reader is gone: stop reporting
+            self.fd = None
+
+    def step(self, k: int) -> None:
+        self._send(f"s {k}\n")
+
+    def startup(self) -> None:
+        self._startup += 1
+        self._send(f"i {self._startup}\n")
+
+    def close(self, k: int) -> None:
+        if self._sent != f"s {k}\n":
+            self._send(f"s {k}\n", force=True)
+
+
 def _local_modules(export_dir: Path) -> set[str]:
     return {p.stem for p in export_dir.glob("*.py")}
 
@@ -296,6 +348,9 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-startup", action="store_true", help="V2: no start-up phase")
     parser.add_argument("--seed", type=int, default=0, help="seed numpy and random (default 0)")
     parser.add_argument("--json", default=None, help="write the results to this JSON file")
+    parser.add_argument(
+        "--progress-fd", type=int, default=None, help="write progress lines to this descriptor"
+    )
     parser.add_argument("script_args", nargs="*", help="the script's arguments (after --)")
     args = parser.parse_args(argv)
     out = run_export(
@@ -306,6 +361,7 @@ def main(argv=None) -> int:
         skip_startup=args.skip_startup,
         seed=args.seed,
         script_args=args.script_args,
+        progress_fd=args.progress_fd,
     )
     text = json.dumps(out, indent=2)
     if args.json:
