@@ -38,7 +38,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Rectangle
 
 from analysis import style
-from analysis.atomic import atomic_write
+from analysis.atomic import atomic_write, current_umask
 from analysis.metrics import COMMANDED
 from analysis.runlog import RunLog
 from formation.errors import ConfigError
@@ -107,13 +107,28 @@ def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
 
     Each file is rendered into a temporary beside it and moved into place, so an interrupted
     save leaves the previous file (or none), never a truncated one.
+
+    The layout engine (constrained layout) runs once, at the PNG's resolution, and is then
+    held for both files: ``savefig`` would otherwise run it twice per file (a layout draw, then
+    again in the real draw). The PNG is the same, pixel for pixel; the engine is put back after.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     paths = [directory / f"{name}.png", directory / f"{name}.pdf"]
     with style.rc():
-        atomic_write(paths[0], lambda fh: fig.savefig(fh, format="png", dpi=style.DPI))
-        atomic_write(paths[1], lambda fh: fig.savefig(fh, format="pdf"))
+        engine = fig.get_layout_engine()
+        dpi = fig.get_dpi()
+        try:
+            if engine is not None and engine.__class__.__name__ != "PlaceHolderLayoutEngine":
+                fig.set_dpi(style.DPI)
+                fig.draw_without_rendering()  # the layout, with text measured at the PNG's DPI
+                fig.set_layout_engine("none")  # keeps the positions just computed
+            atomic_write(paths[0], lambda fh: fig.savefig(fh, format="png", dpi=style.DPI))
+            atomic_write(paths[1], lambda fh: fig.savefig(fh, format="pdf"))
+        finally:
+            fig.set_dpi(dpi)
+            if fig.get_layout_engine() is not engine:
+                fig.set_layout_engine(engine)
     return paths
 
 
@@ -726,6 +741,7 @@ def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
         return None
     # ffmpeg picks the container from the suffix: the temporary keeps ".mp4"
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.mp4")
+    os.fchmod(fd, 0o666 & ~current_umask())  # the usual mode under the umask, not mkstemp's 0600
     os.close(fd)
     try:
         with iio.get_writer(

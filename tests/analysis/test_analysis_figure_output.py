@@ -1,0 +1,116 @@
+"""Figure output: ``save`` lays a figure out once for both files and writes the same PNG as a
+plain ``savefig``; the MP4 temporary gets the usual mode under the umask."""
+
+import importlib.util
+import io
+import os
+import stat
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from analysis import style
+from analysis.figures import (
+    animation,
+    errors_figure,
+    obstacle_distance_figure,
+    save,
+    top_view_figure,
+    velocities_figure,
+)
+from analysis.runlog import RunLog
+
+
+def _log(T: int = 40) -> RunLog:
+    """A small Robotarium-kind log: 4 robots, a 4-node sheet, a static and a moving obstacle."""
+    N = 4
+    config = {
+        "kind": "robotarium",
+        "seed": 0,
+        "snapshots_s": [0.0, 1.1, 2.0, 3.9],
+        "target": {"points": [[-0.5, 0.5, 0.5, -0.5], [-0.5, -0.5, 0.5, 0.5]], "g_d": [0.2, 0.1]},
+        "robotarium": {"noise": False, "physics": False},
+    }
+    log = RunLog("demo-v1", config, 3)
+    t = np.arange(T) * 0.1
+    log.add("t", t, time="t")
+    ang = np.linspace(0, 2 * np.pi, N, endpoint=False)
+    P = np.stack([np.stack([0.5 * np.cos(ang) + 0.01 * k, 0.5 * np.sin(ang)]) for k in range(T)])
+    log.add("P", P)
+    log.add("V", np.full_like(P, 0.05) * np.exp(-t)[:, None, None])
+    for name in ("gamma", "e_s", "e_theta"):
+        log.add(name, np.exp(-t))
+    log.add("e_g", np.stack([np.exp(-t), 0.5 * np.exp(-t)], axis=1))
+    log.add("t_sheet", t[::3], time="t_sheet")
+    nodes = np.zeros((len(t[::3]), 3, 4))
+    nodes[:, :2, :] = P[::3] * 1.05
+    log.add("sheet_nodes", nodes, time="t_sheet")
+    log.add("mesh_triangles", np.array([[0, 1, 2], [0, 2, 3]]), time=None)
+    log.add("mesh_edges", np.array([[0, 1], [1, 2], [2, 3], [0, 3], [0, 2]]), time=None)
+    log.add("mesh_rest_nodes", nodes[0] / 1.05, time=None)
+    log.add("x", np.concatenate([P, np.zeros((T, 1, N))], axis=1))
+    log.add("dxu", np.stack([np.sin(t), np.cos(t)], axis=1)[:, :, None].repeat(N, axis=2))
+    centres = np.zeros((T, 2, 2))
+    centres[:, :, 0] = [0.9, 0.8]
+    centres[:, 0, 1] = np.linspace(-1.0, 1.0, T)
+    log.add("obstacle_centers", centres)
+    log.add("obstacle_radii", np.array([0.16, 0.16]), time=None)
+    log.add("t_sheet_metric", t, time="t_sheet_metric")
+    log.add("sheet_obstacle_distance", 0.5 - 0.3 * np.sin(t / 4), time="t_sheet_metric")
+    return log
+
+
+def _pixels(data) -> np.ndarray:
+    with Image.open(data) as im:
+        return np.asarray(im.convert("RGBA"))
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        pytest.param(top_view_figure, marks=pytest.mark.slow),
+        pytest.param(errors_figure, marks=pytest.mark.slow),
+        pytest.param(velocities_figure, marks=pytest.mark.slow),
+        obstacle_distance_figure,
+    ],
+)
+def test_save_writes_the_png_of_a_plain_savefig(tmp_path, make):
+    log = _log()
+    plain = io.BytesIO()
+    with style.rc():
+        make(log).savefig(plain, format="png", dpi=style.DPI)
+    fig = make(log)
+    engine = fig.get_layout_engine()
+    png, pdf = save(fig, tmp_path, "panel")
+    assert np.array_equal(_pixels(png), _pixels(plain))  # constrained layout run once: same PNG
+    assert pdf.read_bytes().startswith(b"%PDF") and b"/FontFile2" in pdf.read_bytes()
+    # the caller's figure is left as it was: its layout engine and its DPI
+    assert fig.get_layout_engine() is engine and fig.get_dpi() == pytest.approx(100.0)
+
+
+def test_save_runs_the_layout_once(tmp_path, monkeypatch):
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    calls = []
+    execute = ConstrainedLayoutEngine.execute
+
+    def counted(self, fig):
+        calls.append(fig)
+        return execute(self, fig)
+
+    monkeypatch.setattr(ConstrainedLayoutEngine, "execute", counted)
+    save(errors_figure(_log()), tmp_path, "errors")
+    assert len(calls) == 1  # a plain savefig of PNG + PDF runs it 4 times
+
+
+@pytest.mark.skipif(importlib.util.find_spec("imageio_ffmpeg") is None, reason="no ffmpeg")
+def test_mp4_gets_the_usual_mode_under_the_umask(tmp_path):
+    old = os.umask(0o027)
+    try:
+        paths = animation(_log(), tmp_path / "a.gif", max_frames=3, size_px=(320, 192))
+    finally:
+        os.umask(old)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in paths}
+    assert modes == {"a.gif": 0o640, "a.mp4": 0o640}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.mp4"]  # no temporaries
