@@ -688,7 +688,7 @@ def animation(
             canvas.restore_region(background)
             for artist in moving:
                 ax.draw_artist(artist)
-            images.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
+            images.append(np.array(canvas.buffer_rgba()))  # RGBA: one contiguous copy
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     pil = _paletted(images)
@@ -709,31 +709,42 @@ def animation(
 
 
 def _paletted(images: list[np.ndarray]) -> list:
-    """The RGB frames as palette images sharing one 128-colour palette (no flicker between
-    frames), made from the first, middle and last frames. Pixels are mapped through a 32³
-    lookup table of the palette (5 bits per channel), not quantized one frame at a time."""
+    """The RGB(A) frames (h, w, 3 or 4; alpha ignored) as palette images sharing one 128-colour
+    palette (no flicker between frames), made from the first, middle and last frames. Pixels
+    are mapped through a 32³ lookup table of the palette (5 bits per channel, one flat 15-bit
+    index per pixel), not quantized one frame at a time."""
     from PIL import Image
 
-    sample = Image.fromarray(np.concatenate([images[0], images[len(images) // 2], images[-1]]))
+    picks = (images[0], images[len(images) // 2], images[-1])
+    sample = Image.fromarray(np.concatenate([np.ascontiguousarray(im[..., :3]) for im in picks]))
     palette = sample.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
     centres = (np.arange(32, dtype=np.uint8) << 3) + 4
     grid = np.stack(np.meshgrid(centres, centres, centres, indexing="ij"), axis=-1)
     lut_img = Image.fromarray(grid.reshape(128, 256, 3)).quantize(
         palette=palette, dither=Image.Dither.NONE
     )
-    lut = np.asarray(lut_img, dtype=np.uint8).reshape(32, 32, 32)
+    lut = np.asarray(lut_img, dtype=np.uint8).reshape(-1)  # index (r >> 3) * 1024 + ...
+    colours = palette.getpalette()
     out = []
+    index = np.empty(images[0].shape[:2], dtype=np.uint16)
+    part = np.empty_like(index)
     for im in images:
-        q = im >> 3
-        frame = Image.fromarray(lut[q[..., 0], q[..., 1], q[..., 2]], mode="P")
-        frame.putpalette(palette.getpalette())
+        np.right_shift(im[..., 0], 3, out=index, dtype=np.uint16)
+        np.left_shift(index, 10, out=index)
+        np.right_shift(im[..., 1], 3, out=part, dtype=np.uint16)
+        np.left_shift(part, 5, out=part)
+        np.bitwise_or(index, part, out=index)
+        np.right_shift(im[..., 2], 3, out=part, dtype=np.uint16)
+        np.bitwise_or(index, part, out=index)
+        frame = Image.fromarray(lut[index], mode="P")
+        frame.putpalette(colours)
         out.append(frame)
     return out
 
 
 def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
-    """H.264 MP4 of ``images`` (RGB, equal sizes) through imageio-ffmpeg; ``None`` when the
-    optional ``video`` extra (imageio, imageio-ffmpeg) is not installed."""
+    """H.264 MP4 of ``images`` (RGB or RGBA, equal sizes; alpha dropped) through imageio-ffmpeg;
+    ``None`` when the optional ``video`` extra (imageio, imageio-ffmpeg) is not installed."""
     try:
         import imageio.v2 as iio
         import imageio_ffmpeg  # noqa: F401  (the ffmpeg plugin's binary)
@@ -750,7 +761,7 @@ def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
             ffmpeg_params=["-preset", "veryfast"],
         ) as writer:  # fmt: skip
             for im in images:
-                writer.append_data(im)
+                writer.append_data(np.ascontiguousarray(im[..., :3]))
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -114,3 +114,34 @@ def test_mp4_gets_the_usual_mode_under_the_umask(tmp_path):
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in paths}
     assert modes == {"a.gif": 0o640, "a.mp4": 0o640}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.mp4"]  # no temporaries
+
+
+def test_paletted_frames_map_every_pixel_through_the_5_bit_lookup_table():
+    """Each pixel's palette index is the 32³ table's entry at (r >> 3, g >> 3, b >> 3), for RGB
+    and RGBA frames alike (alpha ignored), with one palette shared by every frame."""
+    from PIL import Image
+
+    from analysis.figures import _paletted
+
+    rng = np.random.default_rng(1)
+    rgba = [rng.integers(0, 256, (24, 40, 4), dtype=np.uint8) for _ in range(5)]
+    rgb = [np.ascontiguousarray(im[..., :3]) for im in rgba]
+    sample = Image.fromarray(np.concatenate([rgb[0], rgb[2], rgb[-1]]))
+    palette = sample.quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+    c = (np.arange(32, dtype=np.uint8) << 3) + 4
+    grid = np.stack(np.meshgrid(c, c, c, indexing="ij"), axis=-1).reshape(128, 256, 3)
+    table = Image.fromarray(grid).quantize(palette=palette, dither=Image.Dither.NONE)
+    lut = np.asarray(table, dtype=np.uint8).reshape(32, 32, 32)
+    for frames in (rgba, rgb):
+        out = _paletted(frames)
+        assert len(out) == 5
+        for im, frame in zip(rgb, out):
+            want = lut[im[..., 0] >> 3, im[..., 1] >> 3, im[..., 2] >> 3]
+            assert frame.mode == "P" and np.array_equal(np.asarray(frame), want)
+            assert frame.getpalette() == palette.getpalette()
+    # a pure colour of the palette maps to itself
+    red = np.zeros((4, 4, 3), dtype=np.uint8)
+    red[..., 0] = 255
+    (frame,) = _paletted([red])
+    r, g, b = frame.getpalette()[3 * int(np.asarray(frame)[0, 0]) :][:3]
+    assert (r, g, b) == (255, 0, 0)
