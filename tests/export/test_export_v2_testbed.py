@@ -327,6 +327,7 @@ def test_fig2_short_v2_export_runs_on_v2_code_and_comes_back_through_analyze(tmp
 
 @needs_v2
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 @pytest.mark.parametrize("exp_id", ["fig2-transport-v1", "fig3-obstacles-v1"])
 def test_full_v2_export_runs_on_v2_code(tmp_path, exp_id):
     _check_experiment(tmp_path, exp_id)
@@ -334,6 +335,7 @@ def test_full_v2_export_runs_on_v2_code(tmp_path, exp_id):
 
 @needs_v2
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 @pytest.mark.parametrize(
     "name", sorted(p.name for p in (ROOT / "examples").glob("*.py") if p.name != "__init__.py")
 )

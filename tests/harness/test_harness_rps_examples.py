@@ -108,6 +108,7 @@ pytestmark = pytest.mark.skipif(not refs.have_shared(), reason="../shared/data/r
 
 
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 @pytest.mark.parametrize("case", CASES, ids=_id)
 def test_example_side_by_side(case, tmp_path):
     script, ref = case
@@ -122,6 +123,7 @@ def test_example_side_by_side_subset(case, tmp_path):
 
 
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 @pytest.mark.parametrize("case", CASES, ids=_id)
 def test_example_runs_to_the_end_on_the_harness(case, tmp_path):
     """Without a short step cap: the script ends (its loop, or the 20 000-step default)."""

@@ -134,6 +134,7 @@ _REAL = textwrap.dedent(
 
 @needs_shared
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 def test_duration_within_the_real_codes_range_over_10_seeds():
     real_steps = json.loads(refs.run_reference("v2", _REAL.format(ic=IC.tolist(), n=10), 1800))
     ours = [startup_phase(IC, seed=s).steps for s in range(10)]

@@ -93,6 +93,7 @@ def test_safety_scenario_symmetric_swap_deadlock_is_detected():
 
 @pytest.mark.slow
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 @pytest.mark.parametrize("integrator", ["zoh", "euler"])
 @pytest.mark.parametrize(
     ("kind", "n"),
@@ -111,6 +112,7 @@ def test_safety_scenario_ten_thousand_steps(kind, n, integrator):
 
 @pytest.mark.slow
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 @pytest.mark.parametrize("integrator", ["zoh", "euler"])
 @pytest.mark.parametrize(("kind", "n"), [("swap", 6), ("random", 20), ("random", 50)])
 def test_safety_scenario_ten_thousand_steps_with_noise(kind, n, integrator):
