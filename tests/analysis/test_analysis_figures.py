@@ -115,9 +115,9 @@ def test_figures_need_only_the_saved_log(tmp_path):
 @pytest.mark.parametrize(
     ("make", "kind"),
     [
-        (top_view_figure, "double_integrator"),
-        (top_view_figure, "robotarium"),
-        (errors_figure, "robotarium"),
+        pytest.param(top_view_figure, "double_integrator", marks=pytest.mark.slow),
+        pytest.param(top_view_figure, "robotarium", marks=pytest.mark.slow),
+        pytest.param(errors_figure, "robotarium", marks=pytest.mark.slow),
         (velocities_figure, "robotarium"),
         (obstacle_distance_figure, "robotarium"),
     ],

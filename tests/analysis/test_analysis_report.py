@@ -246,6 +246,7 @@ def test_stretch_claim_allows_the_start_but_not_more():
     assert ok({"fig1-shape-v1": 1.2}) is False  # the controller stretched it further
 
 
+@pytest.mark.slow
 def test_report_links_existing_figures_and_renders_the_overlay(tmp_path):
     import numpy as np
 

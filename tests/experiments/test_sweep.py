@@ -207,6 +207,7 @@ def test_run_keys_follow_the_resolved_config_and_seed():
 # --------------------------------------------------------------------------- runs
 
 
+@pytest.mark.slow
 def test_a_run_that_raises_is_a_failed_row_and_the_others_complete(tmp_path, monkeypatch):
     from experiments import runfolder
 
@@ -237,6 +238,7 @@ def test_a_run_that_raises_is_a_failed_row_and_the_others_complete(tmp_path, mon
     assert [r["verdict"] for r in again.rows] == ["completed"] * 3
 
 
+@pytest.mark.slow
 def test_outputs_summary_and_plots(tmp_path):
     spec = sw.make_spec(
         "fig2-transport-v1",

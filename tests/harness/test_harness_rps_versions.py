@@ -45,8 +45,8 @@ def _our_names(version):
     "version",
     [
         pytest.param("0.0.0", marks=needs_pip),
-        pytest.param("v1-master", marks=needs_shared),
-        pytest.param("v2", marks=needs_shared),
+        pytest.param("v1-master", marks=[needs_shared, pytest.mark.slow]),
+        pytest.param("v2", marks=[needs_shared, pytest.mark.slow]),
     ],
 )
 def test_star_import_names_equal_the_real_modules(version):
@@ -145,7 +145,10 @@ def test_hybrid_controller_equals_5ec16db():
 
 @pytest.mark.parametrize(
     "version",
-    [pytest.param("0.0.0", marks=needs_pip), pytest.param("v1-master", marks=needs_shared)],
+    [
+        pytest.param("0.0.0", marks=needs_pip),
+        pytest.param("v1-master", marks=[needs_shared, pytest.mark.slow]),
+    ],
 )
 def test_generate_initial_conditions_equals_the_reference_for_a_seed(version):
     code = textwrap.dedent(
