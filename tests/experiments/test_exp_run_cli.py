@@ -16,6 +16,7 @@ from harness.progress import display_available, progress_bar
 SHORT = ["--set", "duration_s=0.1"]
 
 
+@pytest.mark.slow
 def test_run_without_out_makes_a_new_folder_each_time(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "fig1-scale-v1", "--seed", "3", *SHORT]) == 0
@@ -30,6 +31,7 @@ def test_run_without_out_makes_a_new_folder_each_time(tmp_path, monkeypatch, cap
     assert out.count("verdict:") == 2  # one line per run
 
 
+@pytest.mark.slow
 def test_seed_from_the_config_names_the_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "fig1-scale-v1", *SHORT]) == 0
@@ -44,6 +46,7 @@ def test_bad_set_leaves_no_folder(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow
 def test_non_empty_out_is_refused_unless_overwrite(tmp_path, capsys):
     out = tmp_path / "o"
     out.mkdir()
@@ -60,6 +63,7 @@ def test_non_empty_out_is_refused_unless_overwrite(tmp_path, capsys):
     assert "notes.txt" not in names and "metrics.json" in names
 
 
+@pytest.mark.slow
 def test_umask_applies_to_every_output_file(tmp_path):
     old = os.umask(0o077)
     try:

@@ -226,6 +226,7 @@ def test_run_to_folder_api_and_refusal(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["seed"] == 4
 
 
+@pytest.mark.slow
 def test_config_hash_and_modified_flag(tmp_path):
     a = run_to_folder("fig1-scale-v1", tmp_path / "a", figures=False, seed=7)
     b = run_to_folder("fig1-scale-v1", tmp_path / "b", figures=False, seed=8)
@@ -281,6 +282,7 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> Non
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_two_concurrent_runs_into_one_out(tmp_path):
     out = tmp_path / "o"
     flags = tmp_path / "flags"
@@ -320,7 +322,7 @@ def previous_run(tmp_path_factory):
     [
         pytest.param("locked", marks=pytest.mark.slow),
         pytest.param("staged", marks=pytest.mark.slow),
-        "written",
+        pytest.param("written", marks=pytest.mark.slow),
         pytest.param("swapped", marks=pytest.mark.slow),
     ],
 )

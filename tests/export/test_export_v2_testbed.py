@@ -354,6 +354,7 @@ def test_dry_run_refuses_a_folder_without_rps(tmp_path):
         dry_run(tmp_path, rps_path=tmp_path)
 
 
+@pytest.mark.slow
 def test_v2_dry_run_on_the_harness(tmp_path):
     # the harness standing in for rps (its V2 names and debug()), a short fig3 with the QP
     from harness.export import export_experiment

@@ -311,6 +311,7 @@ def test_rigid_motion_property(th, tx, ty, n):
 _flat_mats = arrays(np.float64, (2, 3), elements=st.floats(-2, 2, allow_subnormal=False))
 
 
+@pytest.mark.slow
 @given(rows=_flat_mats, general=arrays(np.float64, (3,), elements=st.floats(-2, 2)))
 def test_polar_rotations_match_svd(rows, general):
     s = np.zeros((2, 3, 3))
