@@ -97,6 +97,7 @@ def _fallback_on(monkeypatch, steps):
     monkeypatch.setattr(SafetyFilter, "__call__", wrapper)
 
 
+@pytest.mark.slow
 def test_fallbacks_never_print_no_errors(tmp_path, monkeypatch, capsys):
     _fallback_on(monkeypatch, {3, 4, 10})
     out = tmp_path / "o"
@@ -109,6 +110,7 @@ def test_fallbacks_never_print_no_errors(tmp_path, monkeypatch, capsys):
     assert doc["verdict"]["verdict"] == "completed with fallbacks"
 
 
+@pytest.mark.slow
 def test_clean_robotarium_run_keeps_the_rps_text(tmp_path, capsys):
     assert main(["run", "fig3-obstacles-v1", "--out", str(tmp_path / "o"), *SHORT]) == 0
     text = capsys.readouterr().out
@@ -116,6 +118,7 @@ def test_clean_robotarium_run_keeps_the_rps_text(tmp_path, capsys):
     assert text.splitlines()[-1] == "verdict: completed"
 
 
+@pytest.mark.slow
 def test_collisions_fail_the_run(tmp_path, monkeypatch, capsys):
     import harness.checks
 
@@ -139,6 +142,7 @@ def test_version(capsys):
     assert out.startswith("harness ") and out.split()[1][0].isdigit()
 
 
+@pytest.mark.slow
 def test_show_without_display_warns_and_runs_headless(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

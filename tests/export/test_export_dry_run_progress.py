@@ -152,6 +152,7 @@ def test_cli_dry_run_of_an_experiment_has_a_total(tmp_path, capsys, monkeypatch)
     assert bar.total == 10 and bar.n == 10  # round(0.33 / 0.033) steps, all counted
 
 
+@pytest.mark.slow
 def test_cli_dry_run_no_bar_when_stderr_is_not_a_terminal(tmp_path, capsys):
     script = tmp_path / "still.py"
     script.write_text(SCRIPT)

@@ -118,6 +118,7 @@ def test_same_readings_as_v2_for_the_same_poses_and_seed():
             )
 
 
+@pytest.mark.slow
 def test_distance_statistics_follow_the_v2_mixture_model():
     # one robot 0.5 m in front of a long wall: sensor 3 (straight ahead, mount x = 0.05) sees it
     wall = np.array([[[0.5, -2.0], [0.5, 2.0]]])
