@@ -146,6 +146,7 @@ def test_duration_within_the_real_codes_range_over_10_seeds():
 
 
 @needs_shared
+@pytest.mark.slow  # runs V2's own start-up for three seeds in a subprocess: minutes of CPU
 @pytest.mark.xfail(
     strict=False,
     reason="open regression of the merged tree (issue 15): seeds 0-2 now take 3758/3812/4461 "
