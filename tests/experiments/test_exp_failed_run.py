@@ -29,6 +29,7 @@ def _raise_on_call(monkeypatch, cls, n, exc):
     monkeypatch.setattr(cls, "__call__", wrapper)
 
 
+@pytest.mark.slow
 def test_filter_raising_mid_run_cli(tmp_path, monkeypatch, capsys):
     # fig3: the safety filter is called once per control step k = 0, 1, ...; it raises at k = 20
     _raise_on_call(monkeypatch, SafetyFilter, 20, InfeasibleSafetyQP("no input satisfies row 3"))
@@ -56,6 +57,7 @@ def test_filter_raising_mid_run_cli(tmp_path, monkeypatch, capsys):
     assert doc["metrics"]["min_robot_distance_m"] > 0  # metrics of what was recorded
 
 
+@pytest.mark.slow
 def test_script_raising_without_a_robotarium(tmp_path, monkeypatch):
     # fig1 (no Robotarium): the controller raises in step 15, after step 14 was recorded
     _raise_on_call(monkeypatch, FormationController, 15, DivergenceError("state exploded"))

@@ -196,6 +196,7 @@ def test_progress_bar_only_on_a_terminal():
     assert quiet.getvalue() == ""
 
 
+@pytest.mark.slow
 def test_reproduce_replaces_its_folder_and_refuses_others(tmp_path, monkeypatch, capsys):
     import experiments.commands as commands
 

@@ -29,6 +29,7 @@ IC = np.array(
 )
 
 
+@pytest.mark.slow
 def test_same_seed_same_start_up():
     a = startup_phase(IC, seed=3)
     b = startup_phase(IC, seed=3)
@@ -74,6 +75,7 @@ def test_bad_arguments():
         simulate_startup(IC, seed="x")
 
 
+@pytest.mark.slow
 def test_v2_robotarium_runs_the_start_up_phase_by_default():
     import random
 
