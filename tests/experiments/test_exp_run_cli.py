@@ -16,6 +16,7 @@ from harness.progress import display_available, progress_bar
 SHORT = ["--set", "duration_s=0.1"]
 
 
+@pytest.mark.slow
 def test_run_without_out_makes_a_new_folder_each_time(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "fig1-scale-v1", "--seed", "3", *SHORT]) == 0
@@ -30,6 +31,7 @@ def test_run_without_out_makes_a_new_folder_each_time(tmp_path, monkeypatch, cap
     assert out.count("verdict:") == 2  # one line per run
 
 
+@pytest.mark.slow
 def test_seed_from_the_config_names_the_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "fig1-scale-v1", *SHORT]) == 0
@@ -44,6 +46,7 @@ def test_bad_set_leaves_no_folder(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow
 def test_non_empty_out_is_refused_unless_overwrite(tmp_path, capsys):
     out = tmp_path / "o"
     out.mkdir()
@@ -60,6 +63,7 @@ def test_non_empty_out_is_refused_unless_overwrite(tmp_path, capsys):
     assert "notes.txt" not in names and "metrics.json" in names
 
 
+@pytest.mark.slow
 def test_umask_applies_to_every_output_file(tmp_path):
     old = os.umask(0o077)
     try:
@@ -93,6 +97,7 @@ def _fallback_on(monkeypatch, steps):
     monkeypatch.setattr(SafetyFilter, "__call__", wrapper)
 
 
+@pytest.mark.slow
 def test_fallbacks_never_print_no_errors(tmp_path, monkeypatch, capsys):
     _fallback_on(monkeypatch, {3, 4, 10})
     out = tmp_path / "o"
@@ -105,6 +110,7 @@ def test_fallbacks_never_print_no_errors(tmp_path, monkeypatch, capsys):
     assert doc["verdict"]["verdict"] == "completed with fallbacks"
 
 
+@pytest.mark.slow
 def test_clean_robotarium_run_keeps_the_rps_text(tmp_path, capsys):
     assert main(["run", "fig3-obstacles-v1", "--out", str(tmp_path / "o"), *SHORT]) == 0
     text = capsys.readouterr().out
@@ -112,6 +118,7 @@ def test_clean_robotarium_run_keeps_the_rps_text(tmp_path, capsys):
     assert text.splitlines()[-1] == "verdict: completed"
 
 
+@pytest.mark.slow
 def test_collisions_fail_the_run(tmp_path, monkeypatch, capsys):
     import harness.checks
 
@@ -135,6 +142,7 @@ def test_version(capsys):
     assert out.startswith("harness ") and out.split()[1][0].isdigit()
 
 
+@pytest.mark.slow
 def test_show_without_display_warns_and_runs_headless(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -188,6 +196,7 @@ def test_progress_bar_only_on_a_terminal():
     assert quiet.getvalue() == ""
 
 
+@pytest.mark.slow
 def test_reproduce_replaces_its_folder_and_refuses_others(tmp_path, monkeypatch, capsys):
     import experiments.commands as commands
 

@@ -29,6 +29,7 @@ IC = np.array(
 )
 
 
+@pytest.mark.slow
 def test_same_seed_same_start_up():
     a = startup_phase(IC, seed=3)
     b = startup_phase(IC, seed=3)
@@ -74,6 +75,7 @@ def test_bad_arguments():
         simulate_startup(IC, seed="x")
 
 
+@pytest.mark.slow
 def test_v2_robotarium_runs_the_start_up_phase_by_default():
     import random
 
@@ -134,6 +136,7 @@ _REAL = textwrap.dedent(
 
 @needs_shared
 @pytest.mark.heavy
+@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
 def test_duration_within_the_real_codes_range_over_10_seeds():
     real_steps = json.loads(refs.run_reference("v2", _REAL.format(ic=IC.tolist(), n=10), 1800))
     ours = [startup_phase(IC, seed=s).steps for s in range(10)]
@@ -145,6 +148,7 @@ def test_duration_within_the_real_codes_range_over_10_seeds():
 
 
 @needs_shared
+@pytest.mark.slow  # runs V2's own start-up for three seeds in a subprocess: minutes of CPU
 @pytest.mark.xfail(
     strict=False,
     reason="open regression of the merged tree (issue 15): seeds 0-2 now take 3758/3812/4461 "
