@@ -31,7 +31,14 @@ from harness.noise import NoiseModel
 from harness.obstacles import CircleObstacle, MovingCircleObstacle
 from robot_models import unicycle as _uni
 
-__all__ = ["SATURATION_RULES", "ARobotarium", "Robotarium", "RobotariumABC", "StepLimitReached"]
+__all__ = [
+    "SATURATION_RULES",
+    "ARobotarium",
+    "KeywordOnlyError",
+    "Robotarium",
+    "RobotariumABC",
+    "StepLimitReached",
+]
 
 #: ``"per_wheel"``: clip each wheel in ``step()`` (current master, default);
 #: ``"v_omega"``: clamp |v| and |ω| in ``set_velocities()`` (the 2020 PyPI package).
@@ -105,6 +112,13 @@ def _grid_initial_conditions(
 
 class StepLimitReached(HarnessError, RuntimeError):
     """``step()`` was called more than ``max_steps`` times (``harness run --max-steps``)."""
+
+
+class KeywordOnlyError(HarnessError, TypeError):
+    """Positional constructor arguments under the V2 rule set (V2's ``Robotarium(**kwargs)``)."""
+
+
+_V1_POSITIONAL = ("number_of_robots", "show_figure", "sim_in_real_time", "initial_conditions")
 
 
 def _rps_default_poses(rules, n: int) -> np.ndarray:
@@ -443,8 +457,9 @@ class Robotarium(RobotariumABC):
     ----------
     number_of_robots : int
         N in 0..50.
-    show_figure : bool
+    show_figure : bool or None
         Open a window drawing the arena (``harness run`` without ``--show`` turns it off).
+        None (the default): True, as V1; False under the V2 rule set, as V2.
     sim_in_real_time : bool
         Throttle ``step()`` to one step per 0.033 s of wall time.
     initial_conditions : (3, N) array, optional
@@ -470,14 +485,40 @@ class Robotarium(RobotariumABC):
         Physics settings (:class:`harness.arena.Arena`).
     skip_initialization, show_arena_boundaries, show_robot_patches, show_distance_endpoints, \
 show_distance_rays, show_obstacles, use_distance_sensors
-        V2 construction keys (accepted; the harness places robots at their initial conditions
-        directly, as V2 with ``skip_initialization=True``; sensors are not simulated).
+        V2 construction keys.  Under the V2 rule set (``rps_version="v2"``) the robots start
+        on V2's charger slots and drive to ``initial_conditions`` with V2's start-up phase
+        (:mod:`harness.startup`) unless ``skip_initialization`` (or ``skip_startup``) is set,
+        and the sensors are simulated (:mod:`harness.sensors`); otherwise the keys are accepted
+        and the robots start at their initial conditions, as V2 with
+        ``skip_initialization=True``.
+    rps_version : {"0.0.0", "v1-master", "v2"} or None
+        The reference rule set mirrored (:mod:`harness.utilities.versions`).  Under ``"v2"``
+        the constructor takes keyword arguments only, as V2's ``Robotarium(**kwargs)``:
+        positional arguments raise :class:`KeywordOnlyError` (a ``TypeError``).
     """
+
+    def __new__(cls, *args: Any, **options: Any):
+        # V2's constructor is ``Robotarium(**kwargs)``: a positional argument is a TypeError
+        # there, so under the V2 rule set (``rps_version="v2"``, or ``harness run --as-rps`` with
+        # it) it is one here too.  The V1 rule sets and the harness's own mode stay positional.
+        if args:
+            version = options.get("rps_version", _session["options"].get("rps_version"))
+            if version == "v2":
+                given = ", ".join(
+                    f"{name}={value!r:.40}" for name, value in zip(_V1_POSITIONAL, args)
+                )
+                raise KeywordOnlyError(
+                    f"Robotarium() takes keyword arguments only under the V2 rule set (V2's "
+                    f"constructor is Robotarium(**kwargs)), got {len(args)} positional "
+                    f"argument(s) ({given}); pass them by name, e.g. "
+                    "Robotarium(number_of_robots=N, show_figure=False, initial_conditions=ic)"
+                )
+        return super().__new__(cls)
 
     def __init__(
         self,
         number_of_robots: int = -1,
-        show_figure: bool = True,
+        show_figure: bool | None = None,
         sim_in_real_time: bool = True,
         initial_conditions=_NO_POSES,
         **options: Any,

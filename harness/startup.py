@@ -28,7 +28,14 @@ V2's rules (``Robotarium.initialize``):
 Start poses (:func:`simulate_startup`): V2's charger slots, ``generate_initial_poses(N,
 width=3.2 − 0.11, height=2 − 0.11)`` (22 slots, ``random.sample``).  Steps use V2's plant: the
 wheel speeds clipped to ±12.5 rad/s with V2's BASE_LENGTH = 0.11 m, then a forward-Euler step
-of 0.033 s.  Durations are steps × 0.033 s, as V2's ``debug()`` counts them.
+of 0.033 s, then V2's sensor simulation (encoders and IMU, and the distance sensors when
+enabled), whose noise is drawn from the same generator as the waypoints: V2 draws both from
+NumPy's global state, so the waypoints a seed gives depend on the sensor draws made before
+them.  Durations are steps × 0.033 s, as V2's ``debug()`` counts them.
+
+With the same seeds (``random.seed(s)`` and ``np.random.seed(s)`` before V2's constructor,
+``seed=s`` here) and ``solver="rps"``, :func:`startup_phase` takes the same number of steps as
+V2's ``initialize`` and ends on the same poses (agreement ~1e-12 m, the QP's round-off).
 """
 
 from __future__ import annotations
@@ -84,12 +91,15 @@ class StartupResult:
         ``steps × 0.033`` [s] (``math.inf`` when not reached).
     poses : (3, N) array
         Poses at the end [m, m, rad].
+    waypoints : int
+        Deadlock-breaker waypoints drawn (each one takes three draws from the generator).
     """
 
     steps: int
     reached: bool
     duration: float
     poses: np.ndarray
+    waypoints: int = 0
 
 
 def charger_poses(n: int, rng: random.Random | None = None) -> np.ndarray:
@@ -174,11 +184,12 @@ def drive_to_initial_conditions(
     waypointing = np.zeros(n, dtype=bool)
     waypoints = _m.generate_random_poses(n, spacing=0.4, width=2.75, height=1.75, rng=source)
     steps = 1
+    drawn = 0
     plant.step()
     ids = np.arange(n)
     while not at_pose(x, ic)[0]:
         if max_steps is not None and steps >= max_steps:
-            return StartupResult(steps, False, math.inf, _final_poses(plant, x))
+            return StartupResult(steps, False, math.inf, _final_poses(plant, x), drawn)
         x = plant.get_poses()
         dxu = controller(x, ic)
         done = at_pose(x, ic)[1]
@@ -193,10 +204,12 @@ def drive_to_initial_conditions(
                 elif step - timers[i] > dl_steps:
                     waypoints[:, i] = _draw_waypoint(source, x[:, i], reach, bounds)
                     timers[i] = step
+                    drawn += 1
             elif step - timers[i] > dl_steps and moved < dl_eps:
                 waypointing[i] = True
                 waypoints[:, i] = _draw_waypoint(source, x[:, i], reach, bounds)
                 timers[i] = step
+                drawn += 1
             elif (
                 moved > dl_eps
                 or np.linalg.norm(controller(x[:, i : i + 1], ic[:, i : i + 1])[:, 0]) <= small
@@ -207,7 +220,7 @@ def drive_to_initial_conditions(
         plant.set_velocities(ids, barrier(dxu, x))
         plant.step()
         steps += 1
-    return StartupResult(steps, True, steps * _uni.TIME_STEP, _final_poses(plant, x))
+    return StartupResult(steps, True, steps * _uni.TIME_STEP, _final_poses(plant, x), drawn)
 
 
 def _final_poses(plant, last_read: np.ndarray) -> np.ndarray:
@@ -217,11 +230,30 @@ def _final_poses(plant, last_read: np.ndarray) -> np.ndarray:
 
 
 class _Plant:
-    """V2's unicycle plant without checks or sensors (per-wheel clip with L = 0.11 m)."""
+    """V2's unicycle plant without checks (per-wheel clip with L = 0.11 m), with its sensors.
 
-    def __init__(self, poses: np.ndarray) -> None:
+    V2's ``step()`` simulates the encoders and the IMU on every step, the start-up steps
+    included, drawing ``12 N`` normal variates from NumPy's global generator (and the distance
+    sensors' draws when they are enabled) after the pose update.  The deadlock breaker's
+    waypoints come from the same generator, so a start-up that draws a waypoint only matches
+    V2's when the plant consumes the same draws in between: ``rng`` is shared with the
+    waypoint draws, as V2 shares the global state.
+    """
+
+    def __init__(
+        self, poses: np.ndarray, rng, *, use_distance_sensors: bool = False, obstacles=None
+    ) -> None:
+        from harness.sensors import SensorSuite
+
         self.poses = poses.copy()
         self.dxu = np.zeros((2, poses.shape[1]))
+        self.sensors = SensorSuite(
+            poses.shape[1],
+            use_distance_sensors=use_distance_sensors,
+            obstacles=obstacles,
+            rng=rng,
+            base_length=_V2_BASE_LENGTH,
+        )
 
     def get_poses(self) -> np.ndarray:
         return self.poses.copy()
@@ -235,6 +267,7 @@ class _Plant:
         )
         self.dxu = dxu
         self.poses = _uni.integrate_unicycle(self.poses, dxu, _uni.TIME_STEP)
+        self.sensors.update(self.poses, dxu)
 
 
 def simulate_startup(
@@ -244,6 +277,8 @@ def simulate_startup(
     start_poses=None,
     solver: str = "rps",
     max_time: float = 600.0,
+    use_distance_sensors: bool = False,
+    obstacles=None,
 ) -> float:
     """Duration [s] of V2's start-up phase to ``initial_conditions`` (3, N), seeded.
 
@@ -260,6 +295,12 @@ def simulate_startup(
         See :func:`drive_to_initial_conditions`.
     max_time : float
         Give up after this simulated time [s] and return ``math.inf``.
+    use_distance_sensors : bool
+        As V2's constructor key: with it, every start-up step also draws the distance
+        sensors' noise (which moves the waypoint draws along NumPy's stream, as in V2).
+    obstacles : (M, 2, 2) array or None
+        Line segments the distance sensors see (V2's ``obstacles``; the start-up's barrier
+        does not avoid them, as in V2).
 
     Returns
     -------
@@ -267,7 +308,13 @@ def simulate_startup(
         steps × 0.033 s, or ``math.inf`` if the robots did not all arrive within ``max_time``.
     """
     return startup_phase(
-        initial_conditions, seed=seed, start_poses=start_poses, solver=solver, max_time=max_time
+        initial_conditions,
+        seed=seed,
+        start_poses=start_poses,
+        solver=solver,
+        max_time=max_time,
+        use_distance_sensors=use_distance_sensors,
+        obstacles=obstacles,
     ).duration
 
 
@@ -278,6 +325,8 @@ def startup_phase(
     start_poses=None,
     solver: str = "rps",
     max_time: float = 600.0,
+    use_distance_sensors: bool = False,
+    obstacles=None,
 ) -> StartupResult:
     """:func:`simulate_startup` with the whole :class:`StartupResult`."""
     ic = np.asarray(initial_conditions, dtype=float)
@@ -292,16 +341,19 @@ def startup_phase(
         raise RangeError(f"max_time must be a positive number of seconds, got {max_time!r}")
     if seed is not None and not isinstance(seed, (int, np.integer)):
         raise ConfigError(f"seed must be an int or None, got {seed!r}")
+    if not isinstance(use_distance_sensors, bool):
+        raise ConfigError(f"use_distance_sensors must be a bool, got {use_distance_sensors!r}")
     n = ic.shape[1]
     if start_poses is None:
         start = charger_poses(n, random.Random(seed))
     else:
         start = as_array("start_poses", start_poses, (3, n)).copy()
-    plant = _Plant(start)
+    rng = np.random.RandomState(seed)
+    plant = _Plant(start, rng, use_distance_sensors=use_distance_sensors, obstacles=obstacles)
     return drive_to_initial_conditions(
         plant,
         ic,
-        rng=np.random.RandomState(seed),
+        rng=rng,
         solver=solver,
         max_steps=max(1, math.ceil(max_time / _uni.TIME_STEP)),
     )

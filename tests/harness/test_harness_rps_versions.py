@@ -355,3 +355,56 @@ def test_redirect_is_undone():
 
         assert m is table["rps.utilities.misc"]
     assert "rps.utilities.misc" not in sys.modules or sys.modules["rps.utilities.misc"] is not m
+
+
+_POSITIONAL = (
+    "import numpy as np\nimport rps.robotarium as robotarium\n"
+    "r = robotarium.Robotarium(2, False, False, np.array([[0., .5], [0., 0.], [0., 0.]]))\n"
+    "r.get_poses(); r.step()\n"
+)
+
+
+def test_v2_construction_is_keyword_only(tmp_path):
+    from harness.robotarium import KeywordOnlyError, Robotarium
+
+    ic = np.array([[0.0, 0.5], [0.0, 0.0], [0.0, 0.0]])
+    with pytest.raises(TypeError, match="keyword arguments only") as info:
+        Robotarium(2, False, rps_version="v2", skip_initialization=True)
+    assert isinstance(info.value, KeywordOnlyError)
+    assert "number_of_robots=2, show_figure=False" in str(info.value)
+    # one positional argument is enough, whatever the others
+    with pytest.raises(KeywordOnlyError):
+        Robotarium(2, rps_version="v2", initial_conditions=ic, skip_initialization=True)
+    # by name it builds, and V2's show_figure default (False) applies
+    r = Robotarium(number_of_robots=2, initial_conditions=ic, rps_version="v2", skip_startup=True)
+    assert r.show_figure is False and r.rps_version == "v2"
+    # the V1 rule sets and the harness's own mode keep V1's positional constructor
+    for version in ("0.0.0", "v1-master", None):
+        r = Robotarium(2, False, False, ic, rps_version=version)
+        assert r.number_of_robots == 2 and r.show_figure is False
+    assert Robotarium(number_of_robots=1, sim_in_real_time=False).show_figure is True
+
+
+def test_v2_script_with_positional_construction_fails_under_as_rps(tmp_path):
+    script = tmp_path / "pos.py"
+    script.write_text(_POSITIONAL)
+    with pytest.raises(TypeError, match="keyword arguments only"):
+        run_script(script, as_rps=True, rps_version="v2", skip_startup=True)
+    for version in ("0.0.0", "v1-master"):
+        run_script(script, as_rps=True, rps_version=version)  # positional is V1's API
+
+
+@needs_shared
+def test_real_v2_rejects_positional_construction_too():
+    code = textwrap.dedent(
+        """
+        import rps.robotarium as rr
+        try:
+            rr.Robotarium(2, False)
+        except TypeError as e:
+            print("TypeError")
+        else:
+            print("built")
+        """
+    )
+    assert refs.run_reference("v2", code, 300).strip().splitlines()[-1] == "TypeError"

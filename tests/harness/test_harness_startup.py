@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import sys
 import textwrap
 from pathlib import Path
@@ -20,6 +21,8 @@ import _rps_refs as refs
 
 needs_shared = pytest.mark.skipif(not refs.have_shared(), reason="../shared/data/rps absent")
 
+#: Six robots in a crowded block: V2's start-up deadlocks and draws waypoints for thousands of
+#: steps (1470-4686 on V2's own code for seeds 0-5); the 10-seed comparison uses it.
 IC = np.array(
     [
         [-0.9, -0.3, 0.3, 0.9, -0.5, 0.5],
@@ -27,24 +30,38 @@ IC = np.array(
         [0.0, 1.0, 2.0, -1.0, 3.0, -2.5],
     ]
 )
+#: Three robots, short start-ups (seed 0: 815 steps with one deadlock waypoint; seed 2: 513
+#: steps, none): what the tests that run in CI use.
+EASY = np.array([[-0.6, 0.0, 0.6], [0.0, 0.2, 0.0], [0.5, -1.0, 2.0]])
 
 
 def test_same_seed_same_start_up():
-    a = startup_phase(IC, seed=3)
-    b = startup_phase(IC, seed=3)
+    a = startup_phase(EASY, seed=2)
+    b = startup_phase(EASY, seed=2)
     assert a.reached and a.steps == b.steps
     np.testing.assert_array_equal(a.poses, b.poses)
     # it ends at the initial conditions, by V2's at-pose test (0.05 m, 0.2 rad)
-    err = a.poses - IC
+    err = a.poses - EASY
     assert np.all(np.hypot(err[0], err[1]) <= 0.05 + 0.01)
     assert np.all(np.abs(np.arctan2(np.sin(err[2]), np.cos(err[2]))) <= 0.2 + 0.05)
     assert a.duration == pytest.approx(a.steps * 0.033)
-    assert simulate_startup(IC, seed=3) == a.duration
+    assert simulate_startup(EASY, seed=2) == a.duration
+    # another seed: other charger slots, another start-up
+    c = startup_phase(EASY, seed=1)
+    assert c.reached and c.steps != a.steps
+
+
+def test_truncated_start_up_is_reproducible_past_a_waypoint():
+    # the crowded block draws its first waypoint at step 442 (seed 0; V2's code too); stop at
+    # 16 s = 485 steps
+    a = startup_phase(IC, seed=0, max_time=16.0)
+    b = startup_phase(IC, seed=0, max_time=16.0)
+    assert not a.reached and a.duration == math.inf and a.steps == b.steps == 485
+    assert a.waypoints == b.waypoints >= 1
+    np.testing.assert_array_equal(a.poses, b.poses)
 
 
 def test_seed_chooses_the_charger_slots():
-    import random
-
     slots = {tuple(np.round(charger_poses(6, random.Random(s))[0], 6)) for s in range(6)}
     assert len(slots) > 1
     p = charger_poses(22, random.Random(0))
@@ -75,33 +92,31 @@ def test_bad_arguments():
 
 
 def test_v2_robotarium_runs_the_start_up_phase_by_default():
-    import random
-
     state, pystate = np.random.get_state(), random.getstate()  # noqa: NPY002
     try:
-        np.random.seed(1)  # noqa: NPY002
-        random.seed(1)
+        np.random.seed(2)  # noqa: NPY002
+        random.seed(2)
         r = Robotarium(
-            number_of_robots=6,
+            number_of_robots=3,
             show_figure=False,
             sim_in_real_time=False,
-            initial_conditions=IC.copy(),
+            initial_conditions=EASY.copy(),
             rps_version="v2",
         )
         assert r.startup_steps > 100
         assert r.iterations == r.startup_steps
         assert r.checker.v2_counts()["robots_too_close"] == 0  # no checks while initialising
         x = r.get_poses()
-        assert np.all(np.hypot(*(x[:2] - IC[:2])) < 0.07)
+        assert np.all(np.hypot(*(x[:2] - EASY[:2])) < 0.07)
         r.step()
         skipped = Robotarium(
-            number_of_robots=6,
+            number_of_robots=3,
             show_figure=False,
-            initial_conditions=IC.copy(),
+            initial_conditions=EASY.copy(),
             rps_version="v2",
             skip_initialization=True,
         )
-        np.testing.assert_array_equal(skipped.get_poses(), IC)
+        np.testing.assert_array_equal(skipped.get_poses(), EASY)
         assert skipped.startup_steps == 0 and skipped.iterations == 0
     finally:
         np.random.set_state(state)  # noqa: NPY002
@@ -118,45 +133,123 @@ _REAL = textwrap.dedent(
         def time():
             T.t += 1.0
             return T.t
-    rr.time = T
+    rr.time = T  # sim_in_real_time's busy-wait returns at once
     ic = np.array({ic})
-    out = []
-    for seed in range({n}):
+    for seed in {seeds}:
         random.seed(seed); np.random.seed(seed)
         with contextlib.redirect_stdout(io.StringIO()):
             r = rr.Robotarium(number_of_robots=ic.shape[1], show_figure=False,
                               initial_conditions=ic.copy())
-        out.append(r._iteration)
-    print(json.dumps(out))
+        print(json.dumps({{"seed": seed, "steps": r._iteration, "poses": r._poses.tolist()}}))
     """
 )
+
+
+def _real_startups(ic, seeds, timeout: int) -> dict[int, tuple[int, np.ndarray]]:
+    """V2's own ``initialize`` for each seed (random and np.random seeded): steps and poses."""
+    out = refs.run_reference("v2", _REAL.format(ic=ic.tolist(), seeds=list(seeds)), timeout)
+    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    return {d["seed"]: (d["steps"], np.array(d["poses"])) for d in rows}
+
+
+#: Seeds of the step-for-step comparison on EASY: seed 0 draws a deadlock waypoint (so the
+#: sensor draws V2 makes before it matter), seed 2 none.
+PARITY_SEEDS = (0, 2)
+
+
+@pytest.fixture(scope="module")
+def real_parity():
+    return _real_startups(EASY, PARITY_SEEDS, 1800)
+
+
+def _wrapped(d):
+    return np.arctan2(np.sin(d), np.cos(d))
+
+
+@needs_shared
+@pytest.mark.slow
+def test_same_steps_and_poses_as_v2(real_parity):
+    """startup_phase (reference solver) against V2's own code: same steps, same poses.
+
+    The waypoints come from the same generator as V2's per-step sensor noise; a plant that
+    skipped those draws drew other waypoints from the first deadlock on (IC, seed 0: 1712 steps
+    against V2's 3758); EASY's seed 0 draws one.
+    """
+    for seed in PARITY_SEEDS:
+        ours = startup_phase(EASY, seed=seed)
+        steps, poses = real_parity[seed]
+        assert ours.waypoints >= (1 if seed == 0 else 0)
+        assert ours.reached and ours.steps == steps, (seed, ours.steps, steps)
+        d = ours.poses - poses
+        d[2] = _wrapped(d[2])
+        assert np.max(np.abs(d)) <= 1e-6, (seed, np.max(np.abs(d)))
+
+
+@needs_shared
+@pytest.mark.slow
+def test_v2_robotarium_start_up_equals_v2(real_parity):
+    """The harness's V2 ``Robotarium`` (what ``harness run --as-rps`` builds) against V2."""
+    import contextlib
+    import io
+
+    seed = PARITY_SEEDS[0]  # with its waypoint
+    state, pystate = np.random.get_state(), random.getstate()  # noqa: NPY002
+    try:
+        random.seed(seed)
+        np.random.seed(seed)  # noqa: NPY002
+        with contextlib.redirect_stdout(io.StringIO()):
+            r = Robotarium(
+                number_of_robots=3,
+                show_figure=False,
+                sim_in_real_time=False,
+                initial_conditions=EASY.copy(),
+                rps_version="v2",
+            )
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+        random.setstate(pystate)
+    steps, poses = real_parity[seed]
+    assert r.startup_steps == r.iterations == steps
+    d = r.poses - poses
+    d[2] = _wrapped(d[2])
+    assert np.max(np.abs(d)) <= 1e-6
+
+
+def test_start_up_plant_draws_v2s_sensor_noise_from_the_waypoint_generator():
+    """Each start-up step draws V2's sensor noise (encoders 2×N, accelerometer, gyro and
+    magnetometer 3×N each, orientation N) from the generator the waypoints come from, as V2
+    draws both from NumPy's global state; so a waypoint drawn after k steps is V2's."""
+    from harness.startup import _Plant
+
+    n = 4
+    rng = np.random.RandomState(11)
+    plant = _Plant(charger_poses(n, random.Random(0)), rng)
+    plant.set_velocities(np.arange(n), np.array([[0.1, 0.2, -0.1, 0.0], [1.0, 0.0, 2.0, -3.0]]))
+    for _ in range(3):
+        plant.step()
+    ref = np.random.RandomState(11)
+    for _ in range(3):
+        for shape in ((2, n), (3, n), (3, n), (3, n), (n,)):
+            ref.randn(*shape)
+    assert rng.uniform() == ref.uniform()
+    # the readings are the ones those draws give (gyro z = ω + noise)
+    assert plant.sensors.gyros.shape == (3, n)
+    assert np.all(np.abs(plant.sensors.gyros[2] - plant.dxu[1]) < 0.02)
 
 
 @needs_shared
 @pytest.mark.heavy
 def test_duration_within_the_real_codes_range_over_10_seeds():
-    real_steps = json.loads(refs.run_reference("v2", _REAL.format(ic=IC.tolist(), n=10), 1800))
-    ours = [startup_phase(IC, seed=s).steps for s in range(10)]
+    """Seeds 0-9: the reference solver gives V2's step counts exactly; the harness's own
+    solver (piqp, exact optimum; what ``harness export`` uses to warn about slow start-ups)
+    stays within the real code's range."""
+    seeds = range(10)
+    real = _real_startups(IC, seeds, 7200)
+    real_steps = [real[s][0] for s in seeds]
+    ours = [startup_phase(IC, seed=s).steps for s in seeds]
+    assert ours == real_steps
+    theirs = [startup_phase(IC, seed=s, solver="harness").steps for s in seeds]
     lo, hi = min(real_steps), max(real_steps)
-    assert all(s < math.inf for s in ours)
-    slack = 0.1 * (hi - lo) + 30  # a few steps of deadlock-breaker draws
-    assert lo - slack <= min(ours) and max(ours) <= hi + slack, (real_steps, ours)
-    assert abs(np.median(ours) - np.median(real_steps)) <= 0.25 * np.median(real_steps)
-
-
-@needs_shared
-@pytest.mark.xfail(
-    strict=False,
-    reason="open regression of the merged tree (issue 15): seeds 0-2 now take 3758/3812/4461 "
-    "start-up steps in the harness and 1712/2173/3974 in V2's own code (both 825-872 on the "
-    "V2-mode branch alone), so the step-for-step comparison no longer holds",
-)
-def test_same_steps_and_poses_as_v2_for_three_seeds():
-    real = json.loads(
-        refs.run_reference(
-            "v2", _REAL.format(ic=IC.tolist(), n=3).replace("r._iteration", "r._iteration"), 900
-        )
-    )
-    ours = [startup_phase(IC, seed=s).steps for s in range(3)]
-    # identical unless a deadlock waypoint is drawn (V2 interleaves its sensor draws with them)
-    assert sum(a == b for a, b in zip(real, ours)) >= 2, (real, ours)
+    slack = 0.1 * (hi - lo)
+    assert lo - slack <= min(theirs) and max(theirs) <= hi + slack, (real_steps, theirs)
+    assert abs(np.median(theirs) - np.median(real_steps)) <= 0.25 * np.median(real_steps)
