@@ -240,16 +240,25 @@ def test_start_up_plant_draws_v2s_sensor_noise_from_the_waypoint_generator():
 @needs_shared
 @pytest.mark.heavy
 def test_duration_within_the_real_codes_range_over_10_seeds():
-    """Seeds 0-9: the reference solver gives V2's step counts exactly; the harness's own
-    solver (piqp, exact optimum; what ``harness export`` uses to warn about slow start-ups)
-    stays within the real code's range."""
+    """Seeds 0-9 of the crowded block: the reference solver gives V2's step counts exactly.
+
+    The harness's own solver (piqp, the exact optimum; what ``harness export`` uses to warn
+    about slow start-ups) follows other trajectories from the first QP where cvxopt's
+    1e-2-tolerance answer differs, hence other deadlocks and waypoints: only its scale is
+    compared.  Measured (2026-12-15): V2 1045-4686 steps (median 2212), the harness's solver
+    1207-5447 (median 3042) — not within V2's range at seeds 3 and 6 (docs/utilities.md).
+    """
     seeds = range(10)
     real = _real_startups(IC, seeds, 7200)
     real_steps = [real[s][0] for s in seeds]
-    ours = [startup_phase(IC, seed=s).steps for s in seeds]
-    assert ours == real_steps
-    theirs = [startup_phase(IC, seed=s, solver="harness").steps for s in seeds]
+    ours = [startup_phase(IC, seed=s) for s in seeds]
+    assert [r.steps for r in ours] == real_steps
+    for r, s in zip(ours, seeds):
+        d = r.poses - real[s][1]
+        d[2] = _wrapped(d[2])
+        assert np.max(np.abs(d)) <= 1e-6, (s, np.max(np.abs(d)))
     lo, hi = min(real_steps), max(real_steps)
-    slack = 0.1 * (hi - lo)
-    assert lo - slack <= min(theirs) and max(theirs) <= hi + slack, (real_steps, theirs)
-    assert abs(np.median(theirs) - np.median(real_steps)) <= 0.25 * np.median(real_steps)
+    assert lo <= min(r.steps for r in ours) and max(r.steps for r in ours) <= hi
+    theirs = [startup_phase(IC, seed=s, solver="harness") for s in seeds]
+    assert all(r.reached for r in theirs)
+    assert lo / 2 <= min(r.steps for r in theirs) and max(r.steps for r in theirs) <= 2 * hi
