@@ -245,7 +245,7 @@ def test_duration_within_the_real_codes_range_over_10_seeds():
     The harness's own solver (piqp, the exact optimum; what ``harness export`` uses to warn
     about slow start-ups) follows other trajectories from the first QP where cvxopt's
     1e-2-tolerance answer differs, hence other deadlocks and waypoints: only its scale is
-    compared.  Measured (2026-12-15): V2 1045-4686 steps (median 2212), the harness's solver
+    compared.  Measured (2026-12-15): V2 1045-4686 steps (median 2211.5), the harness's solver
     1207-5447 (median 3042) — not within V2's range at seeds 3 and 6 (docs/utilities.md).
     """
     seeds = range(10)
