@@ -145,11 +145,16 @@ _REAL = textwrap.dedent(
 )
 
 
-def _real_startups(ic, seeds, timeout: int) -> dict[int, tuple[int, np.ndarray]]:
-    """V2's own ``initialize`` for each seed (random and np.random seeded): steps and poses."""
-    out = refs.run_reference("v2", _REAL.format(ic=ic.tolist(), seeds=list(seeds)), timeout)
+def _parse_real(out: str) -> dict[int, tuple[int, np.ndarray]]:
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     return {d["seed"]: (d["steps"], np.array(d["poses"])) for d in rows}
+
+
+def _real_startups(ic, seeds, timeout: int) -> dict[int, tuple[int, np.ndarray]]:
+    """V2's own ``initialize`` for each seed (random and np.random seeded): steps and poses."""
+    return _parse_real(
+        refs.run_reference("v2", _REAL.format(ic=ic.tolist(), seeds=list(seeds)), timeout)
+    )
 
 
 #: Seeds of the step-for-step comparison on EASY: seed 0 draws a deadlock waypoint (so the
@@ -249,9 +254,15 @@ def test_duration_within_the_real_codes_range_over_10_seeds():
     1207-5447 (median 3042) — not within V2's range at seeds 3 and 6 (docs/utilities.md).
     """
     seeds = range(10)
-    real = _real_startups(IC, seeds, 7200)
+    # V2's runs in another process while the harness's run here (two cores: half the wait)
+    background = refs.Reference("v2", _REAL.format(ic=IC.tolist(), seeds=list(seeds)))
+    try:
+        ours = [startup_phase(IC, seed=s) for s in seeds]
+        theirs = [startup_phase(IC, seed=s, solver="harness") for s in seeds]
+        real = _parse_real(background.result(7200))
+    finally:
+        background.stop()
     real_steps = [real[s][0] for s in seeds]
-    ours = [startup_phase(IC, seed=s) for s in seeds]
     assert [r.steps for r in ours] == real_steps
     for r, s in zip(ours, seeds):
         d = r.poses - real[s][1]
@@ -259,6 +270,5 @@ def test_duration_within_the_real_codes_range_over_10_seeds():
         assert np.max(np.abs(d)) <= 1e-6, (s, np.max(np.abs(d)))
     lo, hi = min(real_steps), max(real_steps)
     assert lo <= min(r.steps for r in ours) and max(r.steps for r in ours) <= hi
-    theirs = [startup_phase(IC, seed=s, solver="harness") for s in seeds]
     assert all(r.reached for r in theirs)
     assert lo / 2 <= min(r.steps for r in theirs) and max(r.steps for r in theirs) <= 2 * hi
