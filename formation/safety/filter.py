@@ -1101,7 +1101,11 @@ class SafetyFilter:
         Ps[n + np.arange(k), n + np.arange(k)] = w
         qs = np.concatenate([problem.q, np.sqrt(w)])
         lbs = np.concatenate([lb, np.zeros(k)])
-        ubs = np.concatenate([ub, np.full(k, np.inf)])
+        # a finite slack bound, never active: row r needs at most its largest violation over
+        # the box, max(G_r u) - h_r (an infinite bound breaks quadprog and cvxopt)
+        Gk = G[soft_idx]
+        worst = np.maximum(Gk * lb, Gk * ub).sum(axis=1) - hc[soft_idx]
+        ubs = np.concatenate([ub, np.maximum(worst, 0.0) + 1.0])
         x, status = self._relax_solver(Ps, qs, Gs, hc, lbs, ubs)
         if x is None:
             return None, status

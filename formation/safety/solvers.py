@@ -67,8 +67,12 @@ def check_solver_name(name: str) -> str:
 
 #: Per-solver options used unless overridden (tight, so all back ends agree to ~1e-7).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    # the duality gap stays at piqp's default (1e-8): at 1e-14 its interior point would be
+    # within 1e-6 of daqp on all but 3 corpus QPs, but reaches max_iter on 2 (QP corpus)
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500},
-    "daqp": {},
+    # daqp's default primal tolerance (1e-6) accepts a row violated by 7e-7 and then ends on
+    # another vertex, up to 2.7e-4 from the optimum on coupled QPs (N >= 50; QP corpus)
+    "daqp": {"primal_tol": 1e-9},
     "quadprog": {},
     "osqp": {
         "eps_abs": 1e-10,

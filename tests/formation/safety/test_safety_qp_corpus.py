@@ -63,43 +63,37 @@ REFERENCE_OPTIONS = {"primal_tol": 1e-12, "dual_tol": 1e-12}
 #: agreement on this corpus, with the measured cause (docs/safety.md, *QP corpus*).  Regenerate
 #: with the corpus: ``python tools/record_qp_corpus.py --report`` prints the pairs.
 KNOWN_GAPS: dict[str, tuple[str, frozenset[str]]] = {
-    "daqp": (
-        "its default primal_tol 1e-6 accepts a stopping-ball row violated by up to 7e-7 and "
-        "stops at another vertex, up to 2.7e-4 from the solution on N = 50/200 default-form "
-        "QPs (primal_tol=1e-9: 1e-15 on the whole corpus)",
-        frozenset("p019 p020 p028".split()),
-    ),
+    # daqp: none since DEFAULT_OPTIONS["daqp"] sets primal_tol 1e-9 (at its default 1e-6 it
+    # accepted a row violated by 7e-7 and stopped up to 2.7e-4 from the solution at N >= 50)
     "piqp": (
         "interior point: a bound or row active with a zero multiplier (a nominal input "
-        "component exactly on the box) ends ~sqrt(duality-gap tolerance 1e-8) = 1e-5 off it, "
-        "up to 5.6e-5; relaxation QPs (slack weights 1e6-1e8) up to 1.6e-3",
+        "component exactly on the box) ends ~sqrt(duality-gap tolerance 1e-8) = 1e-5 off it; "
+        "relaxation QPs (slack weights 1e6-1e8) up to 3.6e-3. At a duality-gap tolerance of "
+        "1e-14 all but 3 agree, but 2 reach max_iter, so the default gap is kept",
         frozenset(
-            """p000 p004 p005 p009 p010 p011 p012 p015 p016 p017 p018 p021 p022 p023 p024 p025
-            p026 p029 p030 p031 p032 p035 p036 p037 p038 p047 p049 p055 p061 p063 p064 p065
-            p069 p070 p075 p077 p079 p081 p083 p084 p085 p087 p088 p097 p101 p102 p105 p107
-            p109 p111 p113 p115 p119 p121 p123 p135""".split()
+            """p000 p005 p011 p012 p013 p014 p017 p018 p019 p020 p023 p024 p025 p026 p027 p028
+            p031 p032 p033 p034 p037 p038 p039 p040 p053 p057 p065 p066 p069 p070 p075 p077
+            p081 p082 p083 p085 p086 p097 p099 p101 p103 p105 p107 p111 p113 p115 p127""".split()
         ),
     ),
     "quadprog": (
-        "the relaxation QPs bound the slacks by ub = inf; through qpsolvers quadprog then "
-        "returns no solution",
-        frozenset("p000 p051 p052 p057 p058 p065 p066 p071 p072 p099 p100".split()),
+        "through qpsolvers, no solution on one N = 50 exact-form QP (bench conflict state); "
+        "the cause is not established",
+        frozenset({"p000"}),
     ),
     "cvxopt": (
-        "interior point with the degenerate bounds of piqp (up to 1.3e-5 at tolerances 1e-10); "
-        "the relaxation QPs' ub = inf enters its stacked rows (domain error)",
+        "interior point with the degenerate bounds of piqp (up to 3.7e-4 at tolerances 1e-10)",
         frozenset(
-            """p000 p004 p005 p009 p010 p011 p012 p015 p016 p017 p018 p021 p022 p023 p024 p025
-            p026 p029 p030 p031 p032 p035 p036 p037 p038 p047 p049 p051 p052 p055 p057 p058
-            p061 p063 p064 p065 p066 p069 p070 p071 p072 p075 p076 p077 p079 p081 p083 p084
-            p085 p087 p088 p097 p099 p100 p101 p102 p105 p107 p109 p111 p113 p115 p119 p123
-            p135""".split()
+            """p000 p005 p011 p012 p013 p014 p017 p018 p019 p020 p021 p022 p023 p024 p025 p026
+            p027 p028 p031 p032 p033 p034 p037 p038 p039 p040 p053 p057 p065 p066 p069 p070
+            p074 p075 p077 p081 p082 p083 p085 p086 p097 p099 p101 p103 p105 p107 p111 p115
+            p127""".split()
         ),
     ),
     "osqp": (
-        "no solution within max_iter 200,000 on relaxation QPs (sampled form with noise, "
-        "moving obstacle) and on the N = 200 stopping-ball QPs; 5.1e-6 off on one at N = 100",
-        frozenset("p008 p019 p020 p057 p058 p071 p072 p100".split()),
+        "no solution within max_iter 200,000 on three stopping-ball QPs: two at N = 200 (bench "
+        "ring) and one at N = 20 (random goals with noise)",
+        frozenset("p021 p022 p050".split()),
     ),
 }
 
