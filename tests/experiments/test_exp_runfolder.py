@@ -258,6 +258,14 @@ def _env(pause: str | None = None, flags: Path | None = None) -> dict[str, str]:
     return env
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT at its default disposition, unblocked.  A test that
+    interrupts a child must not depend on how it was started itself: a command started in the
+    background by a non-interactive shell ignores SIGINT, and its children inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _harness(*args, cwd, env, **kw):
     return subprocess.Popen(
         [sys.executable, "-m", "harness", *args],
@@ -266,6 +274,7 @@ def _harness(*args, cwd, env, **kw):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_sigint,
         **kw,
     )
 

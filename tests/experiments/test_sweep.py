@@ -446,7 +446,14 @@ def test_sigint_halfway_keeps_completed_runs_and_resume_runs_only_the_rest(tmp_p
         str(out),
     ]
     proc = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+        cmd,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        # SIGINT at its default disposition whatever this process inherited (a background
+        # job of a non-interactive shell ignores it, and its children inherit that)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 240
     runs = out / "runs"
