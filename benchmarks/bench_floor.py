@@ -33,7 +33,6 @@ from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import row
 from benchmarks.bench_sheet import alternating
 from formation.safety import Obstacle, SafetyFilter
-from formation.safety.solvers import LARGE_QP_VARS
 
 SIZES = (6, 50, 100, 200)
 CYCLE_TARGET_US = {6: 100.0, 50: 500.0, 200: 3000.0}
@@ -108,11 +107,9 @@ def run(quick: bool = False) -> list[dict]:
         args = (P, V, U, obstacles)
         base = BaselineFilter(**options)
         ref = base.filter(*args)
-        # from LARGE_QP_VARS variables the new default solves with piqp's sparse solver, where
-        # the baseline's daqp stopped up to ~3e-4 from the optimum (docs/safety.md)
-        tol = 1e-9 if 2 * N < LARGE_QP_VARS else 1e-3
-        if ref.status != res.status or not np.allclose(ref.u, res.u, atol=tol, rtol=0):
-            raise AssertionError(f"N={N}: the filter and its previous implementation disagree")
+        # the baseline keeps the rows of its time: this ring starts inside its barriers (h < 0),
+        # where the default's recovery targets ask for more, so the inputs differ (reported)
+        du = float(np.abs(ref.u - res.u).max())
         fns = {
             "filter call (default solver)": _bind(filt.filter, *args),
             "previous implementation (baseline)": _bind(base.filter, *args),
@@ -137,7 +134,10 @@ def run(quick: bool = False) -> list[dict]:
             stats["filter call (default solver)"]["median_us"],
             stats["previous implementation (baseline)"]["median_us"],
         )
-        case = f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline"
+        case = (
+            f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline "
+            f"(|Δu| {du:.2g}, baseline {ref.status})"
+        )
         for impl, st in stats.items():
             target = CYCLE_TARGET_US.get(N) if impl.startswith("control cycle") else None
             rows.append(row("safety.floor", case, impl, st, target))

@@ -24,7 +24,6 @@ from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import measure, row
 from benchmarks.bench_sheet import alternating
 from formation.safety import SOLVERS, Obstacle, SafetyFilter
-from formation.safety.solvers import LARGE_QP_VARS
 
 SIZES = (4, 6, 10, 20, 50)
 TARGET_US = {6: 300.0, 50: 3000.0}
@@ -83,9 +82,9 @@ def _side_by_side(case, options, args, repeat, target):
     new, base = SafetyFilter(**options), BaselineFilter(**options)
     old = SafetyFilter(**options, **OLD_DEFAULT)
     r_new, r_base = new.filter(*args), base.filter(*args)
-    tol = 1e-9 if 2 * r_new.u.shape[1] < LARGE_QP_VARS else 1e-3  # see bench_floor
-    if r_new.status != r_base.status or not np.allclose(r_new.u, r_base.u, atol=tol, rtol=0):
-        raise AssertionError(f"{case}: the filter and its previous implementation disagree")
+    # the baseline keeps the rows of its time: where a barrier starts with h < 0 the default's
+    # recovery targets (h⁺ ≥ (1 - γ)h) ask for more, so the inputs may differ there (reported)
+    du = float(np.abs(r_new.u - r_base.u).max())
     fns = {
         "build+solve new default (backup, daqp)": _bind(new.filter, *args),
         "build+solve previous implementation (baseline)": _bind(base.filter, *args),
@@ -96,7 +95,10 @@ def _side_by_side(case, options, args, repeat, target):
         stats["build+solve previous implementation (baseline)"]["median_us"]
         / stats["build+solve new default (backup, daqp)"]["median_us"]
     )
-    label = f"{case} [{r_new.status}, θ {r_new.theta:.3g}; {ratio:.2f}x baseline]"
+    label = (
+        f"{case} [{r_new.status}, θ {r_new.theta:.3g}; {ratio:.2f}x baseline, "
+        f"|Δu| {du:.2g} (baseline {r_base.status})]"
+    )
     return [
         row("safety", label, impl, st, target if impl.startswith("build+solve new") else None)
         for impl, st in stats.items()
