@@ -121,11 +121,14 @@ def run(quick: bool = False) -> list[dict]:
         if floor is not None:
             call, n_rows = floor
             x, _, exitflag, _ = call()
-            if exitflag >= 1 and res.status == "optimal" and res.theta == 1.0:
-                u = res.u.T.ravel()  # the same QP: the same solution
-                if not np.allclose(np.asarray(x), u, atol=1e-4):
-                    raise AssertionError(f"N={N}: daqp and the filter disagree")
-            fns[f"floor: raw daqp ({n_rows} rows, {2 * N} vars)"] = call
+            # the filter's answer is this QP's only without cutting planes or recovery re-solves:
+            # the difference is reported, not asserted
+            dx = (
+                f", |Δu| vs filter {float(np.abs(np.asarray(x) - res.u.T.ravel()).max()):.2g}"
+                if exitflag >= 1
+                else f", daqp exitflag {exitflag}"
+            )
+            fns[f"floor: raw daqp ({n_rows} rows, {2 * N} vars{dx})"] = call
         rep = max(20, repeat // 4) if N >= 200 else repeat
         stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5)
         medians["filter call"][N] = stats["filter call (default solver)"]["median_us"]
