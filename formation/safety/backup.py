@@ -106,6 +106,41 @@ def _next(P, V, U, dt, c):
     return P + V * dt + (c * dt * dt) * U, V + U * dt
 
 
+def pair_distances(P: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(P_i - P_j, ‖P_i - P_j‖)`` of the pairs ``(i, j)``: (2, K) [m] and (K,) [m].
+
+    Raises :class:`~formation.errors.FormationError` naming the robots when two coincide (the
+    collision barriers need a direction)."""
+    dp = P[:, i] - P[:, j]
+    d = np.sqrt((dp * dp).sum(axis=0))
+    if d.size and d.min() < _TINY:
+        k = int(np.argmin(d))
+        raise FormationError(
+            f"SafetyFilter: robot collision barrier: robots {i[k]} and {j[k]} are at the "
+            "same position (distance 0 m); the CBF needs a nonzero distance"
+        )
+    return dp, d
+
+
+def rows_part(rows: dict) -> tuple:
+    """A row dict of :func:`backup_rows` (or the moving-obstacle rows) as the filter's row part
+    ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)``."""
+    k = rows["rhs"].size
+    return (
+        rows["kind"],
+        rows["a"],
+        rows["b"],
+        rows["ca"],
+        rows["cb"],
+        rows["rhs"],
+        rows["h"],
+        np.full(k, np.nan),
+        rows["other"],
+        np.full(k, np.nan),
+        np.where(rows["b"] != rows["a"], rows["b"], -1),
+    )
+
+
 def backup_rows(
     P: np.ndarray,
     V: np.ndarray,
@@ -166,14 +201,7 @@ def backup_rows(
     out: dict[str, list] = {k: [] for k in ("kind", "a", "b", "ca", "cb", "rhs", "h", "other")}
     i, j = pairs
     if i.size:
-        dp = P[:, i] - P[:, j]
-        d = np.sqrt((dp * dp).sum(axis=0))
-        if d.min() < _TINY:
-            k = int(np.argmin(d))
-            raise FormationError(
-                f"SafetyFilter: robot collision barrier: robots {i[k]} and {j[k]} are at the "
-                "same position (distance 0 m); the CBF needs a nonzero distance"
-            )
+        dp, d = pair_distances(P, i, j)
         h = d - d_min - s[i] - s[j]
         t = target(h)
         for c in cs:

@@ -809,22 +809,9 @@ class SafetyFilter:
         alpha = self._alpha
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
         rows = _backup.backup_rows(*bd["args"], U0=U0)
-        k = rows["rhs"].size
         # the certified targets, where the recovery targets of h < 0 rows differ
         bd["rhs_safe"] = rows["rhs_safe"] if np.any(rows["h"] < 0.0) else None
-        return (
-            rows["kind"],
-            rows["a"],
-            rows["b"],
-            rows["ca"],
-            rows["cb"],
-            rows["rhs"],
-            rows["h"],
-            np.full(k, np.nan),
-            rows["other"],
-            np.full(k, np.nan),
-            np.where(rows["b"] != rows["a"], rows["b"], -1),
-        )
+        return _backup.rows_part(rows)
 
     def _assemble(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict | None) -> SafetyProblem:
         N = P.shape[1]

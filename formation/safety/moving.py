@@ -31,7 +31,14 @@ import functools
 import numpy as np
 
 from formation.errors import FormationError
-from formation.safety.backup import CHECK_DELTA, _append, backup_input, stopping_distance
+from formation.safety.backup import (
+    CHECK_DELTA,
+    _append,
+    backup_input,
+    pair_distances,
+    rows_part,
+    stopping_distance,
+)
 
 __all__ = [
     "FrameCheck",
@@ -216,14 +223,7 @@ def frame_rows(
     h_o = d_o - D - _approach(xh, W, sig, 0.0, bp, dt, floor, a_o)[0]
     t_o = target(h_o)
     if i.size:
-        dq = P[:, i] - P[:, j]
-        d = np.sqrt((dq * dq).sum(axis=0))
-        if d.min() < _TINY:
-            k = int(np.argmin(d))
-            raise FormationError(
-                f"SafetyFilter: robot collision barrier: robots {i[k]} and {j[k]} are at the "
-                "same position (distance 0 m); the CBF needs a nonzero distance"
-            )
+        _, d = pair_distances(P, i, j)
         b2, _ = _co_moving(W, sig, s, i, j, bp, dt, floor, kappa, D)
         use2 = b2 < s[i] + s[j]
         h_p = d - d_min - np.minimum(s[i] + s[j], b2)
@@ -407,22 +407,7 @@ def frame_problem(filt, P, V, obs, k: int, parts: list) -> tuple[dict, np.ndarra
     args = (P, V, beta, dt, filt.collision_gain, pairs, d_min, center, v_o, a_o, D, k, filt._cs)
     rows = frame_rows(*args, U0=U0)
     m = rows["rhs"].size
-    two = rows["b"] != rows["a"]
-    parts.append(
-        (
-            rows["kind"],
-            rows["a"],
-            rows["b"],
-            rows["ca"],
-            rows["cb"],
-            rows["rhs"],
-            rows["h"],
-            np.full(m, np.nan),
-            rows["other"],
-            np.full(m, np.nan),
-            np.where(two, rows["b"], -1),
-        )
-    )
+    parts.append(rows_part(rows))
     check = {
         "exact": FrameCheck(
             P, V, beta, dt, filt.collision_gain, pairs, d_min, center, v_o, a_o, D, filt._cs
