@@ -48,6 +48,7 @@ SKIP = [
     (r"^pip install\b", "installs the package into the running environment (.ci/run does it)"),
     (r"^(HYPOTHESIS_PROFILE=\S+ )?pytest\b", "the test suite itself"),
     (r"^python tools/mutation_check\.py\b", "runs the test suite once per planted bug (minutes)"),
+    (r"^for i in .*\bpytest\b", "runs the test files 20 times (about half an hour)"),
     (r"^docker\b", "needs Docker; tests/experiments/test_exp_docker.py checks the Dockerfile"),
     (r"^harness regress$", "CI's .ci/run runs `harness regress` itself, right after the tests"),
     (
