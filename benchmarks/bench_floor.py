@@ -31,30 +31,12 @@ import numpy as np
 
 from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import row
+from benchmarks.bench_safety import _bind, _scene  # the same ring scene as the filter bench
 from benchmarks.bench_sheet import alternating
-from formation.safety import Obstacle, SafetyFilter
+from formation.safety import SafetyFilter
 
 SIZES = (6, 50, 100, 200)
 CYCLE_TARGET_US = {6: 100.0, 50: 500.0, 200: 3000.0}
-
-
-def _bind(fn, *args):
-    return lambda: fn(*args)
-
-
-def _scene(N: int):
-    radius = max(0.3, 0.25 * N / (2 * np.pi))
-    ang = np.linspace(0, 2 * np.pi, N, endpoint=False)
-    P = radius * np.stack([np.cos(ang), np.sin(ang)])
-    V = np.tile([[0.3], [0.0]], (1, N))
-    U = np.tile([[1.0], [0.0]], (1, N))
-    rest = np.hypot(*(P - np.roll(P, -1, axis=1)))[0]
-    obstacles = [
-        Obstacle((radius + 0.33, 0.0), (0.0, 0.0), 0.16),
-        Obstacle((0.0, -radius - 0.4), (0.0, 0.3), 0.16),
-    ]
-    options = dict(d_min=0.15, d_max=1.3 * rest, accel_max=1.0, virtual_agents_per_edge=4)
-    return P, V, U, obstacles, options
 
 
 def _daqp_floor(problem):
