@@ -94,15 +94,15 @@ def test_safety_scenario_symmetric_swap_deadlock_is_detected():
     _check(out)
 
 
-@pytest.mark.slow
-@pytest.mark.heavy
-@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
+@pytest.mark.heavy  # and slow (tests/conftest.py marks every heavy test slow)
 @pytest.mark.parametrize("integrator", ["zoh", "euler"])
 @pytest.mark.parametrize(
     ("kind", "n"),
     [
         ("swap", 6),
+        ("swap", 50),
         ("swap_static", 6),
+        ("swap_static", 50),
         ("swap_moving", 6),
         ("swap_moving", 50),
         ("swap_chase", 6),
@@ -115,9 +115,7 @@ def test_safety_scenario_ten_thousand_steps(kind, n, integrator):
     _check(out, kind)
 
 
-@pytest.mark.slow
-@pytest.mark.heavy
-@pytest.mark.slow  # heavy implies slow: -m "not slow" replaces -m "not heavy"
+@pytest.mark.heavy  # and slow (tests/conftest.py marks every heavy test slow)
 @pytest.mark.parametrize("integrator", ["zoh", "euler"])
 @pytest.mark.parametrize(("kind", "n"), [("swap", 6), ("random", 20), ("random", 50)])
 def test_safety_scenario_ten_thousand_steps_with_noise(kind, n, integrator):
