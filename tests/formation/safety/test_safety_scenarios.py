@@ -50,6 +50,17 @@ CI_CASES = [
 ]
 
 
+def _report(label, out):
+    """One line of figures (shown with ``pytest -s``; the heavy matrix's record)."""
+    print(
+        f"\n{label}: min pair {out.min_pair:.5f} m, obstacle {out.min_obstacle_clearance:+.5f} m,"
+        f" wall {out.min_wall_clearance:+.5f} m, fallbacks {out.fallbacks}, relaxed {out.relaxed},"
+        f" backtracks {out.backtracks}, streak {out.max_streak_s} s, goal error"
+        f" {out.final_goal_error:.3f} m, deadlock {out.deadlock},"
+        f" median call {1e3 * out.median_call_s:.2f} ms"
+    )
+
+
 def _check(out, kind=None):
     if kind in CERTIFIED:
         assert out.relaxed == 0 and out.fallbacks == 0, out.counts
@@ -112,6 +123,7 @@ def test_safety_scenario_symmetric_swap_deadlock_is_detected():
 )
 def test_safety_scenario_ten_thousand_steps(kind, n, integrator):
     out = S.run(kind, n=n, steps=10_000, integrator=integrator)
+    _report(f"{kind} N={n} {integrator}", out)
     _check(out, kind)
 
 
@@ -120,4 +132,5 @@ def test_safety_scenario_ten_thousand_steps(kind, n, integrator):
 @pytest.mark.parametrize(("kind", "n"), [("swap", 6), ("random", 20), ("random", 50)])
 def test_safety_scenario_ten_thousand_steps_with_noise(kind, n, integrator):
     out = S.run(kind, n=n, steps=10_000, integrator=integrator, noise=True)
+    _report(f"{kind} N={n} {integrator} noise", out)
     assert out.min_pair > 2 * S.R_ROBOT
