@@ -40,15 +40,60 @@ def test_safety_sensing_radius_auto_and_large_explicit_value_run():
 
 
 def test_safety_required_sensing_radius_formula():
-    """Backup form: D_min + 2 s(σ_max) + 2(σ_max Δt + α Δt²)."""
+    """Backup form: D_min + 2 s(σ⁺) + 2(σ_max Δt + √2 α Δt²), σ⁺ = σ_max + √2 α Δt (by hand)."""
     f = SafetyFilter(d_min=0.15, accel_max=1.0)
     f.barriers(20)
     V = np.zeros((2, 20))
     V[0, 3] = 0.8
     beta, dt, lam = 0.5, 0.01, 0.005
     eps = beta * dt
-    s = 0.8**2 / (2 * beta) + lam * (np.sqrt(0.8**2 + eps**2) - eps)
-    assert f.required_sensing_radius(V) == pytest.approx(0.15 + 2 * s + 2 * (0.8 * dt + dt * dt))
+    fast = 0.8 + np.sqrt(2) * dt
+    s = fast**2 / (2 * beta) + lam * (np.sqrt(fast**2 + eps**2) - eps)
+    expected = 0.15 + 2 * s + 2 * (0.8 * dt + np.sqrt(2) * dt * dt)
+    assert f.required_sensing_radius(V) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("form", ["backup", "exact"])
+@pytest.mark.parametrize("integrator", ["zoh", "euler"])
+def test_safety_no_pair_enters_the_sensing_radius_in_violation(form, integrator):
+    """A pair just outside the required radius has h ≥ 0 one step later, for the worst inputs
+    in the box: the corners (‖u‖ = √2 α) and the line of centres clipped to the box, each robot
+    towards the other, at random speeds up to the largest one and random directions.  (With
+    the speed gain of the step left out of the radius, as before, h fell to -3.4 mm in one step
+    on the 50-robot swap.)"""
+    rng = np.random.default_rng(7)
+    alpha, beta, dt, d_min = 1.0, 0.5 if form == "backup" else 1.0, 0.01, 0.15
+    f = SafetyFilter(d_min=d_min, accel_max=alpha, cbf_form=form)
+    f.barriers(20)
+    lam, eps = 0.5 * dt, beta * dt
+    corners = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], float).T * alpha
+    worst = np.inf
+    for _ in range(400):
+        smax = rng.uniform(0.0, 1.5)
+        V = np.zeros((2, 20))
+        V[:, 0] = smax * np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a)])
+        V[:, 1] = rng.uniform(0, smax) * np.array(
+            [np.cos(b := rng.uniform(0, 2 * np.pi)), np.sin(b)]
+        )
+        R = f.required_sensing_radius(V)
+        n = np.array([np.cos(c := rng.uniform(0, 2 * np.pi)), np.sin(c)])
+        p0, p1 = np.zeros(2), (R + 1e-9) * n
+        toward = np.clip(n * alpha / max(abs(n[0]), abs(n[1])), -alpha, alpha)
+        inputs = [(u0, u1) for u0 in [*corners.T, toward] for u1 in [*corners.T, -toward]]
+        for u0, u1 in inputs:
+            q, w = [], []
+            for p, v, u in ((p0, V[:, 0], u0), (p1, V[:, 1], u1)):
+                v1 = v + u * dt
+                q.append(p + (v1 * dt if integrator == "euler" else v * dt + 0.5 * u * dt * dt))
+                w.append(float(np.hypot(*v1)))
+            d = float(np.hypot(*(q[0] - q[1])))
+            if form == "backup":
+                s = [x * x / (2 * beta) + lam * (np.sqrt(x * x + eps * eps) - eps) for x in w]
+                h = d - d_min - s[0] - s[1]
+            else:  # [22]: closing speed at most w0 + w1, braking 2β
+                h = d - d_min - (w[0] + w[1]) ** 2 / (4 * beta)
+            worst = min(worst, h)
+    assert worst >= 0.0, worst
 
 
 def test_safety_sensing_radius_keyword_refused():
