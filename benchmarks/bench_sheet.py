@@ -7,8 +7,8 @@ step, like robots at the Robotarium's 0.2 m/s cap.
 
 The ARAP rows of one mesh are timed in alternating rounds of one process (:func:`alternating`),
 so that the current default and the previous implementation (``baseline``,
-:mod:`benchmarks._baseline_arap`: one Newton step on SO(3) per iteration and a SuperLU solve)
-see the same machine load; on a shared machine their ratio is the figure to read.
+:mod:`benchmarks._baseline_arap`) see the same machine load; on a shared machine their ratio is
+the figure to read.
 """
 
 from __future__ import annotations
@@ -91,11 +91,11 @@ def _arap_cases(n: int) -> dict[str, ArapSheet]:
     mesh = rectangle_mesh(0.6, 0.75, n, n)
     cases = {
         "polar, 5 it (default)": ArapSheet(mesh, 6),
-        "baseline: newton + splu, 5 it (previous default)": BaselineArapSheet(mesh, 6),
+        "baseline: previous polar + band, 5 it": BaselineArapSheet(mesh, 6),
     }
     if n == 20:
         cases["svd, 5 it"] = ArapSheet(mesh, 6, rotation="svd")
-        cases["baseline: svd + splu, 5 it"] = BaselineArapSheet(mesh, 6, rotation="svd")
+        cases["baseline: previous svd + band, 5 it"] = BaselineArapSheet(mesh, 6, rotation="svd")
     return cases
 
 
