@@ -18,22 +18,23 @@ def _rigid_fit_2d(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndar
 
     ``src``, ``dst`` are ``(2, N)`` point sets [m] (2D Procrustes without scaling): with the
     centred sets a, b, ``Q = R(θ)`` with ``(cos θ, sin θ) ∝ (Σ a·b, Σ a × b)``. Called once per
-    sheet update, so it is written with few numpy calls.
+    sheet update, so it takes three numpy calls (the two centroids and the moments
+    ``src dstᵀ``) and does the rest in Python floats: ``Σ a·b = tr(src dstᵀ) − n c_s·c_d`` and
+    ``Σ a × b = (src dstᵀ)₀₁ − (src dstᵀ)₁₀ − n c_s × c_d``.
     """
     n = src.shape[1]
-    cs = src.sum(axis=1) / n
-    cd = dst.sum(axis=1) / n
-    a = src - cs[:, None]
-    b = dst - cd[:, None]
-    dot = float(a[0] @ b[0] + a[1] @ b[1])
-    cross = float(a[0] @ b[1] - a[1] @ b[0])
+    (sx, sy), (dx, dy) = src.sum(axis=1).tolist(), dst.sum(axis=1).tolist()
+    (m00, m01), (m10, m11) = (src @ dst.T).tolist()
+    csx, csy, cdx, cdy = sx / n, sy / n, dx / n, dy / n
+    dot = (m00 - sx * cdx) + (m11 - sy * cdy)
+    cross = (m01 - sx * cdy) - (m10 - sy * cdx)
     norm = math.hypot(dot, cross)
     if norm == 0.0:
-        q = np.eye(2)
+        c, s = 1.0, 0.0
     else:
         c, s = dot / norm, cross / norm
-        q = np.array([[c, -s], [s, c]])
-    return q, cd - q @ cs
+    q = np.array([[c, -s], [s, c]])
+    return q, np.array([cdx - (c * csx - s * csy), cdy - (s * csx + c * csy)])
 
 
 def _option_names(setup) -> list[str]:
@@ -137,6 +138,17 @@ class _SheetBase:
 
     # helpers ------------------------------------------------------------------------------
     def _check_update(self, grasp_xy, dt) -> tuple[np.ndarray, float]:
+        # the common case first (a float (2, N) array and a float dt, both finite) in three
+        # cheap checks; anything else goes through the full validation and its messages
+        if (
+            type(grasp_xy) is np.ndarray
+            and grasp_xy.dtype == np.float64
+            and grasp_xy.shape == (2, self._n)
+            and type(dt) is float
+            and 0.0 < dt < math.inf
+            and math.isfinite(grasp_xy.sum())
+        ):
+            return grasp_xy, dt
         p = as_array("grasp_xy", grasp_xy, (2, None))
         if p.shape[1] != self._n:
             raise ShapeError(

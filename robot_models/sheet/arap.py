@@ -64,6 +64,11 @@ _add = np.add.reduce
 #: Closed-form local step only where ``σ₁σ₂ > _PLANAR_RCOND (σ₁² + σ₂²)`` (≈ σ₂/σ₁ > 1e-6; its
 #: error grows like eps σ₁/σ₂, ≤ 3e-10 there); the SVD solves the rest.
 _PLANAR_RCOND = 1e-6
+#: The Gram-determinant form of the closed form only where ``det G > _GRAM_RCOND (tr G)²``
+#: (≈ σ₂/σ₁ > 1e-2; its error grows like eps (σ₁/σ₂)², ≤ 1e-11 there); the cross-product form
+#: (``_planar_rotations_cross``) and then the SVD do the rest.
+_GRAM_RCOND = 1e-4
+_GRAM_SQRT_RCOND = math.sqrt(_GRAM_RCOND)  # the same test as s > √_GRAM_RCOND tr G
 #: Components (i, j) of A_k = S_kᵀ carried by the local step: all nine, row-major (component
 #: 3 i + j), or, for a flat rest sheet, the first two columns, column-major (component 3 j + i).
 _COMPONENTS_9 = np.array([(i, j) for i in range(3) for j in range(3)])
@@ -168,13 +173,60 @@ def _planar_rotations(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r₀ = ((g₁₁ + s) a₀ − g₀₁ a₁)/(s t),   r₁ = ((g₀₀ + s) a₁ − g₀₁ a₀)/(s t),
 
     and ``r₂ = r₀ × r₁ = (a₀ × a₁)/s`` completes a proper rotation, which reaches the upper bound
-    ``σ₁ + σ₂`` of ``tr(Rᵀ A)`` over SO(3): it is the maximizer, unique when ``σ₂ > 0``. ``s`` is
-    computed as ``|a₀ × a₁|`` (Lagrange's identity), which keeps the relative error at
-    ~eps σ₁/σ₂ instead of eps (σ₁/σ₂)² for ``g₀₀ g₁₁ − g₀₁²``.
+    ``σ₁ + σ₂`` of ``tr(Rᵀ A)`` over SO(3): it is the maximizer, unique when ``σ₂ > 0``.
+
+    ``s² = det G = g₀₀ g₁₁ − g₀₁²`` is computed from the Gram entries, whose rounding error is
+    ~eps (σ₁/σ₂)² relative. That is below 1e-11 where ``det G > _GRAM_RCOND · (tr G)²``
+    (≈ σ₂/σ₁ > 1e-2), which holds for all cells of a sheet that is not folded. The other cells
+    are redone by :func:`_planar_rotations_cross`, which computes ``s = |a₀ × a₁|`` (Lagrange's
+    identity; relative error ~eps σ₁/σ₂) at the cost of a few more numpy calls. About 20 numpy
+    calls on ``(K,)``–``(2, 3, K)`` arrays for the common case, no Python loop.
 
     Returns ``r (2, 3, K)`` (``r[j]`` = column j of ``R_k``) and a mask (K,) of the entries with
     ``s ≤ _PLANAR_RCOND · tr G`` (nearly rank 1, or not finite), which the caller must solve
-    otherwise (SVD). About 25 numpy calls on ``(K,)``–``(2, 3, K)`` arrays, no Python loop.
+    otherwise (SVD).
+    """
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # s = 0: flagged
+        return _planar_core(a)
+
+
+def _planar_core(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_planar_rotations` without its ``np.errstate`` (the caller sets one: cells with
+    ``s = 0`` divide by zero, and they are flagged)."""
+    k = a.shape[2]
+    gram = np.empty((3, 3, k))  # a₀², a₁², a₀ ⊙ a₁ (component-wise), summed below
+    np.multiply(a, a, out=gram[:2])
+    np.multiply(a[0], a[1], out=gram[2])
+    g = _add(gram, axis=1)  # (3, K): g00, g11, g01
+    s = g[0] * g[1]
+    g01 = g[2]
+    s -= g01 * g01  # det G
+    np.sqrt(s, out=s)
+    tr = g[0] + g[1]
+    d = s + s
+    d += tr
+    np.sqrt(d, out=d)
+    d *= s
+    np.divide(1.0, d, out=d)  # 1 / (s t)
+    coef = g[1::-1] + s  # (g11 + s, g00 + s)
+    coef *= d
+    g01 *= d
+    r = a * coef[:, None, :]
+    r -= a[::-1] * g01
+    weak = ~(s > _GRAM_SQRT_RCOND * tr)
+    if weak.any():  # nearly rank 1, or not finite: s from the cross product
+        r_w, bad_w = _planar_rotations_cross(a[:, :, weak])
+        r[:, :, weak] = r_w
+        weak[weak] = bad_w
+    return r, weak
+
+
+def _planar_rotations_cross(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_planar_rotations` with ``s = |a₀ × a₁|``, for the ill-conditioned cells.
+
+    Same input and output. Its error is ~eps σ₁/σ₂ (2e-13 at σ₁/σ₂ = 1e3, 2.3e-10 at 1e5,
+    measured against the SVD); the mask flags ``s ≤ _PLANAR_RCOND · tr G`` (σ₂/σ₁ ≲ 1e-6, or
+    not finite), which the caller solves by SVD.
     """
     rolled = a[:, _CROSS]  # (2, 6, K): a_j[i + 1] for i = 0, 1, 2, then a_j[i + 2]
     c = rolled[0, :3] * rolled[1, 3:]
@@ -190,7 +242,7 @@ def _planar_rotations(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r = a * coef[:, None, :]
         g01 *= d
         r -= a[::-1] * g01
-    bad = ~(s > _PLANAR_RCOND * tr)
+        bad = ~(s > _PLANAR_RCOND * tr)
     return r, bad
 
 
@@ -647,31 +699,37 @@ class ArapSheet(_SheetBase):
         if xf.shape[1]:
             a_h = self._cov_g @ xg.ravel()  # the handles' constant part of A, once per update
             neg_rhs_h = -((self._l_fh @ xg.T).T + self._load).ravel()  # −L_fh x_h − sag A_f e_z
-            for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
-                a = self._cov_f.add_to(xf.ravel(), a_h.copy())
-                if planar:
-                    a2 = a.reshape(2, 3, -1)
-                    r2, bad = _planar_rotations(a2)
-                    if bad.any():
-                        self._svd_planar(a2, bad, r2)
-                    r_vec = r2.ravel()
-                else:
-                    a9 = a.reshape(9, -1)
-                    if self.rotation == "newton":
-                        r, not_pd, _ = _newton_rotations(a9, r, self.rotation_steps, 1e-12)
-                        if np.any(not_pd):
-                            r = self._svd9(a9, not_pd, r)
+            band, dpbtrs = self._band, lapack.dpbtrs
+            # _planar_core's flagged cells (s = 0) divide by zero; one errstate per update
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
+                    a = self._cov_f.add_to(xf.ravel(), a_h.copy())
+                    if planar:
+                        a2 = a.reshape(2, 3, -1)
+                        r2, bad = _planar_core(a2)
+                        if bad.any():
+                            self._svd_planar(a2, bad, r2)
+                        r_vec = r2.ravel()
                     else:
-                        r = self._svd9(a9, np.ones(a9.shape[1], bool), r)
-                    r_vec = r.ravel()
-                # ½ Σ w (R_k + R_l) ē − L_fh x_h − sag A_f e_z on the free rows
-                b = self._rhs_map.add_to(r_vec, neg_rhs_h.copy()).reshape(3, -1)
-                xn = self._solve(b)
-                xf -= xn
-                change = float(np.abs(xf, out=xf).max())
-                xf = xn
-                if change <= self.tol:
-                    break
+                        a9 = a.reshape(9, -1)
+                        if self.rotation == "newton":
+                            r, not_pd, _ = _newton_rotations(a9, r, self.rotation_steps, 1e-12)
+                            if np.any(not_pd):
+                                r = self._svd9(a9, not_pd, r)
+                        else:
+                            r = self._svd9(a9, np.ones(a9.shape[1], bool), r)
+                        r_vec = r.ravel()
+                    # ½ Σ w (R_k + R_l) ē − L_fh x_h − sag A_f e_z on the free rows
+                    b = self._rhs_map.add_to(r_vec, neg_rhs_h.copy()).reshape(3, -1)
+                    if band is not None:  # _solve, inlined: dpbtrs in place on b (3, F)
+                        xn = dpbtrs(band, b.T, lower=0, overwrite_b=1)[0].T
+                    else:
+                        xn = self._solve(b)
+                    xf -= xn
+                    change = float(np.abs(xf, out=xf).max())
+                    xf = xn
+                    if change <= self.tol:
+                        break
             if planar:
                 self._r2 = r2
         # one reduction: a NaN or inf anywhere (or an overflow) makes the sum non-finite
