@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import lapack
+from scipy.linalg import eigh, lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.sparse.linalg import splu
 
@@ -351,6 +351,124 @@ class _SparseMap:
         return out
 
 
+class _GridSolver:
+    """The global step on a separable grid: ``L x = b + E μ`` with ``x_h`` fixed, spectrally.
+
+    On a rectangle grid (node ``k = iy nx + ix``) whose only weighted edges are the grid's
+    horizontal and vertical ones, with weights ``α_ix β_iy`` (horizontal edge ix–ix+1 of row
+    iy) and ``γ_iy δ_ix`` (vertical edge iy–iy+1 of column ix), the full Laplacian is
+    ``L = diag(β) ⊗ P_α + P_γ ⊗ diag(δ)`` (``P_c`` the path Laplacian with edge weights c).
+    This is the cotangent Laplacian of :func:`rectangle_mesh` (its cell diagonals get weight 0,
+    ``α = h_y/h_x``, ``γ = h_x/h_y``, ``β, δ = (½, 1, …, 1, ½)``). With the generalized
+    eigenpairs ``P_α V_x = diag(δ) V_x Λ_x`` and ``P_γ V_y = diag(β) V_y Λ_y`` (``Vᵀ D V = I``),
+    ``V = V_y ⊗ V_x`` satisfies ``L V = W V Λ`` with ``W = diag(β) ⊗ diag(δ)`` and
+    ``Λ = Λ_y ⊕ Λ_x``, and ``G = V Λ⁺ Vᵀ`` solves ``L x = r`` for every ``r ⊥ 1`` (the one null
+    vector of a connected graph's Laplacian is the constant). ``G r`` is four small matrix
+    products on ``(3, ny, nx)`` (a fast Poisson solver with dense 1-D transforms).
+
+    The handles are imposed by a capacitance (Schur complement) system of size N + 1: with
+    ``x = G (b + E μ) + c 1`` (E the handle columns of the identity, μ the reactions),
+    ``x_h = E_hᵀ x`` and the solvability condition ``1ᵀ (b + E μ) = 0`` give
+    ``[G_hh 1; 1ᵀ 0] [μ; c] = [x_h − (G b)_h; −1ᵀ b]``. Its matrix is constant and inverted
+    once. The free part of ``x`` then solves ``L_ff x_f = b_f − L_fh x_h`` exactly: the
+    handles' rows of ``b`` do not matter (μ absorbs them).
+
+    The result equals the banded Cholesky solve to rounding (~1e-14 relative on 20 × 20 and
+    40 × 40, tested). It does about twice the flops of the band solve but in BLAS-3 products,
+    which run several times faster than ``dpbtrs``'s band triangular solves here: measured
+    2.3× faster at 40 × 40, no faster at 20 × 20 (call overhead), hence
+    :attr:`ArapSheet._GRID_MIN_NODES`.
+    """
+
+    def __init__(self, vx, vy, inv_lam, grasp, kinv_t, ge_t) -> None:
+        self._vx, self._vxt = vx, np.ascontiguousarray(vx.T)
+        self._vy, self._vyt = vy, np.ascontiguousarray(vy.T)
+        self._inv = inv_lam  # (ny, nx): 1/λ, 0 for the constant mode
+        self._g = grasp
+        self._n = len(grasp)
+        self._kinv_t = kinv_t  # (N + 1, N + 1): inverse of the capacitance matrix, transposed
+        self._ge_t = ge_t  # (N, M): G E, transposed
+
+    @classmethod
+    def build(cls, mesh: SheetMesh, w: np.ndarray, lap: sp.spmatrix, grasp: np.ndarray):
+        """The solver for ``mesh`` with edge weights ``w``, or None if ``L`` is not separable."""
+        if mesh.grid_shape is None or len(grasp) == 0:
+            return None
+        ny, nx = mesh.grid_shape
+        if nx < 2 or ny < 2 or mesh.n_nodes != nx * ny:
+            return None
+        e = np.sort(mesh.edges, axis=1)
+        iy, ix, jy, jx = e[:, 0] // nx, e[:, 0] % nx, e[:, 1] // nx, e[:, 1] % nx
+        hor = (iy == jy) & (jx == ix + 1)
+        ver = (ix == jx) & (jy == iy + 1)
+        if np.any(w[~(hor | ver)] != 0.0):
+            return None
+        wh = np.zeros((ny, nx - 1))
+        wv = np.zeros((ny - 1, nx))
+        wh[iy[hor], ix[hor]] = w[hor]
+        wv[iy[ver], ix[ver]] = w[ver]
+        if not (np.all(wh > 0.0) and np.all(wv > 0.0)):
+            return None
+        beta, alpha = wh[:, 0] / wh[0, 0], wh[0]
+        delta, gamma = wv[0] / wv[0, 0], wv[:, 0]
+
+        def path(c: np.ndarray) -> np.ndarray:
+            k = np.arange(len(c))
+            out = np.zeros((len(c) + 1,) * 2)
+            np.add.at(out, (k, k), c)
+            np.add.at(out, (k + 1, k + 1), c)
+            out[k, k + 1] = out[k + 1, k] = -c
+            return out
+
+        p_a, p_g = path(alpha), path(gamma)
+        sep = sp.kron(sp.diags(beta), p_a) + sp.kron(p_g, sp.diags(delta))
+        if abs(sep - lap).max() > 1e-12 * abs(lap).max():  # not the separable form
+            return None
+        lx, vx = eigh(p_a, np.diag(delta))
+        ly, vy = eigh(p_g, np.diag(beta))
+        lam = ly[:, None] + lx[None, :]
+        if not lam[0, 0] <= 1e-9 * lam.max() < np.min(lam.ravel()[1:]):
+            return None  # pragma: no cover - a connected grid has exactly one zero mode
+        inv = np.zeros_like(lam)
+        inv.ravel()[1:] = 1.0 / lam.ravel()[1:]
+        n = len(grasp)
+        solver = cls(vx, vy, inv, grasp, None, None)
+        unit = np.zeros((n, mesh.n_nodes))
+        unit[np.arange(n), grasp] = 1.0
+        ge_t = solver._apply(unit)  # (N, M): rows G e_h (G is symmetric)
+        cap = np.zeros((n + 1, n + 1))
+        cap[:n, :n] = ge_t[:, grasp]
+        cap[:n, n] = cap[n, :n] = 1.0
+        if np.linalg.cond(cap) > 1e12:
+            return None  # pragma: no cover - distinct handles give a regular system
+        kinv_t = np.linalg.inv(cap).T
+        kinv_t[n] *= -1.0  # solve() passes +1ᵀb for the condition's −1ᵀb
+        solver._kinv_t = np.ascontiguousarray(kinv_t)
+        solver._ge_t = ge_t
+        return solver
+
+    def _apply(self, b: np.ndarray) -> np.ndarray:
+        """``G b`` for ``b (K, M)``; returns a new ``(K, M)`` array."""
+        k = b.shape[0]
+        ny, nx = self._inv.shape
+        z = np.matmul(self._vyt, b.reshape(k, ny, nx) @ self._vx)  # Vᵀ b
+        z *= self._inv
+        return np.matmul(self._vy, z @ self._vxt).reshape(k, ny * nx)
+
+    def solve(self, b: np.ndarray, xg: np.ndarray) -> np.ndarray:
+        """``x (3, M)`` with ``(L x)_f = b_f`` and ``x_h = xg (3, N)``, for ``b (3, M)``."""
+        n = self._n
+        y = self._apply(b)
+        # [x_h − (G b)_h, 1ᵀ b]; the sign of 1ᵀ b is folded into the last row of _kinv_t
+        # (numpy 2.4.6 gets an in-place np.negative wrong on a view with a 64-byte stride,
+        # e.g. rhs[:, 7] with N = 7, so no in-place work on strided views here)
+        rhs = np.concatenate((xg - y[:, self._g], b.sum(axis=1)[:, None]), axis=1)
+        mc = rhs @ self._kinv_t  # [μ; c] for each coordinate, (3, N + 1)
+        y += mc[:, :n] @ self._ge_t
+        y += mc[:, n:]
+        return y
+
+
 class ArapSheet(_SheetBase):
     """A 3D ARAP virtual sheet whose grasp nodes are the handles.
 
@@ -396,6 +514,9 @@ class ArapSheet(_SheetBase):
     #: The banded Cholesky is used when its band storage is at most this many times the
     #: non-zeros of the sparse LU factors (see :meth:`_factorize`).
     _BAND_FILL = 4.0
+    #: Meshes with at least this many nodes use the spectral grid solver when their Laplacian
+    #: is separable (:class:`_GridSolver`); it is faster than the band solve from ~30 × 30 on.
+    _GRID_MIN_NODES = 900
 
     def _setup(
         self,
@@ -430,8 +551,16 @@ class ArapSheet(_SheetBase):
         self._eye9 = np.eye(3).reshape(9, 1)
         lap = (b.T @ sp.diags(self._w) @ b).tocsc()
         g = self._grasp
-        # Free nodes in the order of the factorization (reverse Cuthill–McKee for the band).
-        self._fo = self._factorize(lap)
+        # The nodes of the state (3, F): the free nodes in the order of the factorization
+        # (reverse Cuthill–McKee for the band), or all nodes in mesh order for the grid solver
+        self._grid = None
+        if mesh.n_nodes >= self._GRID_MIN_NODES:
+            self._grid = _GridSolver.build(mesh, self._w, lap, g)
+        if self._grid is None:
+            self._fo = self._factorize(lap)
+        else:
+            self._fo = np.arange(m)
+            self._band = self._lu = None
         f = self._fo
         # The closed-form local step needs the rest edges in the plane z = const.
         self._planar = self.rotation == "polar" and not np.any(self._ebar[:, 2])
@@ -697,8 +826,14 @@ class ArapSheet(_SheetBase):
         change = 0.0
         k = 0
         if xf.shape[1]:
-            a_h = self._cov_g @ xg.ravel()  # the handles' constant part of A, once per update
-            neg_rhs_h = -((self._l_fh @ xg.T).T + self._load).ravel()  # −L_fh x_h − sag A_f e_z
+            grid = self._grid
+            if grid is None:
+                a_h = self._cov_g @ xg.ravel()  # the handles' constant part of A
+                neg_rhs_h = -((self._l_fh @ xg.T).T + self._load).ravel()  # −L_fh x_h − sag A e_z
+            else:  # the state holds the handles too; the grid solver imposes them
+                xf[:, self._grasp] = xg
+                a_h = np.zeros(self._cov_f.shape[0])
+                neg_rhs_h = -self._load.ravel()
             band, dpbtrs = self._band, lapack.dpbtrs
             # _planar_core's flagged cells (s = 0) divide by zero; one errstate per update
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -723,6 +858,8 @@ class ArapSheet(_SheetBase):
                     b = self._rhs_map.add_to(r_vec, neg_rhs_h.copy()).reshape(3, -1)
                     if band is not None:  # _solve, inlined: dpbtrs in place on b (3, F)
                         xn = dpbtrs(band, b.T, lower=0, overwrite_b=1)[0].T
+                    elif grid is not None:
+                        xn = grid.solve(b, xg)
                     else:
                         xn = self._solve(b)
                     xf -= xn

@@ -449,3 +449,105 @@ def test_sparse_lu_fallback_gives_the_same_frames(monkeypatch):
     assert lu._band is None and lu._lu is not None
     for p in _moving_path(banded.rest_grasp_xy, 40):
         np.testing.assert_allclose(banded.update(p, 0.033), lu.update(p, 0.033), atol=1e-12)
+
+
+def test_gram_and_cross_forms_of_the_closed_form_across_conditioning():
+    # the local step's two closed forms (s² = det G from the Gram entries for well-conditioned
+    # cells, s = |a₀ × a₁| for the others) against the SVD, σ₂/σ₁ from 1 down to 1e-7
+    from robot_models.sheet.arap import _planar_rotations, _planar_rotations_cross
+
+    rng = np.random.default_rng(7)
+    ratios = np.repeat(10.0 ** -np.r_[0.0, np.arange(0.25, 8, 0.5)], 8)  # none at 1e-6 itself
+    q3 = np.linalg.qr(rng.standard_normal((len(ratios), 3, 3)))[0]
+    q2 = np.linalg.qr(rng.standard_normal((len(ratios), 2, 2)))[0]
+    sig = np.zeros((len(ratios), 3, 2))
+    sig[:, 0, 0] = rng.uniform(0.1, 10.0, len(ratios))
+    sig[:, 1, 1] = sig[:, 0, 0] * ratios
+    b = q3 @ sig @ q2  # B = [a₀ a₁] (3 × 2) with the chosen singular values
+    s = np.zeros((len(ratios), 3, 3))
+    s[:, :2, :] = np.swapaxes(b, 1, 2)  # S_k = Aᵀ, third row zero
+    want = best_rotations(s, method="svd")[:, :, :2]  # (K, 3, 2)
+    a = np.ascontiguousarray(np.transpose(b, (2, 1, 0)))  # (2, 3, K)
+    for fn in (_planar_rotations, _planar_rotations_cross):
+        with np.errstate(all="raise"):
+            r, bad = fn(a)
+        assert np.array_equal(bad, ratios < 1e-6)  # the SVD takes exactly the folds
+        got = np.transpose(r, (2, 1, 0))
+        ok = ~bad
+        # error ~ eps σ₁/σ₂ for both (the Gram form hands σ₂/σ₁ < 1e-2 to the cross form)
+        err = np.abs(got[ok] - want[ok]).max(axis=(1, 2))
+        assert np.all(err <= 1e-14 / ratios[ok] + 1e-13), (fn.__name__, err.max())
+
+
+@pytest.mark.parametrize("sag_value", [1e-3, 0.05])
+def test_default_frames_equal_the_svd_frames_under_random_deformations(sag_value):
+    # random (non-smooth) robot moves: up to 3 cm per step in any direction, plus rigid turns
+    m = rectangle_mesh(0.6, 0.75, 14, 16)
+    polar = ArapSheet(m, 6, sag=sag_value)
+    ref = ArapSheet(m, 6, sag=sag_value, rotation="svd")
+    rng = np.random.default_rng(11)
+    p = polar.rest_grasp_xy.copy()
+    for _ in range(80):
+        p = _rot(rng.uniform(-0.1, 0.1)) @ p + rng.uniform(-0.03, 0.03, p.shape)
+        np.testing.assert_allclose(polar.update(p, 0.033), ref.update(p, 0.033), atol=1e-9)
+
+
+def _grid_and_band(monkeypatch, m, n_robots, **options):
+    monkeypatch.setattr(ArapSheet, "_GRID_MIN_NODES", 0)
+    grid = ArapSheet(m, n_robots, **options)
+    monkeypatch.setattr(ArapSheet, "_GRID_MIN_NODES", 10**9)
+    band = ArapSheet(m, n_robots, **options)
+    assert grid._grid is not None and grid._band is None and grid._lu is None
+    assert band._grid is None and band._band is not None
+    return grid, band
+
+
+def test_grid_solver_solves_the_constrained_laplacian_system(monkeypatch):
+    # the spectral solve with handles against scipy's sparse direct solve of L_ff
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    m = rectangle_mesh(0.45, 0.6, 7, 11)
+    grid, _ = _grid_and_band(monkeypatch, m, 5)
+    w = arap_weights(m)
+    i, j = m.edges.T
+    lap = sp.coo_matrix((np.r_[-w, -w], (np.r_[i, j], np.r_[j, i])), shape=(m.n_nodes,) * 2)
+    lap = (lap - sp.diags(np.asarray(lap.sum(axis=1)).ravel())).tocsc()
+    g = grid.grasp_nodes
+    f = np.setdiff1d(np.arange(m.n_nodes), g)
+    rng = np.random.default_rng(5)
+    b = rng.standard_normal((3, m.n_nodes))
+    xg = rng.standard_normal((3, len(g)))
+    x = grid._grid.solve(b.copy(), xg)
+    want = spsolve(lap[f][:, f].tocsc(), (b[:, f] - (lap[f][:, g] @ xg.T).T).T).T
+    np.testing.assert_allclose(x[:, f], want, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(x[:, g], xg, atol=1e-12)
+    b[:, g] += 100.0  # the handles' rows of b do not matter
+    np.testing.assert_allclose(grid._grid.solve(b, xg)[:, f], want, rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("n_robots", [4, 7])
+def test_grid_solver_gives_the_band_frames(monkeypatch, n_robots):
+    m = rectangle_mesh(0.45, 0.56, 9, 12)
+    grid, band = _grid_and_band(monkeypatch, m, n_robots, sag=0.05)
+    for p in _moving_path(band.rest_grasp_xy, 60):
+        np.testing.assert_allclose(grid.update(p, 0.033), band.update(p, 0.033), atol=1e-12)
+    assert grid.iterations_used == band.iterations_used
+    np.testing.assert_allclose(grid.nodes, band.nodes, atol=1e-12)
+    grid.reset(band.rest_grasp_xy)
+    band.reset(band.rest_grasp_xy)
+    p = band.rest_grasp_xy * 0.9
+    np.testing.assert_allclose(grid.settle(p), band.settle(p), atol=1e-10)
+
+
+def test_grid_solver_only_for_separable_laplacians(monkeypatch):
+    monkeypatch.setattr(ArapSheet, "_GRID_MIN_NODES", 0)
+    m = rectangle_mesh(0.45, 0.56, 9, 12)
+    assert ArapSheet(m, 6)._grid is not None  # cotangent: the 5-point separable stencil
+    assert ArapSheet(m, 6, weights="uniform")._grid is None  # the diagonals have weight 1
+    poly = polygon_mesh([[0, 1, 1, 0], [0, 0, 1, 1]], 0.2)
+    assert ArapSheet(poly, 4)._grid is None  # not a grid
+    # the default threshold: 40 × 40 uses it, 20 × 20 keeps the band
+    monkeypatch.undo()
+    assert ArapSheet(rectangle_mesh(0.6, 0.75, 40, 40), 6)._grid is not None
+    assert ArapSheet(rectangle_mesh(0.6, 0.75, 20, 20), 6)._grid is None
