@@ -6,6 +6,13 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import lapack
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+try:  # the kernel behind ``csr_matrix @ dense``, without its ~10 µs of Python dispatch
+    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
+except ImportError:  # pragma: no cover - a scipy without it: the public product is used
+    _csr_matvecs = None
 
 from formation.errors import RangeError, ShapeError
 from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
@@ -51,6 +58,80 @@ def _incidence(pairs: np.ndarray, n_nodes: int) -> sp.csr_matrix:
     cols = pairs.ravel()
     vals = np.tile([-1.0, 1.0], s)
     return sp.csr_matrix((vals, (rows, cols)), shape=(s, n_nodes))
+
+
+class _DenseProduct:
+    """A constant CSR matrix ``A (m, n)`` applied to dense ``(n, k)`` arrays: ``A @ x``.
+
+    Calls scipy's CSR kernel (``csr_matvecs``) directly when it is available and gives the
+    same result as ``A @ x`` (checked once at construction on a random array); the public
+    product otherwise. The kernel is the one ``A @ x`` runs, so the results are identical; only
+    the per-call dispatch (~10 µs) is saved.
+    """
+
+    def __init__(self, mat: sp.spmatrix) -> None:
+        mat = sp.csr_matrix(mat)
+        mat.sort_indices()
+        self.mat = mat
+        self._args = (mat.shape[0], mat.shape[1])
+        self._csr = (mat.indptr, mat.indices, mat.data)
+        self._direct = False
+        if _csr_matvecs is not None:
+            x = np.random.default_rng(0).standard_normal((mat.shape[1], 3))
+            try:
+                self._direct = bool(np.array_equal(self._kernel(x), mat @ x))
+            except (TypeError, ValueError, RuntimeError):  # pragma: no cover - other scipy
+                self._direct = False
+
+    def _kernel(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=float)
+        out = np.zeros((self._args[0], x.shape[1]))
+        _csr_matvecs(*self._args, x.shape[1], *self._csr, x.ravel(), out.ravel())
+        return out
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        """``A @ x`` for a float array ``x (n, k)``; a new C-ordered ``(m, k)`` array."""
+        if self._direct:
+            return self._kernel(x)
+        return np.asarray(self.mat @ x)
+
+
+def _band_cholesky(mat: sp.spmatrix, fill_limit: float):
+    """Banded Cholesky factor of the SPD ``mat``, or None if the band is too wide.
+
+    The band is taken in the matrix's own order when that is at most 1.25 times as wide as in
+    its reverse Cuthill–McKee order (then no permutation is needed: the row-major node order of
+    a grid), or in the RCM order otherwise. Returns ``(order, ab)`` with ``order`` the
+    permutation (None for the identity) and ``ab`` the LAPACK upper band factor (``dpbtrf``),
+    or None when the band
+    storage exceeds ``fill_limit`` times the non-zeros of scipy's sparse LU of ``mat`` or the
+    matrix is not positive definite.
+    """
+    from scipy.sparse.linalg import splu
+
+    a = sp.csr_matrix(mat)
+    a.eliminate_zeros()
+    n = a.shape[0]
+
+    def bandwidth(m):
+        c = m.tocoo()
+        return int(np.max(np.abs(c.col - c.row))) if c.nnz else 0
+
+    order = reverse_cuthill_mckee(a, symmetric_mode=True).astype(np.intp)
+    if bandwidth(a) <= 1.25 * bandwidth(a[order][:, order]):
+        order = None  # not worth a gather and a scatter per solve (a grid: 2 nx against 2 nx − 1)
+    ap = (a if order is None else a[order][:, order]).tocoo()
+    bw = bandwidth(ap)
+    lu = splu(a.tocsc())
+    if (bw + 1) * n > fill_limit * (lu.L.nnz + lu.U.nnz):
+        return None
+    upper = ap.row <= ap.col
+    ab = np.zeros((bw + 1, n))  # LAPACK upper band storage: ab[bw + i − j, j]
+    ab[bw + ap.row[upper] - ap.col[upper], ap.col[upper]] = ap.data[upper]
+    band, info = lapack.dpbtrf(ab, lower=0)
+    if info != 0:
+        return None
+    return order, band
 
 
 class _SheetBase:

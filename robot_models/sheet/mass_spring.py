@@ -21,12 +21,13 @@ import warnings
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError, HarnessWarning
 from formation.validation import check_choice, check_int, check_scalar
 
-from ._base import _incidence, _SheetBase
+from ._base import _band_cholesky, _DenseProduct, _incidence, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["MAX_STIFFNESS", "SPRING_TYPES", "MassSpringSheet", "sheet_springs"]
@@ -174,13 +175,23 @@ class MassSpringSheet(_SheetBase):
         rest_d = self._B @ rest
         self._l0 = np.linalg.norm(rest_d, axis=1)  # (S,)
         self._e0 = rest_d / self._l0[:, None]  # rest directions, used for zero-length springs
+        self._Bx = _DenseProduct(self._B)  # x (M, 3) ↦ x_b − x_a per spring, (S, 3)
+        self._Btx = _DenseProduct(self._Bt)
         lap_k = (self._Bt @ sp.diags(self._k) @ self._B).tocsc()
         lap_1 = (self._Bt @ self._B).tocsc()
-        f = self._free
-        self._lap_k_ff = lap_k[f][:, f].tocsr()
-        self._lap_1_ff = lap_1[f][:, f].tocsc()
-        self._lap_k_ffc = lap_k[f][:, f].tocsc()
-        self._factors: dict[float, object] = {}
+        # The implicit step is solved on all M nodes with the grasp rows and columns of the
+        # Laplacians zeroed: its matrix is block diagonal, the free block is the one of the
+        # docstring, and the grasp rows (right-hand side 0) give Δv = 0 there exactly. So the
+        # state needs no gather or scatter of the free nodes.
+        keep = sp.diags(np.isin(np.arange(m), self._free).astype(float))
+        self._free_col = np.zeros((m, 1))
+        self._free_col[self._free] = 1.0
+        self._lap_k0 = (keep @ lap_k @ keep).tocsr()
+        self._lap_k0.eliminate_zeros()
+        self._lap_1_0 = (keep @ lap_1 @ keep).tocsc()
+        self._lap_1_0.eliminate_zeros()
+        self._lap_k0_dense = _DenseProduct(self._lap_k0)
+        self._factors: dict[float, tuple] = {}
         # Gershgorin bounds of the largest eigenvalues of L_k and L_1 (stability of "symplectic")
         self._lam_k = 2.0 * float(np.max(np.bincount(pairs.ravel(), np.repeat(self._k, 2), m)))
         self._lam_1 = 2.0 * float(np.max(np.bincount(pairs.ravel(), minlength=m)))
@@ -284,7 +295,7 @@ class MassSpringSheet(_SheetBase):
         damper acts along ``ê₀``: the force stays finite and bounded, equals the one-sided limit
         ``ℓ → 0`` along ``ê₀``, and separates the nodes, so the next evaluation is regular again.
         """
-        d = self._B @ x  # (S, 3) = x_b − x_a
+        d = self._Bx @ x  # (S, 3) = x_b − x_a
         ell = np.sqrt(np.einsum("ij,ij->i", d, d))
         short = ell <= _ZERO_LENGTH * self._l0
         if short.any():
@@ -293,29 +304,53 @@ class MassSpringSheet(_SheetBase):
             e[ok] = d[ok] / ell[ok, None]
         else:
             e = d / ell[:, None]
-        dv = self._B @ v
+        dv = self._Bx @ v
         mag = self._k * (ell - self._l0) + self.damping * np.einsum("ij,ij->i", dv, e)
-        f = self._Bt @ (mag[:, None] * e)  # B has −1 at a: minus sign folded into the sign below
+        f = self._Btx @ (mag[:, None] * e)  # B has −1 at a: minus sign folded into the sign below
         f = -f
         f += self.mass * self._gvec
         if self.air_damping:
             f -= self.air_damping * v
         return f
 
-    def _factor(self, h: float):
-        lu = self._factors.get(h)
-        if lu is None:
-            nf = len(self._free)
+    #: The banded Cholesky is used when its band storage is at most this many times the
+    #: non-zeros of the sparse LU factors (see ``_band_cholesky``).
+    _BAND_FILL = 4.0
+
+    def _factor(self, h: float) -> tuple:
+        """Factor of ``A = (m + h c₀) I + h c L₁ + h² L_k`` (grasp rows/columns of L zeroed).
+
+        A banded Cholesky (LAPACK ``dpbtrf``; about twice as fast per solve as SuperLU's at
+        these sizes) in the node order when that is banded (grids: half-bandwidth 2 nx), in
+        reverse Cuthill–McKee order otherwise, or scipy's ``splu`` when the band would be wide.
+        Cached per step size. Returns ``(band, order, lu)`` with one of band/lu None.
+        """
+        cached = self._factors.get(h)
+        if cached is None:
+            m = self.mesh.n_nodes
             a = (
-                sp.identity(nf, format="csc") * (self.mass + h * self.air_damping)
-                + (h * self.damping) * self._lap_1_ff
-                + (h * h) * self._lap_k_ffc
-            )
-            lu = splu(a.tocsc())
+                sp.identity(m, format="csc") * (self.mass + h * self.air_damping)
+                + (h * self.damping) * self._lap_1_0
+                + (h * h) * self._lap_k0.tocsc()
+            ).tocsc()
+            band = _band_cholesky(a, self._BAND_FILL)
+            cached = (band[1], band[0], None) if band is not None else (None, None, splu(a))
             if len(self._factors) > 8:
                 self._factors.clear()
-            self._factors[h] = lu
-        return lu
+            self._factors[h] = cached
+        return cached
+
+    @staticmethod
+    def _solve(factor: tuple, rhs: np.ndarray) -> np.ndarray:
+        """``A⁻¹ rhs`` for ``rhs (M, 3)`` with a factor from :meth:`_factor`."""
+        band, order, lu = factor
+        if band is None:
+            return lu.solve(rhs)
+        if order is None:
+            return lapack.dpbtrs(band, rhs, lower=0)[0]
+        out = np.empty_like(rhs)
+        out[order] = lapack.dpbtrs(band, rhs[order], lower=0)[0]
+        return out
 
     def update(self, grasp_xy, dt: float) -> np.ndarray:
         """Advance the sheet by ``dt`` with the grasp points moving to ``grasp_xy``.
@@ -348,23 +383,30 @@ class MassSpringSheet(_SheetBase):
             n_sub = int(np.ceil(dt / self.stable_substep()))
         h = dt / n_sub
         g = self._grasp
-        fr = self._free
         p0 = self._last_grasp
         vel_g = (p - p0) / dt  # (2, N)
         x, v = self._x, self._v
-        lu = self._factor(h) if self.integrator == "implicit" else None
+        factor = self._factor(h) if self.integrator == "implicit" else None
+        free_col = self._free_col
         for s in range(1, n_sub + 1):
-            x[g, :2] = (p0 + (s / n_sub) * (p - p0)).T
+            xg = (p0 + (s / n_sub) * (p - p0)).T
+            x[g, :2] = xg
             x[g, 2] = self._zg
             v[g, :2] = vel_g.T
             v[g, 2] = 0.0
             f = self._forces(x, v)
-            if lu is None:
-                v[fr] += (h / self.mass) * f[fr]
+            f *= free_col  # the grasp nodes follow the robots: no force moves them
+            if factor is None:
+                v += (h / self.mass) * f
             else:
-                rhs = h * (f[fr] - h * (self._lap_k_ff @ v[fr]))
-                v[fr] += lu.solve(rhs)
-            x[fr] += h * v[fr]
+                rhs = self._lap_k0_dense @ v  # h (f − h L_k v) on the free rows, 0 on the grasp
+                rhs *= h
+                np.subtract(f, rhs, out=rhs)
+                rhs *= h
+                v += self._solve(factor, rhs)
+            x += h * v
+        x[g, :2] = xg  # x += h v moved the grasp rows too
+        x[g, 2] = self._zg
         self._last_grasp = p.copy()
         self.time += dt
         if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > _DIVERGED_M:

@@ -17,6 +17,7 @@ from robot_models.sheet import (
     MAX_STIFFNESS,
     MassSpringSheet,
     max_stretch_ratio,
+    polygon_mesh,
     rectangle_mesh,
     sag,
     sheet_springs,
@@ -345,7 +346,6 @@ def test_settle_reaches_rest_or_warns():
 
 
 def test_polygon_sheet_springs_and_rest_equilibrium():
-    from robot_models.sheet import polygon_mesh
 
     m = polygon_mesh([[0.0, 1.0, 1.0, 0.5, 0.5, 0.0], [0.0, 0.0, 0.5, 0.5, 1.0, 1.0]], 0.1)
     _, kind = sheet_springs(m)
@@ -396,3 +396,77 @@ def test_linear_stability_at_the_stiffest_setting(integrator, pull):
     s.settle(p, 0.033, speed_tol=1e-10)
     radius = np.max(np.abs(np.linalg.eigvals(_step_jacobian(s, p, 0.033))))
     assert radius <= 1.0 + 1e-6
+
+
+def _reference_implicit_step(s, p, dt):
+    """One linearly implicit Euler step of the docstring, solved on the free nodes by spsolve."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    m = s.mesh.n_nodes
+    g = s.grasp_nodes
+    fr = np.setdiff1d(np.arange(m), g)
+    x, v = s._x.copy(), s._v.copy()
+    x[g, :2] = p.T
+    x[g, 2] = 0.0
+    v[g, :2] = ((p - s._last_grasp) / dt).T
+    v[g, 2] = 0.0
+    pairs = s._pairs
+    inc = sp.csr_matrix(
+        (np.tile([-1.0, 1.0], len(pairs)), (np.repeat(np.arange(len(pairs)), 2), pairs.ravel())),
+        shape=(len(pairs), m),
+    )
+    lap_k = (inc.T @ sp.diags(s._k) @ inc).tocsc()[fr][:, fr]
+    lap_1 = (inc.T @ inc).tocsc()[fr][:, fr]
+    d = x[pairs[:, 1]] - x[pairs[:, 0]]
+    ell = np.linalg.norm(d, axis=1)
+    e = d / ell[:, None]
+    mag = s._k * (ell - s._l0) + s.damping * np.sum((v[pairs[:, 1]] - v[pairs[:, 0]]) * e, 1)
+    f = np.zeros((m, 3))
+    np.add.at(f, pairs[:, 0], mag[:, None] * e)
+    np.add.at(f, pairs[:, 1], -mag[:, None] * e)
+    f[:, 2] -= s.mass * s.gravity
+    a = sp.identity(len(fr)) * s.mass + dt * s.damping * lap_1 + dt * dt * lap_k
+    dv = spsolve(a.tocsc(), dt * (f[fr] - dt * (lap_k @ v[fr])))
+    v[fr] += dv
+    x[fr] += dt * v[fr]
+    return x, v
+
+
+@pytest.mark.parametrize(
+    "mesh",
+    [
+        rectangle_mesh(0.6, 0.5, 9, 7),  # banded in node order
+        polygon_mesh([[0.0, 1.0, 1.0, 0.5, 0.5, 0.0], [0.0, 0.0, 0.5, 0.5, 1.0, 1.0]], 0.15),
+    ],
+)
+def test_implicit_step_matches_a_direct_solve_of_the_documented_system(mesh):
+    s = MassSpringSheet(mesh, 5, stiffness=300.0)
+    rng = np.random.default_rng(2)
+    p = s.rest_grasp_xy
+    s.update(p, 0.01)
+    for _ in range(15):
+        p = p + rng.uniform(-0.01, 0.01, p.shape)
+        want_x, want_v = _reference_implicit_step(s, p, 0.01)
+        got = s.update(p, 0.01)
+        np.testing.assert_allclose(got, want_x.T, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s.velocities, want_v.T, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(got[:2, s.grasp_nodes], p)  # the grasp nodes exactly
+    band, order, lu = s._factors[0.01]
+    assert band is not None and lu is None
+    assert (order is None) == (mesh.grid_shape is not None)
+
+
+def test_sparse_lu_fallback_gives_the_band_trajectory(monkeypatch):
+    m = rectangle_mesh(0.6, 0.5, 9, 7)
+    band = MassSpringSheet(m, 6)
+    p = band.rest_grasp_xy
+    band.update(p, 0.01)  # factorized now (the factor is made at the first step of a dt)
+    monkeypatch.setattr(MassSpringSheet, "_BAND_FILL", 0.0)
+    lu = MassSpringSheet(m, 6)
+    lu.update(p, 0.01)
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        p = p + rng.uniform(-0.005, 0.005, p.shape)
+        np.testing.assert_allclose(band.update(p, 0.01), lu.update(p, 0.01), atol=1e-12)
+    assert band._factors[0.01][0] is not None and lu._factors[0.01][2] is not None
