@@ -5,10 +5,10 @@ a slow breathing-and-turning path (so the ARAP iterations do real work instead o
 once): grasp points ``R(θ_k) (s_k P) + t_k`` with ``s_k`` between 0.9 and 1, at most 2 mm per
 step, like robots at the Robotarium's 0.2 m/s cap.
 
-The ARAP rows of one mesh are timed in alternating rounds of one process (:func:`alternating`),
-so that the current default and the previous implementation (``baseline``,
-:mod:`benchmarks._baseline_arap`) see the same machine load; on a shared machine their ratio is
-the figure to read.
+The rows of one model and mesh are timed in alternating rounds of one process
+(:func:`alternating`), so that the current default and the previous implementation
+(``baseline``: :mod:`benchmarks._baseline_arap`, :mod:`benchmarks._baseline_mass_spring`) see
+the same machine load; on a shared machine their ratio is the figure to read.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from collections.abc import Callable
 import numpy as np
 
 from benchmarks._baseline_arap import BaselineArapSheet
-from benchmarks._timing import measure, row
+from benchmarks._baseline_mass_spring import BaselineMassSpringSheet
+from benchmarks._timing import row
 from robot_models.sheet import ArapSheet, MassSpringSheet, rectangle_mesh
 
 _TARGET_US = {("mass_spring", 20): 1000.0, ("arap", 20): 700.0, ("arap", 40): 4000.0}
@@ -105,18 +106,18 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     for n in (10, 20, 40):
         rep = max(10, repeat // 4) if n == 40 else repeat
-        springs = [("implicit (default)", MassSpringSheet(rectangle_mesh(1.0, 1.0, n, n), 6))]
+        mesh = rectangle_mesh(1.0, 1.0, n, n)
+        springs = {
+            "implicit (default)": MassSpringSheet(mesh, 6),
+            "baseline: previous implicit (splu)": BaselineMassSpringSheet(mesh, 6),
+        }
         if n == 20:
-            springs.append(
-                (
-                    "symplectic, k=100",
-                    MassSpringSheet(rectangle_mesh(1.0, 1.0, n, n), 6, integrator="symplectic"),
-                )
-            )
-        for impl, sheet in springs:
-            stats = measure(_stepper(sheet, 0.01), repeat=rep, warmup=warmup)
+            springs["symplectic, k=100"] = MassSpringSheet(mesh, 6, integrator="symplectic")
+        fns = {impl: _stepper(sheet, 0.01) for impl, sheet in springs.items()}
+        stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5 if quick else 10)
+        for impl, st in stats.items():
             target = _TARGET_US.get(("mass_spring", n)) if impl.endswith("(default)") else None
-            rows.append(row("sheet.mass_spring", f"{n}x{n} update, dt=0.01 s", impl, stats, target))
+            rows.append(row("sheet.mass_spring", f"{n}x{n} update, dt=0.01 s", impl, st, target))
         cases = _arap_cases(n)
         fns = {impl: _stepper(sheet, 0.033) for impl, sheet in cases.items()}
         stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5 if quick else 10)

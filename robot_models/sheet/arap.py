@@ -15,7 +15,9 @@ local/global iterations (Sorkine & Alexa 2007) warm-started from the previous fr
   ``b_k = Σ_l (w_kl / 2)(R_k + R_l)(x̄_k − x̄_l)``, ``L`` the weighted graph Laplacian, factorized
   once and reused for all three coordinates and all frames: a banded Cholesky factor (LAPACK
   ``dpbtrf``) in reverse Cuthill–McKee order, or scipy ``splu`` when the band would be wide
-  (see :meth:`ArapSheet._factorize`).
+  (see :meth:`ArapSheet._factorize`); on grids of at least ``ArapSheet._GRID_MIN_NODES`` nodes
+  with a separable Laplacian (the cotangent weights of :func:`rectangle_mesh`), a spectral
+  solve with a capacitance system for the handles (:class:`_GridSolver`).
 
 The sag term is method-notes §C.2 option (a), gravity-augmented ARAP: the objective
 ``E(x, R) + 4 · sag · Σ_k A_k z_k`` adds a uniform load per unit area (``A_k`` the lumped node

@@ -8,10 +8,11 @@ sheet exerts on each grasp point is reported in :attr:`MassSpringSheet.grasp_for
 Integration (default ``integrator="implicit"``): one linearly-implicit Euler step per control
 step with a *constant* system matrix ``A = m I + h (c L₁ + c₀ I) + h² L_k`` on the free nodes,
 where ``L_k`` is the stiffness-weighted and ``L₁`` the unit spring graph Laplacian (the isotropic
-upper bound of the spring Jacobians). ``A`` is factorized once per step size (scipy ``splu``) and
-reused, so a step costs one force evaluation and one triangular solve with three right-hand
-sides. Steady states are exact (the step is a fixed point exactly where the forces vanish) and
-the scheme is dissipative; ``integrator="symplectic"`` (semi-implicit Euler with substeps chosen
+upper bound of the spring Jacobians). ``A`` is factorized once per step size (a banded Cholesky,
+or scipy ``splu`` when the band would be wide; see ``MassSpringSheet._factor``) and reused, so a
+step costs one force evaluation and one triangular solve with three right-hand sides. Steady
+states are exact (the step is a fixed point exactly where the forces vanish) and the scheme is
+dissipative; ``integrator="symplectic"`` (semi-implicit Euler with substeps chosen
 from a Gershgorin bound of the stability limit) is available as a cross-check.
 """
 
