@@ -189,12 +189,13 @@ def _planar_rotations(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     otherwise (SVD).
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # s = 0: flagged
-        return _planar_core(a)
+        r, bad = _planar_core(a)
+    return r, np.zeros(a.shape[2], bool) if bad is None else bad
 
 
-def _planar_core(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _planar_core(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """:func:`_planar_rotations` without its ``np.errstate`` (the caller sets one: cells with
-    ``s = 0`` divide by zero, and they are flagged)."""
+    ``s = 0`` divide by zero, and they are flagged); the mask is None when no cell is flagged."""
     k = a.shape[2]
     gram = np.empty((3, 3, k))  # a₀², a₁², a₀ ⊙ a₁ (component-wise), summed below
     np.multiply(a, a, out=gram[:2])
@@ -215,12 +216,18 @@ def _planar_core(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     g01 *= d
     r = a * coef[:, None, :]
     r -= a[::-1] * g01
+    # min s > c max tr bounds every cell's s/tr at once (two reductions instead of a mask);
+    # false for a NaN, and for sheets whose cells differ a lot in size: then the mask decides
+    if float(s.min()) > _GRAM_SQRT_RCOND * float(tr.max()):
+        return r, None
     weak = ~(s > _GRAM_SQRT_RCOND * tr)
     if weak.any():  # nearly rank 1, or not finite: s from the cross product
         r_w, bad_w = _planar_rotations_cross(a[:, :, weak])
         r[:, :, weak] = r_w
         weak[weak] = bad_w
-    return r, weak
+        if weak.any():
+            return r, weak
+    return r, None
 
 
 def _planar_rotations_cross(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -517,8 +524,9 @@ class ArapSheet(_SheetBase):
     #: non-zeros of the sparse LU factors (see :meth:`_factorize`).
     _BAND_FILL = 4.0
     #: Meshes with at least this many nodes use the spectral grid solver when their Laplacian
-    #: is separable (:class:`_GridSolver`); it is faster than the band solve from ~30 × 30 on.
-    _GRID_MIN_NODES = 900
+    #: is separable (:class:`_GridSolver`). Per update it is 1.0× the band solve's time at
+    #: 20 × 20, 1.26× faster at 25 × 25 and 1.76× at 30 × 30 (measured, loaded machine).
+    _GRID_MIN_NODES = 500
 
     def _setup(
         self,
@@ -844,7 +852,7 @@ class ArapSheet(_SheetBase):
                     if planar:
                         a2 = a.reshape(2, 3, -1)
                         r2, bad = _planar_core(a2)
-                        if bad.any():
+                        if bad is not None:
                             self._svd_planar(a2, bad, r2)
                         r_vec = r2.ravel()
                     else:
