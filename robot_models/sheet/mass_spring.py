@@ -197,6 +197,8 @@ class MassSpringSheet(_SheetBase):
         self._lam_k = 2.0 * float(np.max(np.bincount(pairs.ravel(), np.repeat(self._k, 2), m)))
         self._lam_1 = 2.0 * float(np.max(np.bincount(pairs.ravel(), minlength=m)))
         self._gvec = np.array([0.0, 0.0, -self.gravity])
+        self._weight = self.mass * self._gvec  # (3,) nodal weight [N]
+        self._short_bound = _ZERO_LENGTH * float(np.max(self._l0))
         self._x = rest.copy()  # (M, 3) internal layout
         self._v = np.zeros_like(self._x)
         self.time = 0.0
@@ -298,8 +300,9 @@ class MassSpringSheet(_SheetBase):
         """
         d = self._Bx @ x  # (S, 3) = x_b − x_a
         ell = np.sqrt(np.einsum("ij,ij->i", d, d))
-        short = ell <= _ZERO_LENGTH * self._l0
-        if short.any():
+        # one reduction decides that no spring is (nearly) of zero length; else the mask does
+        short = None if float(ell.min()) > self._short_bound else ell <= _ZERO_LENGTH * self._l0
+        if short is not None and short.any():
             e = self._e0.copy()
             ok = ~short
             e[ok] = d[ok] / ell[ok, None]
@@ -308,8 +311,7 @@ class MassSpringSheet(_SheetBase):
         dv = self._Bx @ v
         mag = self._k * (ell - self._l0) + self.damping * np.einsum("ij,ij->i", dv, e)
         f = self._Btx @ (mag[:, None] * e)  # B has −1 at a: minus sign folded into the sign below
-        f = -f
-        f += self.mass * self._gvec
+        np.subtract(self._weight, f, out=f)  # m g − f, bitwise the same as (−f) + m g
         if self.air_damping:
             f -= self.air_damping * v
         return f
