@@ -551,3 +551,32 @@ def test_grid_solver_only_for_separable_laplacians(monkeypatch):
     monkeypatch.undo()
     assert ArapSheet(rectangle_mesh(0.6, 0.75, 40, 40), 6)._grid is not None
     assert ArapSheet(rectangle_mesh(0.6, 0.75, 20, 20), 6)._grid is None
+
+
+@pytest.mark.parametrize("model", ["arap", "mass_spring"])
+def test_update_input_forms_give_the_same_frames(model):
+    # the float64-array fast path of the input check and the full validation agree
+    from robot_models.sheet import MassSpringSheet
+
+    m = rectangle_mesh(0.45, 0.56, 6, 7)
+    cls = ArapSheet if model == "arap" else MassSpringSheet
+    p = np.round(cls(m, 4).rest_grasp_xy * 0.9 * 1024) / 1024  # exact in float32 too
+    forms = [p, p.tolist(), p.astype(np.float32), np.asfortranarray(p)]
+    dts = [0.02, np.float64(0.02), 0.02, 0.02]
+    frames = []
+    for q, dt in zip(forms, dts):
+        s = cls(m, 4)
+        frames.append([s.update(q, dt), s.update(q, dt)])
+    for f in frames[1:]:
+        np.testing.assert_array_equal(f, frames[0])
+    s = cls(m, 4)
+    with pytest.raises(NonFiniteError, match="dt must be finite, got nan"):
+        s.update(p, float("nan"))
+    with pytest.raises(NonFiniteError, match="dt must be finite, got inf"):
+        s.update(p, float("inf"))
+    bad = p.copy()
+    bad[1, 2] = np.nan
+    with pytest.raises(NonFiniteError, match=r"grasp_xy must be finite, got nan at index \(1, 2\)"):
+        s.update(bad, 0.02)
+    with pytest.raises(ShapeError, match=r"grasp_xy must have shape \(2, 4\)"):
+        s.update(np.zeros((2, 5)), 0.02)
