@@ -48,7 +48,7 @@ except ImportError:  # pragma: no cover - a scipy without it: the public product
 from formation.errors import DivergenceError
 from formation.validation import as_array, check_choice, check_int, check_scalar
 
-from ._base import _incidence, _rigid_fit_2d, _SheetBase
+from ._base import _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
@@ -581,10 +581,10 @@ class ArapSheet(_SheetBase):
         cols_f = (np.arange(3)[:, None] * m + f[None, :]).ravel()
         cols_g = (np.arange(3)[:, None] * m + g[None, :]).ravel()
         self._cov_f = _SparseMap(cov[:, cols_f])  # (C M, 3 F): x_f (3, F) ↦ A
-        self._cov_g = cov[:, cols_g].tocsr()  # (C M, 3 N): x_h (3, N) ↦ A
+        self._cov_g = _DenseProduct(cov[:, cols_g])  # (C M, 3 N): x_h (3, N) ↦ A
         self._rhs_map = _SparseMap(self._rhs_map_for(comps))  # (3 F, C M): R ↦ b_f (3, F)
         self._cov9.eliminate_zeros()
-        self._l_fh = lap[f][:, g].tocsr()
+        self._l_fh = _DenseProduct(lap[f][:, g])  # (F, N)
         self._load = np.zeros((3, len(f)))
         self._load[2] = self.sag * mesh.node_areas()[f]
         self._set_nodes(self._rest)
@@ -838,7 +838,7 @@ class ArapSheet(_SheetBase):
         if xf.shape[1]:
             grid = self._grid
             if grid is None:
-                a_h = self._cov_g @ xg.ravel()  # the handles' constant part of A
+                a_h = (self._cov_g @ xg.reshape(-1, 1)).ravel()  # the handles' part of A
                 neg_rhs_h = -((self._l_fh @ xg.T).T + self._load).ravel()  # −L_fh x_h − sag A e_z
             else:  # the state holds the handles too; the grid solver imposes them
                 xf[:, self._grasp] = xg
