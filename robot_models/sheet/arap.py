@@ -15,7 +15,9 @@ local/global iterations (Sorkine & Alexa 2007) warm-started from the previous fr
   ``b_k = Σ_l (w_kl / 2)(R_k + R_l)(x̄_k − x̄_l)``, ``L`` the weighted graph Laplacian, factorized
   once and reused for all three coordinates and all frames: a banded Cholesky factor (LAPACK
   ``dpbtrf``) in reverse Cuthill–McKee order, or scipy ``splu`` when the band would be wide
-  (see :meth:`ArapSheet._factorize`).
+  (see :meth:`ArapSheet._factorize`); on grids of at least ``ArapSheet._GRID_MIN_NODES`` nodes
+  with a separable Laplacian (the cotangent weights of :func:`rectangle_mesh`), a spectral
+  solve with a capacitance system for the handles (:class:`_GridSolver`).
 
 The sag term is method-notes §C.2 option (a), gravity-augmented ARAP: the objective
 ``E(x, R) + 4 · sag · Σ_k A_k z_k`` adds a uniform load per unit area (``A_k`` the lumped node
@@ -34,7 +36,7 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import lapack
+from scipy.linalg import eigh, lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.sparse.linalg import splu
 
@@ -46,7 +48,7 @@ except ImportError:  # pragma: no cover - a scipy without it: the public product
 from formation.errors import DivergenceError
 from formation.validation import as_array, check_choice, check_int, check_scalar
 
-from ._base import _incidence, _rigid_fit_2d, _SheetBase
+from ._base import _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
@@ -64,6 +66,11 @@ _add = np.add.reduce
 #: Closed-form local step only where ``σ₁σ₂ > _PLANAR_RCOND (σ₁² + σ₂²)`` (≈ σ₂/σ₁ > 1e-6; its
 #: error grows like eps σ₁/σ₂, ≤ 3e-10 there); the SVD solves the rest.
 _PLANAR_RCOND = 1e-6
+#: The Gram-determinant form of the closed form only where ``det G > _GRAM_RCOND (tr G)²``
+#: (≈ σ₂/σ₁ > 1e-2; its error grows like eps (σ₁/σ₂)², ≤ 1e-11 there); the cross-product form
+#: (``_planar_rotations_cross``) and then the SVD do the rest.
+_GRAM_RCOND = 1e-4
+_GRAM_SQRT_RCOND = math.sqrt(_GRAM_RCOND)  # the same test as s > √_GRAM_RCOND tr G
 #: Components (i, j) of A_k = S_kᵀ carried by the local step: all nine, row-major (component
 #: 3 i + j), or, for a flat rest sheet, the first two columns, column-major (component 3 j + i).
 _COMPONENTS_9 = np.array([(i, j) for i in range(3) for j in range(3)])
@@ -168,13 +175,67 @@ def _planar_rotations(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r₀ = ((g₁₁ + s) a₀ − g₀₁ a₁)/(s t),   r₁ = ((g₀₀ + s) a₁ − g₀₁ a₀)/(s t),
 
     and ``r₂ = r₀ × r₁ = (a₀ × a₁)/s`` completes a proper rotation, which reaches the upper bound
-    ``σ₁ + σ₂`` of ``tr(Rᵀ A)`` over SO(3): it is the maximizer, unique when ``σ₂ > 0``. ``s`` is
-    computed as ``|a₀ × a₁|`` (Lagrange's identity), which keeps the relative error at
-    ~eps σ₁/σ₂ instead of eps (σ₁/σ₂)² for ``g₀₀ g₁₁ − g₀₁²``.
+    ``σ₁ + σ₂`` of ``tr(Rᵀ A)`` over SO(3): it is the maximizer, unique when ``σ₂ > 0``.
+
+    ``s² = det G = g₀₀ g₁₁ − g₀₁²`` is computed from the Gram entries, whose rounding error is
+    ~eps (σ₁/σ₂)² relative. That is below 1e-11 where ``det G > _GRAM_RCOND · (tr G)²``
+    (≈ σ₂/σ₁ > 1e-2), which holds for all cells of a sheet that is not folded. The other cells
+    are redone by :func:`_planar_rotations_cross`, which computes ``s = |a₀ × a₁|`` (Lagrange's
+    identity; relative error ~eps σ₁/σ₂) at the cost of a few more numpy calls. About 20 numpy
+    calls on ``(K,)``–``(2, 3, K)`` arrays for the common case, no Python loop.
 
     Returns ``r (2, 3, K)`` (``r[j]`` = column j of ``R_k``) and a mask (K,) of the entries with
     ``s ≤ _PLANAR_RCOND · tr G`` (nearly rank 1, or not finite), which the caller must solve
-    otherwise (SVD). About 25 numpy calls on ``(K,)``–``(2, 3, K)`` arrays, no Python loop.
+    otherwise (SVD).
+    """
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # s = 0: flagged
+        r, bad = _planar_core(a)
+    return r, np.zeros(a.shape[2], bool) if bad is None else bad
+
+
+def _planar_core(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`_planar_rotations` without its ``np.errstate`` (the caller sets one: cells with
+    ``s = 0`` divide by zero, and they are flagged); the mask is None when no cell is flagged."""
+    k = a.shape[2]
+    gram = np.empty((3, 3, k))  # a₀², a₁², a₀ ⊙ a₁ (component-wise), summed below
+    np.multiply(a, a, out=gram[:2])
+    np.multiply(a[0], a[1], out=gram[2])
+    g = _add(gram, axis=1)  # (3, K): g00, g11, g01
+    s = g[0] * g[1]
+    g01 = g[2]
+    s -= g01 * g01  # det G
+    np.sqrt(s, out=s)
+    tr = g[0] + g[1]
+    d = s + s
+    d += tr
+    np.sqrt(d, out=d)
+    d *= s
+    np.divide(1.0, d, out=d)  # 1 / (s t)
+    coef = g[1::-1] + s  # (g11 + s, g00 + s)
+    coef *= d
+    g01 *= d
+    r = a * coef[:, None, :]
+    r -= a[::-1] * g01
+    # min s > c max tr bounds every cell's s/tr at once (two reductions instead of a mask);
+    # false for a NaN, and for sheets whose cells differ a lot in size: then the mask decides
+    if float(s.min()) > _GRAM_SQRT_RCOND * float(tr.max()):
+        return r, None
+    weak = ~(s > _GRAM_SQRT_RCOND * tr)
+    if weak.any():  # nearly rank 1, or not finite: s from the cross product
+        r_w, bad_w = _planar_rotations_cross(a[:, :, weak])
+        r[:, :, weak] = r_w
+        weak[weak] = bad_w
+        if weak.any():
+            return r, weak
+    return r, None
+
+
+def _planar_rotations_cross(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_planar_rotations` with ``s = |a₀ × a₁|``, for the ill-conditioned cells.
+
+    Same input and output. Its error is ~eps σ₁/σ₂ (2e-13 at σ₁/σ₂ = 1e3, 2.3e-10 at 1e5,
+    measured against the SVD); the mask flags ``s ≤ _PLANAR_RCOND · tr G`` (σ₂/σ₁ ≲ 1e-6, or
+    not finite), which the caller solves by SVD.
     """
     rolled = a[:, _CROSS]  # (2, 6, K): a_j[i + 1] for i = 0, 1, 2, then a_j[i + 2]
     c = rolled[0, :3] * rolled[1, 3:]
@@ -190,7 +251,7 @@ def _planar_rotations(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r = a * coef[:, None, :]
         g01 *= d
         r -= a[::-1] * g01
-    bad = ~(s > _PLANAR_RCOND * tr)
+        bad = ~(s > _PLANAR_RCOND * tr)
     return r, bad
 
 
@@ -299,6 +360,124 @@ class _SparseMap:
         return out
 
 
+class _GridSolver:
+    """The global step on a separable grid: ``L x = b + E μ`` with ``x_h`` fixed, spectrally.
+
+    On a rectangle grid (node ``k = iy nx + ix``) whose only weighted edges are the grid's
+    horizontal and vertical ones, with weights ``α_ix β_iy`` (horizontal edge ix–ix+1 of row
+    iy) and ``γ_iy δ_ix`` (vertical edge iy–iy+1 of column ix), the full Laplacian is
+    ``L = diag(β) ⊗ P_α + P_γ ⊗ diag(δ)`` (``P_c`` the path Laplacian with edge weights c).
+    This is the cotangent Laplacian of :func:`rectangle_mesh` (its cell diagonals get weight 0,
+    ``α = h_y/h_x``, ``γ = h_x/h_y``, ``β, δ = (½, 1, …, 1, ½)``). With the generalized
+    eigenpairs ``P_α V_x = diag(δ) V_x Λ_x`` and ``P_γ V_y = diag(β) V_y Λ_y`` (``Vᵀ D V = I``),
+    ``V = V_y ⊗ V_x`` satisfies ``L V = W V Λ`` with ``W = diag(β) ⊗ diag(δ)`` and
+    ``Λ = Λ_y ⊕ Λ_x``, and ``G = V Λ⁺ Vᵀ`` solves ``L x = r`` for every ``r ⊥ 1`` (the one null
+    vector of a connected graph's Laplacian is the constant). ``G r`` is four small matrix
+    products on ``(3, ny, nx)`` (a fast Poisson solver with dense 1-D transforms).
+
+    The handles are imposed by a capacitance (Schur complement) system of size N + 1: with
+    ``x = G (b + E μ) + c 1`` (E the handle columns of the identity, μ the reactions),
+    ``x_h = E_hᵀ x`` and the solvability condition ``1ᵀ (b + E μ) = 0`` give
+    ``[G_hh 1; 1ᵀ 0] [μ; c] = [x_h − (G b)_h; −1ᵀ b]``. Its matrix is constant and inverted
+    once. The free part of ``x`` then solves ``L_ff x_f = b_f − L_fh x_h`` exactly: the
+    handles' rows of ``b`` do not matter (μ absorbs them).
+
+    The result equals the banded Cholesky solve to rounding (~1e-14 relative on 20 × 20 and
+    40 × 40, tested). It does about twice the flops of the band solve but in BLAS-3 products,
+    which run several times faster than ``dpbtrs``'s band triangular solves here: measured
+    2.3× faster at 40 × 40, no faster at 20 × 20 (call overhead), hence
+    :attr:`ArapSheet._GRID_MIN_NODES`.
+    """
+
+    def __init__(self, vx, vy, inv_lam, grasp, kinv_t, ge_t) -> None:
+        self._vx, self._vxt = vx, np.ascontiguousarray(vx.T)
+        self._vy, self._vyt = vy, np.ascontiguousarray(vy.T)
+        self._inv = inv_lam  # (ny, nx): 1/λ, 0 for the constant mode
+        self._g = grasp
+        self._n = len(grasp)
+        self._kinv_t = kinv_t  # (N + 1, N + 1): inverse of the capacitance matrix, transposed
+        self._ge_t = ge_t  # (N, M): G E, transposed
+
+    @classmethod
+    def build(cls, mesh: SheetMesh, w: np.ndarray, lap: sp.spmatrix, grasp: np.ndarray):
+        """The solver for ``mesh`` with edge weights ``w``, or None if ``L`` is not separable."""
+        if mesh.grid_shape is None or len(grasp) == 0:
+            return None
+        ny, nx = mesh.grid_shape
+        if nx < 2 or ny < 2 or mesh.n_nodes != nx * ny:
+            return None
+        e = np.sort(mesh.edges, axis=1)
+        iy, ix, jy, jx = e[:, 0] // nx, e[:, 0] % nx, e[:, 1] // nx, e[:, 1] % nx
+        hor = (iy == jy) & (jx == ix + 1)
+        ver = (ix == jx) & (jy == iy + 1)
+        if np.any(w[~(hor | ver)] != 0.0):
+            return None
+        wh = np.zeros((ny, nx - 1))
+        wv = np.zeros((ny - 1, nx))
+        wh[iy[hor], ix[hor]] = w[hor]
+        wv[iy[ver], ix[ver]] = w[ver]
+        if not (np.all(wh > 0.0) and np.all(wv > 0.0)):
+            return None
+        beta, alpha = wh[:, 0] / wh[0, 0], wh[0]
+        delta, gamma = wv[0] / wv[0, 0], wv[:, 0]
+
+        def path(c: np.ndarray) -> np.ndarray:
+            k = np.arange(len(c))
+            out = np.zeros((len(c) + 1,) * 2)
+            np.add.at(out, (k, k), c)
+            np.add.at(out, (k + 1, k + 1), c)
+            out[k, k + 1] = out[k + 1, k] = -c
+            return out
+
+        p_a, p_g = path(alpha), path(gamma)
+        sep = sp.kron(sp.diags(beta), p_a) + sp.kron(p_g, sp.diags(delta))
+        if abs(sep - lap).max() > 1e-12 * abs(lap).max():  # not the separable form
+            return None
+        lx, vx = eigh(p_a, np.diag(delta))
+        ly, vy = eigh(p_g, np.diag(beta))
+        lam = ly[:, None] + lx[None, :]
+        if not lam[0, 0] <= 1e-9 * lam.max() < np.min(lam.ravel()[1:]):
+            return None  # pragma: no cover - a connected grid has exactly one zero mode
+        inv = np.zeros_like(lam)
+        inv.ravel()[1:] = 1.0 / lam.ravel()[1:]
+        n = len(grasp)
+        solver = cls(vx, vy, inv, grasp, None, None)
+        unit = np.zeros((n, mesh.n_nodes))
+        unit[np.arange(n), grasp] = 1.0
+        ge_t = solver._apply(unit)  # (N, M): rows G e_h (G is symmetric)
+        cap = np.zeros((n + 1, n + 1))
+        cap[:n, :n] = ge_t[:, grasp]
+        cap[:n, n] = cap[n, :n] = 1.0
+        if np.linalg.cond(cap) > 1e12:
+            return None  # pragma: no cover - distinct handles give a regular system
+        kinv_t = np.linalg.inv(cap).T
+        kinv_t[n] *= -1.0  # solve() passes +1ᵀb for the condition's −1ᵀb
+        solver._kinv_t = np.ascontiguousarray(kinv_t)
+        solver._ge_t = ge_t
+        return solver
+
+    def _apply(self, b: np.ndarray) -> np.ndarray:
+        """``G b`` for ``b (K, M)``; returns a new ``(K, M)`` array."""
+        k = b.shape[0]
+        ny, nx = self._inv.shape
+        z = np.matmul(self._vyt, b.reshape(k, ny, nx) @ self._vx)  # Vᵀ b
+        z *= self._inv
+        return np.matmul(self._vy, z @ self._vxt).reshape(k, ny * nx)
+
+    def solve(self, b: np.ndarray, xg: np.ndarray) -> np.ndarray:
+        """``x (3, M)`` with ``(L x)_f = b_f`` and ``x_h = xg (3, N)``, for ``b (3, M)``."""
+        n = self._n
+        y = self._apply(b)
+        # [x_h − (G b)_h, 1ᵀ b]; the sign of 1ᵀ b is folded into the last row of _kinv_t
+        # (numpy 2.4.6 gets an in-place np.negative wrong on a view with a 64-byte stride,
+        # e.g. rhs[:, 7] with N = 7, so no in-place work on strided views here)
+        rhs = np.concatenate((xg - y[:, self._g], b.sum(axis=1)[:, None]), axis=1)
+        mc = rhs @ self._kinv_t  # [μ; c] for each coordinate, (3, N + 1)
+        y += mc[:, :n] @ self._ge_t
+        y += mc[:, n:]
+        return y
+
+
 class ArapSheet(_SheetBase):
     """A 3D ARAP virtual sheet whose grasp nodes are the handles.
 
@@ -344,6 +523,10 @@ class ArapSheet(_SheetBase):
     #: The banded Cholesky is used when its band storage is at most this many times the
     #: non-zeros of the sparse LU factors (see :meth:`_factorize`).
     _BAND_FILL = 4.0
+    #: Meshes with at least this many nodes use the spectral grid solver when their Laplacian
+    #: is separable (:class:`_GridSolver`). Per update it is 1.0× the band solve's time at
+    #: 20 × 20, 1.26× faster at 25 × 25 and 1.76× at 30 × 30 (measured, loaded machine).
+    _GRID_MIN_NODES = 500
 
     def _setup(
         self,
@@ -378,8 +561,16 @@ class ArapSheet(_SheetBase):
         self._eye9 = np.eye(3).reshape(9, 1)
         lap = (b.T @ sp.diags(self._w) @ b).tocsc()
         g = self._grasp
-        # Free nodes in the order of the factorization (reverse Cuthill–McKee for the band).
-        self._fo = self._factorize(lap)
+        # The nodes of the state (3, F): the free nodes in the order of the factorization
+        # (reverse Cuthill–McKee for the band), or all nodes in mesh order for the grid solver
+        self._grid = None
+        if mesh.n_nodes >= self._GRID_MIN_NODES:
+            self._grid = _GridSolver.build(mesh, self._w, lap, g)
+        if self._grid is None:
+            self._fo = self._factorize(lap)
+        else:
+            self._fo = np.arange(m)
+            self._band = self._lu = None
         f = self._fo
         # The closed-form local step needs the rest edges in the plane z = const.
         self._planar = self.rotation == "polar" and not np.any(self._ebar[:, 2])
@@ -390,10 +581,10 @@ class ArapSheet(_SheetBase):
         cols_f = (np.arange(3)[:, None] * m + f[None, :]).ravel()
         cols_g = (np.arange(3)[:, None] * m + g[None, :]).ravel()
         self._cov_f = _SparseMap(cov[:, cols_f])  # (C M, 3 F): x_f (3, F) ↦ A
-        self._cov_g = cov[:, cols_g].tocsr()  # (C M, 3 N): x_h (3, N) ↦ A
+        self._cov_g = _DenseProduct(cov[:, cols_g])  # (C M, 3 N): x_h (3, N) ↦ A
         self._rhs_map = _SparseMap(self._rhs_map_for(comps))  # (3 F, C M): R ↦ b_f (3, F)
         self._cov9.eliminate_zeros()
-        self._l_fh = lap[f][:, g].tocsr()
+        self._l_fh = _DenseProduct(lap[f][:, g])  # (F, N)
         self._load = np.zeros((3, len(f)))
         self._load[2] = self.sag * mesh.node_areas()[f]
         self._set_nodes(self._rest)
@@ -645,33 +836,47 @@ class ArapSheet(_SheetBase):
         change = 0.0
         k = 0
         if xf.shape[1]:
-            a_h = self._cov_g @ xg.ravel()  # the handles' constant part of A, once per update
-            neg_rhs_h = -((self._l_fh @ xg.T).T + self._load).ravel()  # −L_fh x_h − sag A_f e_z
-            for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
-                a = self._cov_f.add_to(xf.ravel(), a_h.copy())
-                if planar:
-                    a2 = a.reshape(2, 3, -1)
-                    r2, bad = _planar_rotations(a2)
-                    if bad.any():
-                        self._svd_planar(a2, bad, r2)
-                    r_vec = r2.ravel()
-                else:
-                    a9 = a.reshape(9, -1)
-                    if self.rotation == "newton":
-                        r, not_pd, _ = _newton_rotations(a9, r, self.rotation_steps, 1e-12)
-                        if np.any(not_pd):
-                            r = self._svd9(a9, not_pd, r)
+            grid = self._grid
+            if grid is None:
+                a_h = (self._cov_g @ xg.reshape(-1, 1)).ravel()  # the handles' part of A
+                neg_rhs_h = -((self._l_fh @ xg.T).T + self._load).ravel()  # −L_fh x_h − sag A e_z
+            else:  # the state holds the handles too; the grid solver imposes them
+                xf[:, self._grasp] = xg
+                a_h = np.zeros(self._cov_f.shape[0])
+                neg_rhs_h = -self._load.ravel()
+            band, dpbtrs = self._band, lapack.dpbtrs
+            # _planar_core's flagged cells (s = 0) divide by zero; one errstate per update
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
+                    a = self._cov_f.add_to(xf.ravel(), a_h.copy())
+                    if planar:
+                        a2 = a.reshape(2, 3, -1)
+                        r2, bad = _planar_core(a2)
+                        if bad is not None:
+                            self._svd_planar(a2, bad, r2)
+                        r_vec = r2.ravel()
                     else:
-                        r = self._svd9(a9, np.ones(a9.shape[1], bool), r)
-                    r_vec = r.ravel()
-                # ½ Σ w (R_k + R_l) ē − L_fh x_h − sag A_f e_z on the free rows
-                b = self._rhs_map.add_to(r_vec, neg_rhs_h.copy()).reshape(3, -1)
-                xn = self._solve(b)
-                xf -= xn
-                change = float(np.abs(xf, out=xf).max())
-                xf = xn
-                if change <= self.tol:
-                    break
+                        a9 = a.reshape(9, -1)
+                        if self.rotation == "newton":
+                            r, not_pd, _ = _newton_rotations(a9, r, self.rotation_steps, 1e-12)
+                            if np.any(not_pd):
+                                r = self._svd9(a9, not_pd, r)
+                        else:
+                            r = self._svd9(a9, np.ones(a9.shape[1], bool), r)
+                        r_vec = r.ravel()
+                    # ½ Σ w (R_k + R_l) ē − L_fh x_h − sag A_f e_z on the free rows
+                    b = self._rhs_map.add_to(r_vec, neg_rhs_h.copy()).reshape(3, -1)
+                    if band is not None:  # _solve, inlined: dpbtrs in place on b (3, F)
+                        xn = dpbtrs(band, b.T, lower=0, overwrite_b=1)[0].T
+                    elif grid is not None:
+                        xn = grid.solve(b, xg)
+                    else:
+                        xn = self._solve(b)
+                    xf -= xn
+                    change = float(np.abs(xf, out=xf).max())
+                    xf = xn
+                    if change <= self.tol:
+                        break
             if planar:
                 self._r2 = r2
         # one reduction: a NaN or inf anywhere (or an overflow) makes the sum non-finite
