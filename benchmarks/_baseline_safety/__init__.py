@@ -1,7 +1,11 @@
-"""The safety filter's default path as it was before the fast path, sub-QP and native daqp
-(a frozen copy of ``formation/safety/{filter,backup,solvers}.py`` at commit cf96268), kept
-only as the baseline that ``harness bench`` times beside the library's filter.  Not part of the
-library; the other modules (barriers, ``_pairs``, ``problem``, ``obstacle``) are the library's.
+"""The safety filter as it was before the fused kernels (a frozen copy of
+``formation/safety/{filter,backup,_pairs,_braking,moving,problem,obstacle,collision,arena,
+overstretch,sheet_obstacle,velocity}.py`` and ``formation/validation.py`` at commit 614f3e6),
+kept only as the baseline that ``harness bench`` times beside the library's filter and that
+``tests/formation/safety/test_safety_equivalence.py`` runs beside it step by step.  Not part of
+the library.  Shared with the library: the QP back ends (``formation.safety.solvers``, so both
+sides call the same solver with the same settings), the errors and the obstacle data classes
+(``Obstacle``, ``ObstacleSet``, ``obstacle_set``).
 """
 
 from benchmarks._baseline_safety.filter import SafetyFilter

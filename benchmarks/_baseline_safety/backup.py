@@ -106,6 +106,41 @@ def _next(P, V, U, dt, c):
     return P + V * dt + (c * dt * dt) * U, V + U * dt
 
 
+def pair_distances(P: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(P_i - P_j, ‖P_i - P_j‖)`` of the pairs ``(i, j)``: (2, K) [m] and (K,) [m].
+
+    Raises :class:`~formation.errors.FormationError` naming the robots when two coincide (the
+    collision barriers need a direction)."""
+    dp = P[:, i] - P[:, j]
+    d = np.sqrt((dp * dp).sum(axis=0))
+    if d.size and d.min() < _TINY:
+        k = int(np.argmin(d))
+        raise FormationError(
+            f"SafetyFilter: robot collision barrier: robots {i[k]} and {j[k]} are at the "
+            "same position (distance 0 m); the CBF needs a nonzero distance"
+        )
+    return dp, d
+
+
+def rows_part(rows: dict) -> tuple:
+    """A row dict of :func:`backup_rows` (or the moving-obstacle rows) as the filter's row part
+    ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)``."""
+    k = rows["rhs"].size
+    return (
+        rows["kind"],
+        rows["a"],
+        rows["b"],
+        rows["ca"],
+        rows["cb"],
+        rows["rhs"],
+        rows["h"],
+        np.full(k, np.nan),
+        rows["other"],
+        np.full(k, np.nan),
+        np.where(rows["b"] != rows["a"], rows["b"], -1),
+    )
+
+
 def backup_rows(
     P: np.ndarray,
     V: np.ndarray,
@@ -138,7 +173,10 @@ def backup_rows(
     cs : integrator position gains (one row per gain and barrier).
 
     Returns a dict with ``kind`` ("collision"/"obstacle"/"arena" codes as strings), ``a``, ``b``,
-    ``ca``, ``cb`` (2, m), ``rhs``, ``h`` (m,), ``other``.
+    ``ca``, ``cb`` (2, m), ``rhs``, ``rhs_safe``, ``h`` (m,), ``other``.  ``rhs`` asks for the
+    recovery target ``(1 - γ)h`` at every ``h`` (also ``h < 0``: come back into the safe set);
+    ``rhs_safe`` for the certified ``min(h, (1 - γ)h)``, which the backup always meets (the
+    filter solves with it when the recovery rows are jointly infeasible).
     """
     lam = 0.5 * dt
     g = min(1.0, gain * dt)
@@ -155,19 +193,15 @@ def backup_rows(
     s = stopping_distance(speed, beta, lam)
 
     def target(h):
-        return np.where(h >= 0.0, (1.0 - g) * h, h)
+        # recovery: (1 - γ)h also for h < 0 (noise put the state outside: ask to come back);
+        # the certified target min(h, (1 - γ)h), which the backup always meets, goes to
+        # "rhs_safe" (the filter falls back to it when the recovery rows are infeasible)
+        return (1.0 - g) * h
 
     out: dict[str, list] = {k: [] for k in ("kind", "a", "b", "ca", "cb", "rhs", "h", "other")}
     i, j = pairs
     if i.size:
-        dp = P[:, i] - P[:, j]
-        d = np.sqrt((dp * dp).sum(axis=0))
-        if d.min() < _TINY:
-            k = int(np.argmin(d))
-            raise FormationError(
-                f"SafetyFilter: robot collision barrier: robots {i[k]} and {j[k]} are at the "
-                "same position (distance 0 m); the CBF needs a nonzero distance"
-            )
+        dp, d = pair_distances(P, i, j)
         h = d - d_min - s[i] - s[j]
         t = target(h)
         for c in cs:
@@ -235,6 +269,7 @@ def backup_rows(
             "ca": np.zeros((2, 0)),
             "cb": np.zeros((2, 0)),
             "rhs": z,
+            "rhs_safe": z,
             "h": z,
             "other": zi,
         }
@@ -242,12 +277,15 @@ def backup_rows(
         k: np.concatenate(v, axis=-1) if k in ("ca", "cb") else np.concatenate(v)
         for k, v in out.items()
     }
+    # certified right-hand side: target min(h, (1 - γ)h) instead of the recovery (1 - γ)h
+    res["rhs_safe"] = res["rhs"] + np.maximum(-g * res["h"], 0.0)
     # unit-norm rows: the raw coefficients are O(Δt²), badly scaled for a solver's tolerances
     norm = np.sqrt((res["ca"] ** 2).sum(0) + (res["cb"] ** 2).sum(0))
     norm = np.maximum(norm, _TINY)
     res["ca"] = res["ca"] / norm
     res["cb"] = res["cb"] / norm
     res["rhs"] = res["rhs"] / norm
+    res["rhs_safe"] = res["rhs_safe"] / norm
     return res
 
 
@@ -389,18 +427,19 @@ class ExactCheck:
             walls, tw = (wi[k], ww[k], wn[:, k], woff[k]), tw[k]
         return (i, j, tp, ri, oc, od, to, walls, tw)
 
-    def margin(self, U: np.ndarray) -> float:
-        """Smallest row value; while ``U`` is in the box given as ``alpha``, only over the rows
-        within reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
+    def margin(self, U: np.ndarray) -> float | np.ndarray:
+        """Smallest row value at ``U`` (2, N), or per input of a stack ``U`` (K, 2, N) as a (K,)
+        array; while every ``U`` is in the box given as ``alpha``, only over the rows within
+        reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
         if not self.target.size:
-            return np.inf
+            return np.inf if U.ndim == 2 else np.full(U.shape[0], np.inf)
         rows = self._full
         if self._near is not None and np.all(np.abs(U) <= self._ulim):
             rows = self._near
         i, j, tp, ri, oc, od, to, walls, tw = rows
         dt, beta, lam = self.dt, self.beta, self.lam
         V1 = self.V + U * dt
-        speed = np.sqrt((V1 * V1).sum(axis=0))
+        speed = np.sqrt((V1 * V1).sum(axis=-2))
         s1 = stopping_distance(speed, beta, lam)
         # k(σ) = s(σ)/σ per robot (the approach distance φ = (nᵀv)⁺ k), shared by the
         # integrators: the same elementwise operations as approach_distance on indexed copies
@@ -410,21 +449,22 @@ class ExactCheck:
             eps = self._eps
             root = np.sqrt(sig * sig + eps * eps)
             k1 = sig / (2.0 * beta) + lam * ((root - eps) / sig)
-        worst = np.inf
+        worst = np.full(U.shape[:-2], np.inf)
         for c in self.cs:
             P1 = self._PV + (c * dt * dt) * U
             if i.size:
-                dp = P1[:, i] - P1[:, j]
-                val = np.sqrt((dp * dp).sum(0)) - self.d_min - s1[i] - s1[j]
-                worst = min(worst, float((val - tp).min()))
+                dp = P1[..., i] - P1[..., j]
+                val = np.sqrt((dp * dp).sum(-2)) - self.d_min - s1[..., i] - s1[..., j]
+                worst = np.minimum(worst, (val - tp).min(-1))
             if ri is not None and ri.size:
-                dp = P1[:, ri] - oc
-                d = np.sqrt((dp * dp).sum(0))
-                phi = np.maximum(((-dp / d) * V1[:, ri]).sum(axis=0), 0.0) * k1[ri]
-                worst = min(worst, float((d - od - phi - to).min()))
+                dp = P1[..., ri] - oc
+                d = np.sqrt((dp * dp).sum(-2))
+                phi = np.maximum(((-dp / d[..., None, :]) * V1[..., ri]).sum(axis=-2), 0.0)
+                phi = phi * k1[..., ri]
+                worst = np.minimum(worst, (d - od - phi - to).min(-1))
             if walls is not None and walls[0].size:
                 wi, _ww, wn, woff = walls
-                phi = np.maximum((wn * V1[:, wi]).sum(axis=0), 0.0) * k1[wi]
-                val = woff - (wn * P1[:, wi]).sum(0) - phi
-                worst = min(worst, float((val - tw).min()))
-        return worst
+                phi = np.maximum((wn * V1[..., wi]).sum(axis=-2), 0.0) * k1[..., wi]
+                val = woff - (wn * P1[..., wi]).sum(-2) - phi
+                worst = np.minimum(worst, (val - tw).min(-1))
+        return float(worst) if U.ndim == 2 else worst

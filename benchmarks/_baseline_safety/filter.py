@@ -16,7 +16,23 @@ from typing import Any
 import numpy as np
 
 from benchmarks._baseline_safety import backup as _backup
-from benchmarks._baseline_safety.solvers import SOLVERS, QPSolver
+from benchmarks._baseline_safety import moving as _moving
+from benchmarks._baseline_safety._pairs import PairSpec
+from benchmarks._baseline_safety._pairs import evaluate as evaluate_pairs
+from benchmarks._baseline_safety.arena import _NORMALS, ArenaBarrier
+from benchmarks._baseline_safety.collision import RobotCollisionBarrier
+from benchmarks._baseline_safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
+from benchmarks._baseline_safety.overstretch import OverstretchBarrier
+from benchmarks._baseline_safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
+from benchmarks._baseline_safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
+from benchmarks._baseline_safety.validation import (
+    as_array,
+    check_choice,
+    check_int,
+    check_scalar,
+    reject_unknown,
+)
+from benchmarks._baseline_safety.velocity import VelocityLimitBarrier
 from formation.errors import (
     ConfigError,
     InfeasibleSafetyQP,
@@ -24,16 +40,7 @@ from formation.errors import (
     RobotIdError,
     ShapeError,
 )
-from formation.safety._pairs import PairSpec
-from formation.safety._pairs import evaluate as evaluate_pairs
-from formation.safety.arena import _NORMALS, ArenaBarrier
-from formation.safety.collision import RobotCollisionBarrier
-from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
-from formation.safety.overstretch import OverstretchBarrier
-from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
-from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
-from formation.safety.velocity import VelocityLimitBarrier
-from formation.validation import as_array, check_choice, check_int, check_scalar, reject_unknown
+from formation.safety.solvers import LARGE_QP_VARS, QPSolver, check_solver_name
 
 __all__ = [
     "CBF_FORMS",
@@ -104,12 +111,19 @@ INTEGRATORS = ("any", "zoh", "euler")
 HARD_KINDS = ("collision", "obstacle", "arena")
 _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
 _SQP_STEPS = 2
-_BISECT_STEPS = 6
+_BISECT_STEPS = 6  # a multiple of 3 (see SafetyFilter._bisect)
+_EIGHTHS = np.arange(1, 8) / 8.0
 _ACCEPT_THETA = 0.75
 _CHECK_TOL = 1e-9  # [m]; outside the safe set (h < -δ/γ, noise) h may drift by this per step
 
 _ACTIVE_TOL = 1e-6
 _FEAS_TOL = 1e-6
+#: a row violated by more than this (× (1 + |rhs|)) joins the sub-QP's working set
+_ADD_TOL = 1e-12
+#: robots from which the exact check is told the box (to skip rows out of reach)
+_REACH_FROM = 20
+#: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
+_FULL_QP_SHARE = 0.5
 
 
 @dataclass
@@ -368,13 +382,17 @@ class SafetyFilter:
             # active-set daqp is 5-10x faster than piqp at these sizes; piqp for the others
             solver = "daqp" if self.cbf_form == "backup" else "piqp"
         if not callable(solver):
-            check_choice("solver", solver, SOLVERS)
+            check_solver_name(solver)  # in SOLVERS; a withdrawn one (proxqp) names the reason
         opts = cfg["solver_options"]
         if opts is not None and not isinstance(opts, dict):
             raise ConfigError(f"solver_options must be a dict or None, got {opts!r:.60}")
         self._solver = QPSolver(solver, opts)
         self._relax_solver = QPSolver(solver, opts)
         self._cut_solver = QPSolver(solver, opts)
+        #: default backup form: large QPs go to piqp's sparse solver (LARGE_QP_VARS)
+        self._large_solver = (
+            QPSolver("piqp_sparse") if cfg["solver"] is None and self.cbf_form == "backup" else None
+        )
         self.on_infeasible = check_choice("on_infeasible", cfg["on_infeasible"], POLICIES)
         if isinstance(cfg["sensing_radius"], str):
             check_choice("sensing_radius", cfg["sensing_radius"], ("auto",))
@@ -405,6 +423,8 @@ class SafetyFilter:
             ),
             0,
         )
+        self._eyes: dict[int, np.ndarray] = {}
+        self._checked_radii: np.ndarray | None = None
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
         self._last_kept = False
@@ -565,7 +585,7 @@ class SafetyFilter:
 
     def _sensed_pairs(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Robot pairs ``i < j`` that get collision rows (all of them below ``sensing_from``)."""
-        from formation.safety.collision import _all_pairs
+        from benchmarks._baseline_safety.collision import _all_pairs
 
         N = P.shape[1]
         R = self.sensing_radius
@@ -616,6 +636,26 @@ class SafetyFilter:
         """Assemble the QP of method-notes §A.6 for positions ``P``, velocities ``V`` (2, N)
         [m, m/s] and nominal accelerations ``U_nominal`` (2, N) [m/s²]."""
         t0 = time.perf_counter()
+        P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
+        # backup form with one moving obstacle and no walls: every row in the obstacle's frame
+        # (formation.safety.moving); the pair evaluation then leaves out all obstacle rows
+        frame = (
+            _moving.frame_obstacle(obs, self._brake)
+            if self.cbf_form == "backup" and self._walls is None
+            else None
+        )
+        parts = self._pair_parts(P, V, obs, frame is not None)
+        bd = None
+        if frame is not None:
+            bd, backup_u = _moving.frame_problem(self, P, V, obs, frame, parts)
+            bd["backup"] = backup_u
+        elif self.cbf_form == "backup":
+            bd = self._backup_data(P, V, obs)
+            parts.append(self._backup_part(bd, Uf))
+        return self._assemble(t0, P, V, Uf, parts, bd)
+
+    def _inputs(self, P, V, U_nominal, obstacles):
+        """Validated ``(P, V, U_nominal, ObstacleSet)``; sets up the per-N structure."""
         P = as_array("P", P, (2, None))
         N = P.shape[1]
         if N == 0:
@@ -623,24 +663,49 @@ class SafetyFilter:
         V = as_array("V", V, (2, N))
         Uf = as_array("U_nominal", U_nominal, (2, N))
         obs = obstacle_set(obstacles)
-        self._check_margins(obs)
+        if obs.radii is not self._checked_radii:
+            self._check_margins(obs)
+            if isinstance(obstacles, ObstacleSet):  # read-only radii: checked once
+                self._checked_radii = obs.radii
         self._setup(N)
+        return P, V, Uf, obs
+
+    def _pair_parts(
+        self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet, frame: bool = False
+    ) -> list[tuple]:
+        """Row parts ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)`` of the pair
+        barriers (one fused evaluation) and of the other row barriers (arena, speed).
+        ``frame``: the obstacle rows come from the moving obstacle's frame, so none here."""
+        N = P.shape[1]
         alpha = self._alpha
         backup_form = self.cbf_form == "backup"
         M = obs.size
-        spec = self._specs.get(M)
+        # backup form: robot–static-obstacle rows come from the stopping-ball barrier, so the
+        # spec leaves them out (cached per obstacle count and static mask)
+        static = obs.static if (backup_form and M) else None
+        if frame and static is not None:
+            static = np.ones(M, bool)  # drop every robot–obstacle row
+        key = (M, None if static is None else static.tobytes())
+        spec = self._specs.get(key)
         if spec is None:
             specs = [b.spec(N, M) for b in self._pair_barriers]
             spec = PairSpec.concat(specs) if specs else None
-            self._specs[M] = spec
+            if spec is not None and static is not None:
+                mask = np.concatenate([np.zeros(N, bool), static, [False]])
+                drop = (spec.kind == KINDS.index("obstacle")) & mask[spec.c]
+                if drop.any():
+                    keep = ~drop
+                    spec = PairSpec(
+                        **{n: getattr(spec, n)[keep] for n in PairSpec.__dataclass_fields__}
+                    )
+            self._specs[key] = spec
         blocks: list[BarrierRows] = []
         if spec is not None and spec.a.size:
-            if backup_form:
-                R = None
-            elif self.sensing_radius == "auto" or (
-                self.sensing_radius is not None and N >= self.sensing_from
+            R = None
+            if not backup_form and (
+                self.sensing_radius == "auto"
+                or (self.sensing_radius is not None and N >= self.sensing_from)
             ):
-                R = None
                 if N >= self.sensing_from and self.d_min is not None:
                     need = self.required_sensing_radius(V)
                     R = need if self.sensing_radius == "auto" else self.sensing_radius
@@ -650,133 +715,116 @@ class SafetyFilter:
                             "braking distance at the robots' current largest closing speed; "
                             f"give sensing_radius='auto' or at least {need:.4g} m"
                         )
-            else:
-                R = None
             exact = self.cbf_form != "paper_eq29"
-            blk = evaluate_pairs(
-                spec,
-                P,
-                V,
-                self._brake,
-                alpha,
-                obs,
-                exact,
-                self.sample_time,
-                R,
-                "SafetyFilter",
-                # moving obstacles: the robot may use this share of its box to get out of the way
-                MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
-            )
-            if backup_form and M:
-                static = np.concatenate([np.zeros(N, bool), obs.static, [False]])
-                obs_code = KINDS.index("obstacle")
-                # robot–static-obstacle rows come from the stopping-ball barrier below
-                drop = (blk.kind == obs_code) & static[N + np.maximum(blk.other, 0)]
-                if drop.any():
-                    keep = ~drop
-                    blk = BarrierRows(
-                        **{
-                            name: getattr(blk, name)[..., keep]
-                            for name in BarrierRows.__dataclass_fields__
-                        }
-                    )
-            blocks.append(blk)
-        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
-        cat = np.concatenate
-        parts = []
-        for blk in blocks:
-            parts.append(
-                (
-                    blk.kind,
-                    blk.a,
-                    blk.b,
-                    blk.coef * blk.wa,
-                    blk.coef * blk.wb,
-                    blk.rhs,
-                    blk.h,
-                    blk.scale,
-                    blk.other,
-                    blk.nu,
-                    np.where(blk.wb != 0.0, blk.b, -1),
-                )
-            )
-        check = None
-        backup_u = None
-        if backup_form:
-            pairs = (
-                self._sensed_pairs(P, V)
-                if self.d_min is not None and N >= 2
-                else (np.zeros(0, np.intp), np.zeros(0, np.intp))
-            )
-            st = obs.static if M else np.zeros(0, bool)
-            sidx = np.flatnonzero(st)
-            centers = obs.centers[:, sidx]
-            if self.obstacle_d_min is not None:
-                odmin = np.full(sidx.size, self.obstacle_d_min)
-            else:
-                odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
-            d_min = self.d_min if self.d_min is not None else 0.0
-            last = self._last_u
-            U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-            args = (
-                P,
-                V,
-                self._brake,
-                self._dt,
-                self.collision_gain,
-                pairs,
-                d_min,
-                centers,
-                odmin,
-                sidx,
-                self._walls,
-                self._cs,
-            )
-            rows = _backup.backup_rows(*args, U0=U0)
-            if rows["rhs"].size:
-                code = rows["kind"]
-                two = rows["b"] != rows["a"]
-                parts.append(
-                    (
-                        code,
-                        rows["a"],
-                        rows["b"],
-                        rows["ca"],
-                        rows["cb"],
-                        rows["rhs"],
-                        rows["h"],
-                        np.full(rows["rhs"].size, np.nan),
-                        rows["other"],
-                        np.full(rows["rhs"].size, np.nan),
-                        np.where(two, rows["b"], -1),
-                    )
-                )
-            backup_u = _backup.backup_input(V, self._brake, self._dt)
-            check = {
-                "exact": _backup.ExactCheck(
+            blocks.append(
+                evaluate_pairs(
+                    spec,
                     P,
                     V,
                     self._brake,
-                    self._dt,
-                    self.collision_gain,
-                    pairs,
-                    d_min,
-                    centers,
-                    odmin,
-                    self._walls,
-                    self._cs,
-                    alpha=alpha,
-                ),
-                "pairs": pairs,
-                "d_min": d_min,
-                "centers": centers,
-                "odmin": odmin,
-                "args": args,
-                "count": int(rows["rhs"].size),
-            }
+                    alpha,
+                    obs,
+                    exact,
+                    self.sample_time,
+                    R,
+                    "SafetyFilter",
+                    # moving obstacles: the robot may use this share of its box to get out of
+                    # the way
+                    MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
+                )
+            )
+        blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
+        return [
+            (
+                blk.kind,
+                blk.a,
+                blk.b,
+                blk.coef * blk.wa,
+                blk.coef * blk.wb,
+                blk.rhs,
+                blk.h,
+                blk.scale,
+                blk.other,
+                blk.nu,
+                np.where(blk.wb != 0.0, blk.b, -1),
+            )
+            for blk in blocks
+        ]
+
+    def _backup_data(self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet) -> dict:
+        """Backup form: the sensed pairs, static obstacles, the exact check and the backup."""
+        N = P.shape[1]
+        M = obs.size
+        pairs = (
+            self._sensed_pairs(P, V)
+            if self.d_min is not None and N >= 2
+            else (np.zeros(0, np.intp), np.zeros(0, np.intp))
+        )
+        st = obs.static if M else np.zeros(0, bool)
+        sidx = np.flatnonzero(st)
+        centers = obs.centers[:, sidx]
+        if self.obstacle_d_min is not None:
+            odmin = np.full(sidx.size, self.obstacle_d_min)
+        else:
+            odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
+        d_min = self.d_min if self.d_min is not None else 0.0
+        args = (
+            P,
+            V,
+            self._brake,
+            self._dt,
+            self.collision_gain,
+            pairs,
+            d_min,
+            centers,
+            odmin,
+            sidx,
+            self._walls,
+            self._cs,
+        )
+        exact = _backup.ExactCheck(
+            P,
+            V,
+            self._brake,
+            self._dt,
+            self.collision_gain,
+            pairs,
+            d_min,
+            centers,
+            odmin,
+            self._walls,
+            self._cs,
+            # the box lets the check skip rows out of reach: worth its set-up cost with many rows
+            alpha=self._alpha if N >= _REACH_FROM else None,
+        )
+        return {
+            "exact": exact,
+            "pairs": pairs,
+            "d_min": d_min,
+            "centers": centers,
+            "odmin": odmin,
+            "sidx": sidx,
+            "args": args,
+            "backup": _backup.backup_input(V, self._brake, self._dt),
+            "count": len(self._cs) * int(exact.target.size),
+        }
+
+    def _backup_part(self, bd: dict, Uf: np.ndarray) -> tuple:
+        """The stopping-ball rows linearized at the last input (or the clipped nominal one)."""
+        last = self._last_u
+        alpha = self._alpha
+        U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
+        rows = _backup.backup_rows(*bd["args"], U0=U0)
+        # the certified targets, where the recovery targets of h < 0 rows differ
+        bd["rhs_safe"] = rows["rhs_safe"] if np.any(rows["h"] < 0.0) else None
+        return _backup.rows_part(rows)
+
+    def _assemble(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict | None) -> SafetyProblem:
+        N = P.shape[1]
+        alpha = self._alpha
         if parts:
             kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
-                cat([p[k] for p in parts], axis=-1) for k in range(11)
+                np.concatenate([p[k] for p in parts], axis=-1) for k in range(11)
             )
         else:
             z = np.zeros(0)
@@ -812,9 +860,9 @@ class SafetyFilter:
             alpha=alpha,
             velocity=V,
             soft=~_HARD_CODES[kind],
-            backup=backup_u,
+            backup=bd["backup"] if bd is not None else None,
             position=P,
-            _check=check,
+            _check=bd,
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
@@ -832,9 +880,9 @@ class SafetyFilter:
             return x, 1.0
         N = problem.n_robots
         U = x.reshape(N, 2).T
+        Ub = problem.backup
         if self._exact_margin(problem, U) >= -_CHECK_TOL:
             return x, 1.0
-        Ub = problem.backup
         theta = self._bisect(problem, Ub, U)
         if theta >= _ACCEPT_THETA:
             return (Ub + theta * (U - Ub)).T.ravel(), theta
@@ -842,17 +890,13 @@ class SafetyFilter:
         # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
         # answer and solve again; the backup stays feasible for all of them.
-        extra_G, extra_h = [], []
         idx = np.flatnonzero(problem.candidate)
-        G0, h0 = problem.dense_rows(idx), problem.h[idx]
+        base = (problem._a[idx], problem._b[idx], problem._ca[:, idx], problem._cb[:, idx])
+        cuts = [(*base, problem.h[idx])]
         best = (Ub + theta * (U - Ub), theta)
         for _ in range(_SQP_STEPS):
-            g, hh = self._cut_rows(problem, U)
-            extra_G.append(g)
-            extra_h.append(hh)
-            G = np.vstack([G0, *extra_G])
-            hc = np.concatenate([h0, *extra_h])
-            x2, _status = self._qp(problem, G, hc)
+            cuts.append(self._cut_rows(problem, U))
+            x2, _status = self._qp(problem, cuts)
             if x2 is None:
                 break
             U = x2.reshape(N, 2).T
@@ -863,15 +907,32 @@ class SafetyFilter:
             best = (Ub + theta2 * (U - Ub), theta2)
         return best[0].T.ravel(), best[1]
 
-    def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray) -> float:
-        """Largest θ found by bisection with ``Ub + θ(U - Ub)`` passing the exact check."""
+    def _passes(self, problem: SafetyProblem, Ub, U, thetas: np.ndarray) -> np.ndarray:
+        """(K,) bool: ``Ub + θ(U - Ub)`` passes the exact check, for each θ of ``thetas``."""
+        Us = Ub + thetas[:, None, None] * (U - Ub)
+        check = problem._check["exact"]
+        if isinstance(check, _backup.ExactCheck):  # takes the stack at once
+            return check.margin(Us) >= -_CHECK_TOL
+        return np.array([check.margin(u) for u in Us]) >= -_CHECK_TOL
+
+    def _bisect(self, problem: SafetyProblem, Ub: np.ndarray, U: np.ndarray, ok=None) -> float:
+        """Largest θ found by ``_BISECT_STEPS`` (6) bisection steps with ``Ub + θ(U - Ub)``
+        passing the exact check.  The midpoints of three steps are dyadic (θ = lo + k/8ⁿ), so
+        each group of three is decided from one evaluation of the check at its 7 candidate
+        midpoints (``ok``: those of the first group, if already known); the same θ as six
+        sequential tests, in two evaluations."""
         lo, hi = 0.0, 1.0
-        for _ in range(_BISECT_STEPS):
-            mid = 0.5 * (lo + hi)
-            if self._exact_margin(problem, Ub + mid * (U - Ub)) >= -_CHECK_TOL:
-                lo = mid
-            else:
-                hi = mid
+        for _group in range(_BISECT_STEPS // 3):
+            lo0, width = lo, hi - lo
+            if ok is None:
+                ok = self._passes(problem, Ub, U, lo0 + width * _EIGHTHS)
+            for _ in range(3):
+                mid = 0.5 * (lo + hi)
+                if ok[round((mid - lo0) / width * 8.0) - 1]:
+                    lo = mid
+                else:
+                    hi = mid
+            ok = None
         return lo
 
     @staticmethod
@@ -882,29 +943,103 @@ class SafetyFilter:
             out[-problem._check["count"] :] = True
         return out
 
-    def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Dense stopping-ball rows linearized at ``U0`` (2, N): outer cuts of the convex set."""
+    def _cut_rows(self, problem: SafetyProblem, U0: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Stopping-ball rows linearized at ``U0`` (2, N), compact ``(a, b, ca, cb, rhs)``:
+        outer cuts of the convex set."""
         c = problem._check
-        N = problem.n_robots
-        rows = _backup.backup_rows(*c["args"], U0=U0)
-        k = rows["rhs"].shape[0]
-        G = np.zeros((k, 2 * N))
-        r = np.arange(k)
-        a, b = 2 * rows["a"], 2 * rows["b"]
-        ca, cb = rows["ca"], rows["cb"]
-        G[r, a] += ca[0]
-        G[r, a + 1] += ca[1]
-        G[r, b] += cb[0]
-        G[r, b + 1] += cb[1]
-        return G, rows["rhs"]
+        rows = c.get("rows_fn", _backup.backup_rows)(*c["args"], U0=U0)
+        if c.get("used_safe"):
+            rows["rhs"] = rows["rhs_safe"]
+        return rows["a"], rows["b"], rows["ca"], rows["cb"], rows["rhs"]
 
-    def _qp(self, problem: SafetyProblem, G: np.ndarray, hc: np.ndarray):
-        x, status = self._cut_solver(problem.P, problem.q, G, hc, problem.lb, problem.ub)
+    def _qp(self, problem: SafetyProblem, blocks: list[tuple[np.ndarray, ...]]):
+        """The cutting-plane QP over compact row blocks ``(a, b, ca, cb, rhs)``."""
+        cat = np.concatenate
+        a, b, rhs = (cat([blk[k] for blk in blocks]) for k in (0, 1, 4))
+        ca, cb = (cat([blk[k] for blk in blocks], axis=1) for k in (2, 3))
+        x, status, lhs = self._subqp(self._cut_solver, problem, a, b, ca, cb, rhs)
         if x is None:
             return None, status
-        if np.any(G @ x - hc > _FEAS_TOL * (1.0 + np.abs(hc))):
+        if np.any(lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))):
             return None, f"inaccurate ({status})"
         return np.clip(x, problem.lb, problem.ub), "optimal"
+
+    def _subqp(self, solver, problem: SafetyProblem, a, b, ca, cb, rhs):
+        """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
+        constraint generation on the sub-QP of the robots in violated rows.
+
+        ``P = I`` and the box are separable, so a robot that appears in no row of the working
+        set gets exactly its box-clipped nominal input, and the QP over the working set's robots
+        alone gives the others.  Start from the clipped nominal input with the rows it violates;
+        solve; add the rows the answer violates; repeat.  The working set only grows, so this
+        ends, and its answer satisfies every row: it is the answer of the full QP (a relaxation
+        whose minimizer is feasible for the full problem is its minimizer, the QP being strictly
+        convex), and an infeasible working set makes the full QP infeasible.  When the rows
+        involve more than half of the robots, the full QP is solved at once instead.  Returns
+        ``(x | None, status, row values at x)``."""
+        N = problem.n_robots
+        lb, ub = problem.lb, problem.ub
+        used = np.zeros(N, dtype=bool)
+        used[a] = True
+        used[b] = True
+        if np.count_nonzero(used) > _FULL_QP_SHARE * N:
+            # rows on most robots: one solve of the full QP (every row, every robot)
+            k = rhs.shape[0]
+            G = np.zeros((k, 2 * N))
+            r = np.arange(k)
+            G[r, 2 * a] = ca[0]
+            G[r, 2 * a + 1] = ca[1]
+            two = (cb[0] != 0.0) | (cb[1] != 0.0)
+            G[r[two], 2 * b[two]] += cb[0, two]
+            G[r[two], 2 * b[two] + 1] += cb[1, two]
+            if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
+                solver = self._large_solver
+            x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
+            return x, status, (G @ x if x is not None else None)
+        x = np.clip(-problem.q, lb, ub)
+        X = x.reshape(N, 2).T
+        lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+        tol = _ADD_TOL * (1.0 + np.abs(rhs))
+        new = lhs - rhs > tol
+        work = np.zeros(rhs.shape[0], dtype=bool)
+        status = "optimal"
+        pos = np.empty(N, dtype=np.intp)
+        while new.any():
+            work |= new
+            w = np.flatnonzero(work)
+            aw, bw = a[w], b[w]
+            robots = np.unique(np.concatenate([aw, bw]))
+            R = robots.shape[0]
+            pos[robots] = np.arange(R)
+            cols = np.empty(2 * R, dtype=np.intp)
+            cols[0::2] = 2 * robots
+            cols[1::2] = 2 * robots + 1
+            k = w.shape[0]
+            G = np.zeros((k, 2 * R))
+            r = np.arange(k)
+            pa, pb = 2 * pos[aw], 2 * pos[bw]
+            G[r, pa] = ca[0, w]
+            G[r, pa + 1] = ca[1, w]
+            G[r, pb] += cb[0, w]
+            G[r, pb + 1] += cb[1, w]
+            use = solver
+            if self._large_solver is not None and 2 * R >= LARGE_QP_VARS:
+                use = self._large_solver
+            xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
+            if xs is None:
+                return None, status, lhs
+            x = np.clip(-problem.q, lb, ub)
+            x[cols] = xs
+            X = x.reshape(N, 2).T
+            lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+            new = (lhs - rhs > tol) & ~work
+        return x, status, lhs
+
+    def _eye(self, n: int) -> np.ndarray:
+        eye = self._eyes.get(n)
+        if eye is None:
+            eye = self._eyes[n] = np.eye(n)
+        return eye
 
     def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None):
         """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables."""
@@ -912,8 +1047,28 @@ class SafetyFilter:
         n = 2 * N
         uf = -problem.q
         lb, ub = problem.lb, problem.ub
-        G = problem.dense_rows(idx)
         hc = problem.h[idx]
+        if soft_idx is None and problem._check is not None:
+            # backup form: the sub-QP of the robots in violated rows (constraint generation)
+            x, status, lhs = self._subqp(
+                self._solver,
+                problem,
+                problem._a[idx],
+                problem._b[idx],
+                problem._ca[:, idx],
+                problem._cb[:, idx],
+                hc,
+            )
+            if x is None:
+                return None, status
+            if (
+                np.any(lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc)))
+                or np.any(x < lb - _FEAS_TOL)
+                or np.any(x > ub + _FEAS_TOL)
+            ):
+                return None, f"inaccurate ({status})"
+            return np.clip(x, lb, ub), "optimal"
+        G = problem.dense_rows(idx)
         if soft_idx is None:
             x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
             if x is not None:
@@ -939,7 +1094,11 @@ class SafetyFilter:
         Ps[n + np.arange(k), n + np.arange(k)] = w
         qs = np.concatenate([problem.q, np.sqrt(w)])
         lbs = np.concatenate([lb, np.zeros(k)])
-        ubs = np.concatenate([ub, np.full(k, np.inf)])
+        # a finite slack bound, never active: row r needs at most its largest violation over
+        # the box, max(G_r u) - h_r (an infinite bound breaks quadprog and cvxopt)
+        Gk = G[soft_idx]
+        worst = np.maximum(Gk * lb, Gk * ub).sum(axis=1) - hc[soft_idx]
+        ubs = np.concatenate([ub, np.maximum(worst, 0.0) + 1.0])
         x, status = self._relax_solver(Ps, qs, Gs, hc, lbs, ubs)
         if x is None:
             return None, status
@@ -975,6 +1134,13 @@ class SafetyFilter:
             x, status = uf, "nominal"
         else:
             x, status = self._solve_rows(problem, idx)
+            safe = problem._check.get("rhs_safe") if problem._check is not None else None
+            if x is None and safe is not None:
+                # rows outside the safe set asked for recovery and cannot all get it: the
+                # certified targets ("no worse"), which the backup meets
+                problem.h = np.concatenate([problem.h[: -safe.size], safe])
+                problem._check["used_safe"] = True
+                x, status = self._solve_rows(problem, idx)
             if x is None and self.on_infeasible == "relax":
                 soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
                 x2, st2 = (None, status)
@@ -1088,6 +1254,8 @@ class SafetyFilter:
         """(2, N) brake along each robot's velocity, ``-min(β_i, σ_i/Δt) v̂_i`` [m/s²]: in the
         box (``β ≤ α``) and never reversing a slow robot (``Δt`` = ``sample_time``, default
         0.01 s)."""
+        if problem.backup is not None:  # backup form: the certified backup (frame or world)
+            return problem.backup
         return _backup.backup_input(problem.velocity, self._brake, self._dt)
 
     def _fallback(self, problem: SafetyProblem, status: str) -> tuple[np.ndarray, str]:
@@ -1128,7 +1296,11 @@ class SafetyFilter:
         U_nominal: Any,
         obstacles: Iterable[Any] | ObstacleSet = (),
     ) -> SafetyResult:
-        """Return the safe input closest to ``U_nominal`` (2, N) [m/s²] (method-notes §A.6)."""
+        """Return the safe input closest to ``U_nominal`` (2, N) [m/s²] (method-notes §A.6).
+
+        A nominal input in the box that satisfies every candidate row is checked (backup form:
+        against the exact discrete conditions) and returned without a solver call (status
+        ``"nominal"``)."""
         return self.solve(self.build(P, V, U_nominal, obstacles))
 
     __call__ = filter

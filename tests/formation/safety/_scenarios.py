@@ -104,10 +104,12 @@ def run(
     noise: bool = False,
     seed: int = 0,
     bias: float = 0.3,
+    make_filter=SafetyFilter,
     **options,
 ) -> Outcome:
     """Run one scenario: ``kind`` in swap, swap_static, swap_moving, swap_chase (an obstacle
-    pursuing the nearest robot at its declared acceleration bound), random."""
+    pursuing the nearest robot at its declared acceleration bound), random.  ``make_filter``
+    builds the filter from the options (default :class:`SafetyFilter`)."""
     rng = np.random.default_rng(seed + 1000)
     arena = None
     if kind == "random":
@@ -120,7 +122,7 @@ def run(
     if arena is not None:
         opts["arena"] = arena
     opts.update(options)
-    f = SafetyFilter(**opts)
+    f = make_filter(**opts)
     out = Outcome(steps=steps)
     streak = 0
     times = []

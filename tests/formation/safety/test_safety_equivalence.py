@@ -1,0 +1,129 @@
+"""The filter decides exactly as its previous implementation, step by step, on real trajectories.
+
+``benchmarks/_baseline_safety`` is a frozen copy of the default path before the fused kernels
+and the preallocated buffers (commit 614f3e6).  Each scenario is run closed-loop through
+``_twin.Twin``: at every control cycle both filters get the same state and the same nominal
+input, and ``u``, ``status``, ``fallback``, ``theta``, ``relaxed``, ``h``, the active rows, the
+worst hard ``h``, the counters and the number of events must agree (``u`` and ``h`` to 1e-12;
+the bit-equal share is asserted too).  Scenes: the issue's conflict scenarios of
+``_scenarios.py`` (swap, static and moving obstacle, a pursuing obstacle, random goals in the
+arena with N = 20 and 50, both integrators, measurement noise) and the benchmark's ring scene
+(two obstacles, one crossing, overstretch, 4 virtual agents per edge) driven by the formation
+controller.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+def _load(name, file):
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+S = _load("_safety_scenarios", "_scenarios.py")
+T = _load("_safety_twin", "_twin.py")
+
+CASES = [
+    # (kind, n, steps, integrator, noise)
+    ("swap", 6, 250, "zoh", False),
+    ("swap", 6, 150, "euler", True),
+    ("swap_static", 6, 250, "euler", False),
+    ("swap_moving", 6, 200, "zoh", False),
+    ("swap_chase", 6, 150, "zoh", False),
+    ("random", 20, 120, "zoh", False),
+]
+SLOW_CASES = [
+    ("swap", 6, 2000, "euler", False),
+    ("swap_static", 6, 2000, "zoh", False),
+    ("swap_static", 6, 600, "zoh", True),
+    ("swap_moving", 6, 1500, "euler", False),
+    ("swap_moving", 50, 150, "zoh", False),
+    ("swap_static", 50, 150, "euler", False),
+    ("random", 20, 500, "euler", True),
+    ("random", 50, 200, "euler", False),
+    ("random", 50, 100, "zoh", True),
+]
+
+
+def _run_case(kind, n, steps, integrator, noise):
+    twins = []
+
+    def make(**options):
+        twins.append(T.Twin(**options))
+        return twins[-1]
+
+    S.run(kind, n=n, steps=steps, integrator=integrator, noise=noise, make_filter=make)
+    (twin,) = twins
+    assert twin.calls == steps
+    # decisions identical at every call (Twin raises otherwise); the numbers bit for bit too
+    assert twin.bit_equal == twin.calls, (twin.bit_equal, twin.calls, twin.max_du, twin.max_dh)
+    return twin
+
+
+@pytest.mark.parametrize(("kind", "n", "steps", "integrator", "noise"), CASES)
+def test_scenarios_match_previous_implementation(kind, n, steps, integrator, noise):
+    twin = _run_case(kind, n, steps, integrator, noise)
+    # the runs exercise the solver, not only the nominal shortcut
+    assert twin.statuses.get("optimal", 0) > 0, twin.statuses
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("kind", "n", "steps", "integrator", "noise"), SLOW_CASES)
+def test_scenarios_match_previous_implementation_long(kind, n, steps, integrator, noise):
+    _run_case(kind, n, steps, integrator, noise)
+
+
+def _ring_run(N, steps, integrator="zoh"):
+    """The benchmark's ring scene, closed loop: the formation controller towards a shifted
+    copy of the ring, the obstacles of the scene (the second one crossing at 0.3 m/s)."""
+    from benchmarks.bench_safety import _scene
+    from formation import FormationController, Gains
+    from formation.safety import Obstacle
+
+    P, V, _U, obstacles, options = _scene(N)
+    ctrl = FormationController(P + np.array([[0.8], [0.1]]), Gains.paper_simulation())
+    twin = T.Twin(**options)
+    dt = 0.01
+    c2 = np.array(obstacles[1].center, dtype=float)
+    for k in range(steps):
+        obs = [obstacles[0], Obstacle(c2 + k * dt * np.array([0.0, 0.3]), (0.0, 0.3), 0.16)]
+        u = twin.filter(P, V, ctrl(P, V), obs).u
+        if integrator == "zoh":
+            P, V = P + V * dt + 0.5 * u * dt * dt, V + u * dt
+        else:
+            V = V + u * dt
+            P = P + V * dt
+    assert twin.bit_equal == twin.calls
+    return twin
+
+
+def test_ring_scene_matches_previous_implementation():
+    twin = _ring_run(6, 150)
+    assert twin.statuses.get("optimal", 0) > 0, twin.statuses
+
+
+@pytest.mark.slow
+def test_ring_scene_n50_matches_previous_implementation():
+    _ring_run(50, 40, "euler")
+
+
+def test_twin_detects_a_changed_decision(monkeypatch):
+    """The comparison can fail: a filter whose exact check tolerance is changed (so θ moves)
+    is caught."""
+    import formation.safety.filter as F
+
+    monkeypatch.setattr(F, "_ACCEPT_THETA", 0.999)
+    monkeypatch.setattr(F, "_CHECK_TOL", -1e-4)
+    with pytest.raises(T.Mismatch):
+        S.run("swap_static", n=6, steps=250, make_filter=T.Twin)
