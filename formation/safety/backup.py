@@ -189,104 +189,188 @@ def backup_rows(
     eps = beta * dt
     grad = dt * (V0 / beta + lam * V0 / np.sqrt(s0_speed * s0_speed + eps * eps))
     sb = stopping_distance(s0_speed, beta, lam) - (grad * U0).sum(axis=0)  # value at u = 0
-    speed = np.sqrt((V * V).sum(axis=0))
-    s = stopping_distance(speed, beta, lam)
-
-    def target(h):
-        # recovery: (1 - γ)h also for h < 0 (noise put the state outside: ask to come back);
-        # the certified target min(h, (1 - γ)h), which the backup always meets, goes to
-        # "rhs_safe" (the filter falls back to it when the recovery rows are infeasible)
-        return (1.0 - g) * h
-
-    out: dict[str, list] = {k: [] for k in ("kind", "a", "b", "ca", "cb", "rhs", "h", "other")}
     i, j = pairs
-    if i.size:
+    N = P.shape[1]
+    M = obs_centers.shape[1]
+    nw = 0 if walls is None else walls[0].size
+    nc = len(cs)
+    npair, nobs = i.size, N * M
+    m = nc * (npair + nobs + nw)
+    lay = _layout(N, i, j, M, obs_index, walls, nc)
+    ca = np.empty((2, m))
+    cb = np.empty((2, m))
+    rhs = np.empty(m)
+    h = np.empty(m)
+    # the next positions under the backup, one per integrator gain (shared by every block)
+    PV = P + V * dt
+    Pbs = [PV + (c * dt * dt) * Ub for c in cs]
+    r0 = 0
+    if npair:
         dp, d = pair_distances(P, i, j)
-        h = d - d_min - s[i] - s[j]
-        t = target(h)
-        for c in cs:
-            Pb, _ = _next(P, V, Ub, dt, c)
+        speed = np.sqrt((V * V).sum(axis=0))
+        s = stopping_distance(speed, beta, lam)
+        hp = d - d_min - s[i] - s[j]
+        t = (1.0 - g) * hp
+        gi, gj = grad[:, i], grad[:, j]
+        sbi, sbj = sb[i], sb[j]
+        dU = Ub[:, i] - Ub[:, j]
+        for Pb, c in zip(Pbs, cs):
             db = Pb[:, i] - Pb[:, j]
             dn = np.sqrt((db * db).sum(axis=0))
             n = db / np.maximum(dn, _TINY)
-            ai = (c * dt * dt) * n - grad[:, i]
-            aj = -(c * dt * dt) * n - grad[:, j]
             lin = (c * dt * dt) * n
-            K = dn - d_min - sb[i] - sb[j] - (lin * (Ub[:, i] - Ub[:, j])).sum(0)
-            _append(out, "collision", i, j, -ai, -aj, K - t, h, np.full(i.size, -1))
-    if obs_centers.shape[1]:
+            r1 = r0 + npair
+            out = ca[:, r0:r1]  # -(lin - grad_i)
+            np.subtract(lin, gi, out=out)
+            np.negative(out, out=out)
+            out = cb[:, r0:r1]  # -(-lin - grad_j)
+            np.negative(lin, out=out)
+            np.subtract(out, gj, out=out)
+            np.negative(out, out=out)
+            K = dn - d_min - sbi - sbj - (lin * dU).sum(0)
+            np.subtract(K, t, out=rhs[r0:r1])
+            h[r0:r1] = hp
+            r0 = r1
+    if M or nw:
+        # k(σ), k'(σ) and v̂ per robot: at the current velocity (for h) and after the backup
+        # step (for the rows; the same for both integrators)
+        k0, _dk0 = _k(np.sqrt((V * V).sum(axis=0)), beta, lam, eps)
+        Vb1 = V + Ub * dt
+        kb, dkb, vhb = _k_terms(Vb1, beta, lam, eps)
+    if M:
         # static obstacle: h = d - D - φ(v), φ = (n̂ᵀv)⁺ k(σ), n̂ from the robot to the centre
         # (the braking path is straight; its approach only shrinks as the robot passes)
-        N = P.shape[1]
-        M = obs_centers.shape[1]
-        ri = np.repeat(np.arange(N), M)
-        oj = np.tile(np.arange(M), N)
-        eps_r = (beta * dt)[ri]
-        beta_r = beta[ri]
+        ri, oj = lay["ri"], lay["oj"]
         dp = P[:, ri] - obs_centers[:, oj]
         d = np.sqrt((dp * dp).sum(axis=0))
-        h = d - obs_dmin[oj] - approach_distance(-dp / d, V[:, ri], beta_r, lam, eps_r)
-        t = target(h)
-        # the velocity after the backup step is the same for both integrators: its k(σ),
-        # k'(σ) and v̂ per robot once (the elementwise steps of approach_distance/_approach_grad)
-        kb, dkb, vhb = _k_terms(V + Ub * dt, beta, lam, beta * dt)
-        kr, dkr, Vr, vhr = kb[ri], dkb[ri], (V + Ub * dt)[:, ri], vhb[:, ri]
-        for c in cs:
-            Pb, _Vb1 = _next(P, V, Ub, dt, c)
-            db = Pb[:, ri] - obs_centers[:, oj]
+        od = obs_dmin[oj]
+        ho = d - od - np.maximum((-dp / d * V[:, ri]).sum(axis=0), 0.0) * k0[ri]
+        t = (1.0 - g) * ho
+        kr, dkr, Vr, vhr, Ur = kb[ri], dkb[ri], Vb1[:, ri], vhb[:, ri], Ub[:, ri]
+        cen = obs_centers[:, oj]
+        for Pb, c in zip(Pbs, cs):
+            db = Pb[:, ri] - cen
             dn = np.sqrt((db * db).sum(axis=0))
             n = db / np.maximum(dn, _TINY)
-            m = -n
-            a = (m * Vr).sum(axis=0)
+            mm = -n
+            a = (mm * Vr).sum(axis=0)
             phi = np.maximum(a, 0.0) * kr
-            gphi = dt * ((m * kr + vhr * (a * dkr)) * (a > 0.0))
+            gphi = dt * ((mm * kr + vhr * (a * dkr)) * (a > 0.0))
             ai = (c * dt * dt) * n - gphi
-            K = dn - obs_dmin[oj] - phi - (ai * Ub[:, ri]).sum(0)
-            _append(out, "obstacle", ri, ri, -ai, 0.0 * ai, K - t, h, obs_index[oj])
-    if walls is not None:
+            K = dn - od - phi - (ai * Ur).sum(0)
+            r1 = r0 + nobs
+            np.negative(ai, out=ca[:, r0:r1])
+            np.multiply(ai, 0.0, out=cb[:, r0:r1])
+            np.subtract(K, t, out=rhs[r0:r1])
+            h[r0:r1] = ho
+            r0 = r1
+    if nw:
         # wall: h = (off - nᵀp) - margin - φ(v), φ = (nᵀv)⁺ k(σ), n the outward normal
-        wi, ww, wn, woff = walls
-        eps_w = (beta * dt)[wi]
-        beta_w = beta[wi]
-        h = woff - (wn * P[:, wi]).sum(0) - approach_distance(wn, V[:, wi], beta_w, lam, eps_w)
-        t = target(h)
+        wi, _ww, wn, woff = walls
+        hw = woff - (wn * P[:, wi]).sum(0) - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
+        t = (1.0 - g) * hw
         # φ and its gradient at the backup velocity do not depend on the integrator
-        Vb1 = V + Ub * dt
-        phi = approach_distance(wn, Vb1[:, wi], beta_w, lam, eps_w)
-        gphi = dt * _approach_grad(wn, Vb1[:, wi], beta_w, lam, eps_w)
-        for c in cs:
-            Pb, _Vb1 = _next(P, V, Ub, dt, c)
+        Vw = Vb1[:, wi]
+        kw = kb[wi]
+        aw = (wn * Vw).sum(axis=0)
+        phi = np.maximum(aw, 0.0) * kw
+        gphi = dt * ((wn * kw + vhb[:, wi] * (aw * dkb[wi])) * (aw > 0.0))
+        Uw = Ub[:, wi]
+        for Pb, c in zip(Pbs, cs):
             ai = -(c * dt * dt) * wn - gphi
-            K = woff - (wn * Pb[:, wi]).sum(0) - phi - (ai * Ub[:, wi]).sum(0)
-            _append(out, "arena", wi, wi, -ai, 0.0 * ai, K - t, h, ww)
-    if not out["rhs"]:
-        z = np.zeros(0)
-        zi = np.zeros(0, dtype=np.intp)
-        return {
-            "kind": np.zeros(0, dtype=np.int8),
-            "a": zi,
-            "b": zi,
-            "ca": np.zeros((2, 0)),
-            "cb": np.zeros((2, 0)),
-            "rhs": z,
-            "rhs_safe": z,
-            "h": z,
-            "other": zi,
-        }
+            K = woff - (wn * Pb[:, wi]).sum(0) - phi - (ai * Uw).sum(0)
+            r1 = r0 + nw
+            np.negative(ai, out=ca[:, r0:r1])
+            np.multiply(ai, 0.0, out=cb[:, r0:r1])
+            np.subtract(K, t, out=rhs[r0:r1])
+            h[r0:r1] = hw
+            r0 = r1
     res = {
-        k: np.concatenate(v, axis=-1) if k in ("ca", "cb") else np.concatenate(v)
-        for k, v in out.items()
+        "kind": lay["kind"],
+        "a": lay["a"],
+        "b": lay["b"],
+        "other": lay["other"],
+        "h": h,
     }
+    if not m:
+        res.update(ca=ca, cb=cb, rhs=rhs, rhs_safe=rhs)
+        return res
     # certified right-hand side: target min(h, (1 - γ)h) instead of the recovery (1 - γ)h
-    res["rhs_safe"] = res["rhs"] + np.maximum(-g * res["h"], 0.0)
+    rhs_safe = rhs + np.maximum(-g * h, 0.0)
     # unit-norm rows: the raw coefficients are O(Δt²), badly scaled for a solver's tolerances
-    norm = np.sqrt((res["ca"] ** 2).sum(0) + (res["cb"] ** 2).sum(0))
+    norm = np.sqrt((ca**2).sum(0) + (cb**2).sum(0))
     norm = np.maximum(norm, _TINY)
-    res["ca"] = res["ca"] / norm
-    res["cb"] = res["cb"] / norm
-    res["rhs"] = res["rhs"] / norm
-    res["rhs_safe"] = res["rhs_safe"] / norm
+    res["ca"] = np.divide(ca, norm, out=ca)
+    res["cb"] = np.divide(cb, norm, out=cb)
+    res["rhs"] = np.divide(rhs, norm, out=rhs)
+    res["rhs_safe"] = np.divide(rhs_safe, norm, out=rhs_safe)
     return res
+
+
+_LAYOUTS: dict = {}
+_OBS_LAYOUTS: dict = {}
+
+
+def _obstacle_layout(N: int, M: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(robot, obstacle)`` index of every robot–obstacle row, robot-major (cached)."""
+    hit = _OBS_LAYOUTS.get((N, M))
+    if hit is None:
+        hit = (np.repeat(np.arange(N), M), np.tile(np.arange(M), N))
+        for x in hit:
+            x.setflags(write=False)
+        if len(_OBS_LAYOUTS) > 64:
+            _OBS_LAYOUTS.clear()
+        _OBS_LAYOUTS[(N, M)] = hit
+    return hit
+
+
+def _layout(N, i, j, M, obs_index, walls, nc) -> dict:
+    """The row structure of :func:`backup_rows` (kinds, robots, other index), cached per pair
+    arrays, obstacle indices and walls (the same objects each cycle below the sensing radius)."""
+    wid = None if walls is None else id(walls)
+    key = (N, id(i), id(j), i.size, M, obs_index.tobytes(), wid, nc)
+    hit = _LAYOUTS.get(key)
+    if hit is not None and hit["_i"] is i and hit["_j"] is j and hit["_w"] is walls:
+        return hit
+    kind, a, b, other = [], [], [], []
+    if i.size:
+        for _ in range(nc):
+            kind.append(np.full(i.size, _CODES["collision"], dtype=np.int8))
+            a.append(np.asarray(i, dtype=np.intp))
+            b.append(np.asarray(j, dtype=np.intp))
+            other.append(np.full(i.size, -1, dtype=np.intp))
+    ri, oj = _obstacle_layout(N, M)
+    if M:
+        for _ in range(nc):
+            kind.append(np.full(ri.size, _CODES["obstacle"], dtype=np.int8))
+            a.append(ri)
+            b.append(ri)
+            other.append(np.asarray(obs_index[oj], dtype=np.intp))
+    if walls is not None and walls[0].size:
+        wi, ww = walls[0], walls[1]
+        for _ in range(nc):
+            kind.append(np.full(wi.size, _CODES["arena"], dtype=np.int8))
+            a.append(np.asarray(wi, dtype=np.intp))
+            b.append(np.asarray(wi, dtype=np.intp))
+            other.append(np.asarray(ww, dtype=np.intp))
+    if kind:
+        out = {
+            "kind": np.concatenate(kind),
+            "a": np.concatenate(a),
+            "b": np.concatenate(b),
+            "other": np.concatenate(other),
+        }
+    else:
+        zi = np.zeros(0, dtype=np.intp)
+        out = {"kind": np.zeros(0, dtype=np.int8), "a": zi, "b": zi, "other": zi}
+    for v in out.values():
+        v.setflags(write=False)
+    out.update(ri=ri, oj=oj, _i=i, _j=j, _w=walls)
+    if len(_LAYOUTS) > 64:
+        _LAYOUTS.clear()
+    # the key holds ids: keep the arrays alive with the entry (checked by identity above)
+    _LAYOUTS[key] = out
+    return out
 
 
 def _append(out, kind, a, b, ca, cb, rhs, h, other):
@@ -328,54 +412,52 @@ class ExactCheck:
         alpha=None,
     ):
         self.P, self.V, self.beta, self.dt, self.cs = P, V, beta, dt, cs
-        self.lam = 0.5 * dt
+        self.lam = lam = 0.5 * dt
         g = min(1.0, gain * dt)
-        s = stopping_distance(np.sqrt((V * V).sum(axis=0)), beta, self.lam)
+        speed = np.sqrt((V * V).sum(axis=0))
         i, j = pairs
         N = P.shape[1]
         M = obs_centers.shape[1]
         # rows as (first body index, second body index or -1, fixed point, constant D)
         self.i, self.j = i, j
         self.d_min = d_min
-        h0 = []
-        if i.size:
-            h0.append(np.hypot(*(P[:, i] - P[:, j])) - d_min - s[i] - s[j])
+        nw = 0 if walls is None else walls[0].size
+        npair, nobs = i.size, N * M
+        h0 = np.empty(npair + nobs + nw)
+        if npair:
+            s = stopping_distance(speed, beta, lam)
+            h0[:npair] = np.hypot(*(P[:, i] - P[:, j])) - d_min - s[i] - s[j]
+        self._eps = eps = beta * dt
+        k0 = None
+        if M or nw:
+            k0, _ = _k(speed, beta, lam, eps)
         if M:
-            self.ri = np.repeat(np.arange(N), M)
-            oj = np.tile(np.arange(M), N)
+            lay = _obstacle_layout(N, M)
+            self.ri = lay[0]
+            oj = lay[1]
             self.oc = obs_centers[:, oj]
             self.od = obs_dmin[oj]
-            self.br = beta[self.ri]
-            self.er = (beta * dt)[self.ri]
             dp = P[:, self.ri] - self.oc
             d = np.sqrt((dp * dp).sum(axis=0))
-            h0.append(
-                d - self.od - approach_distance(-dp / d, V[:, self.ri], self.br, self.lam, self.er)
+            h0[npair : npair + nobs] = (
+                d - self.od - np.maximum((-dp / d * V[:, self.ri]).sum(axis=0), 0.0) * k0[self.ri]
             )
         else:
             self.ri = None
         self.walls = walls
         if walls is not None:
             wi, _ww, wn, woff = walls
-            self.bw = beta[wi]
-            self.ew = (beta * dt)[wi]
-            h0.append(
+            h0[npair + nobs :] = (
                 woff
                 - (wn * P[:, wi]).sum(0)
-                - approach_distance(wn, V[:, wi], self.bw, self.lam, self.ew)
+                - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
             )
-        sizes = [x.size for x in h0]
-        h0 = np.concatenate(h0) if h0 else np.zeros(0)
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
         # per-block targets, and the position before the input term (U-independent)
-        cuts = np.cumsum(sizes)[:-1]
-        parts = np.split(self.target, cuts) if sizes else []
-        it = iter(parts)
-        self._t_pair = next(it) if i.size else None
-        self._t_obs = next(it) if M else None
-        self._t_wall = next(it) if walls is not None else None
+        self._t_pair = self.target[:npair] if i.size else None
+        self._t_obs = self.target[npair : npair + nobs] if M else None
+        self._t_wall = self.target[npair + nobs :] if walls is not None else None
         self._PV = P + V * dt
-        self._eps = beta * dt
         self._full = (
             self.i,
             self.j,
@@ -394,6 +476,24 @@ class ExactCheck:
             kept += near[7][0].size if near[7] is not None else 0
             if 2 * kept <= self.target.size:  # worth the box test per call
                 self._near = near
+
+    @property
+    def br(self):
+        """(rows,) braking bound of the robot of each obstacle row [m/s²]."""
+        return self.beta[self.ri]
+
+    @property
+    def er(self):
+        """(rows,) smoothing ``ε = βΔt`` of the robot of each obstacle row [m/s]."""
+        return self._eps[self.ri]
+
+    @property
+    def bw(self):
+        return self.beta[self.walls[0]]
+
+    @property
+    def ew(self):
+        return self._eps[self.walls[0]]
 
     def _within_reach(self, alpha):
         """The rows that can come within ``1e-6`` m of failing for some input in the box
@@ -449,22 +549,26 @@ class ExactCheck:
             eps = self._eps
             root = np.sqrt(sig * sig + eps * eps)
             k1 = sig / (2.0 * beta) + lam * ((root - eps) / sig)
-        worst = np.full(U.shape[:-2], np.inf)
-        for c in self.cs:
-            P1 = self._PV + (c * dt * dt) * U
-            if i.size:
-                dp = P1[..., i] - P1[..., j]
-                val = np.sqrt((dp * dp).sum(-2)) - self.d_min - s1[..., i] - s1[..., j]
-                worst = np.minimum(worst, (val - tp).min(-1))
-            if ri is not None and ri.size:
-                dp = P1[..., ri] - oc
-                d = np.sqrt((dp * dp).sum(-2))
-                phi = np.maximum(((-dp / d[..., None, :]) * V1[..., ri]).sum(axis=-2), 0.0)
-                phi = phi * k1[..., ri]
-                worst = np.minimum(worst, (d - od - phi - to).min(-1))
-            if walls is not None and walls[0].size:
-                wi, _ww, wn, woff = walls
-                phi = np.maximum((wn * V1[..., wi]).sum(axis=-2), 0.0) * k1[..., wi]
-                val = woff - (wn * P1[..., wi]).sum(-2) - phi
-                worst = np.minimum(worst, (val - tw).min(-1))
+        # every integrator gain at once: a leading axis over cs (the minimum is exact, so the
+        # same value as one pass per gain)
+        nc = len(self.cs)
+        cc = np.array([c * dt * dt for c in self.cs]).reshape((nc,) + (1,) * U.ndim)
+        P1 = self._PV + cc * U
+        worst = np.full((nc, *U.shape[:-2]), np.inf)
+        if i.size:
+            dp = P1[..., i] - P1[..., j]
+            val = np.sqrt((dp * dp).sum(-2)) - self.d_min - s1[..., i] - s1[..., j]
+            worst = np.minimum(worst, (val - tp).min(-1))
+        if ri is not None and ri.size:
+            dp = P1[..., ri] - oc
+            d = np.sqrt((dp * dp).sum(-2))
+            phi = np.maximum(((-dp / d[..., None, :]) * V1[..., ri]).sum(axis=-2), 0.0)
+            phi = phi * k1[..., ri]
+            worst = np.minimum(worst, (d - od - phi - to).min(-1))
+        if walls is not None and walls[0].size:
+            wi, _ww, wn, woff = walls
+            phi = np.maximum((wn * V1[..., wi]).sum(axis=-2), 0.0) * k1[..., wi]
+            val = woff - (wn * P1[..., wi]).sum(-2) - phi
+            worst = np.minimum(worst, (val - tw).min(-1))
+        worst = worst.min(0)
         return float(worst) if U.ndim == 2 else worst
