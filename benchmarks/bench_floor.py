@@ -7,9 +7,9 @@ the box ``lb ≤ x ≤ ub`` and the cost ``½ xᵀ P x + qᵀ x``. The rows time
 of one process (:func:`benchmarks.bench_sheet.alternating`):
 
 - ``filter call``: ``SafetyFilter.filter`` with the default solver (build + solve + checks);
-- ``previous implementation``: the same call on the filter as it was before the fast path, the
-  sub-QP and the batched exact check (``benchmarks/_baseline_safety``, a frozen copy), same QP
-  rows, same decisions;
+- ``previous implementation``: the same call on the filter as it was at commit 614f3e6, before
+  the preallocated row kernels and the cached row structure (``benchmarks/_baseline_safety``, a
+  frozen copy), same QP rows, same decisions;
 - ``control cycle``: the formation controller (eq. (21), desired shape the ring itself) plus
   the filter call on its output, the issue-13 target (≤ 100 µs at N = 6, ≤ 500 µs at N = 50,
   ≤ 3 ms at N = 200);
@@ -89,8 +89,7 @@ def run(quick: bool = False) -> list[dict]:
         args = (P, V, U, obstacles)
         base = BaselineFilter(**options)
         ref = base.filter(*args)
-        # the baseline keeps the rows of its time: this ring starts inside its barriers (h < 0),
-        # where the default's recovery targets ask for more, so the inputs differ (reported)
+        # the baseline is the same filter before its speed-ups: the same decisions (reported)
         du = float(np.abs(ref.u - res.u).max())
         fns = {
             "filter call (default solver)": _bind(filt.filter, *args),

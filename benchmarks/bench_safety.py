@@ -9,7 +9,9 @@ unicycle, its own QP through cvxopt) for the same N, in the same run.
 
 The default form (``cbf_form="backup"``: stopping-ball rows, daqp, cutting planes and the exact
 discrete check) is timed beside its previous implementation (``benchmarks/_baseline_safety``:
-the same decisions without the fast path, the sub-QP and the batched exact check) and the
+a frozen copy of the filter modules at commit 614f3e6, before the preallocated row kernels and
+the cached row structure; the same decisions, checked step by step in
+``tests/formation/safety/test_safety_equivalence.py``) and the
 former default (``cbf_form="exact"``, piqp), in alternating rounds of one process, on the same
 scene and on states taken from the issue's conflict scenarios (six robots swapping through the
 centre; 50 robots with random goals in the arena), mid-run.  The case label gives the ratio
@@ -82,8 +84,7 @@ def _side_by_side(case, options, args, repeat, target):
     new, base = SafetyFilter(**options), BaselineFilter(**options)
     old = SafetyFilter(**options, **OLD_DEFAULT)
     r_new, r_base = new.filter(*args), base.filter(*args)
-    # the baseline keeps the rows of its time: where a barrier starts with h < 0 the default's
-    # recovery targets (h⁺ ≥ (1 - γ)h) ask for more, so the inputs may differ there (reported)
+    # the baseline is the same filter before its speed-ups: the same decisions (reported)
     du = float(np.abs(r_new.u - r_base.u).max())
     fns = {
         "build+solve new default (backup, daqp)": _bind(new.filter, *args),

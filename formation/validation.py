@@ -48,20 +48,23 @@ def as_array(
     NonFiniteError
         If ``finite`` and the array contains NaN or infinity.
     """
-    try:
-        arr = np.asarray(value, dtype=dtype)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(
-            f"{name} must be a numeric array, got {_describe(value)} ({exc})"
-        ) from None
-    if shape is not None:
+    if type(value) is np.ndarray and value.dtype == dtype:
+        arr = value  # what np.asarray would return, without its call
+    else:
+        try:
+            arr = np.asarray(value, dtype=dtype)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(
+                f"{name} must be a numeric array, got {_describe(value)} ({exc})"
+            ) from None
+    if shape is not None and arr.shape != shape:
         ok = arr.ndim == len(shape) and all(
             want is None or got == want for got, want in zip(arr.shape, shape)
         )
         if not ok:
             want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
             raise ShapeError(f"{name} must have shape {want}, got shape {arr.shape}")
-    if finite and arr.size and not np.all(np.isfinite(arr)):
+    if finite and arr.size and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise NonFiniteError(
             f"{name} must be finite, got {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}"

@@ -172,6 +172,7 @@ def evaluate(
     sensing_radius: float | None,
     what: str,
     obstacle_brake: np.ndarray | None = None,
+    cache: bool = False,
 ) -> BarrierRows:
     """Rows of every pair in ``spec`` (method-notes §A.2–A.4), in spec order.
 
@@ -179,7 +180,9 @@ def evaluate(
     (only the sampled form's margin uses it) [m/s²]; ``sensing_radius`` [m] drops ``sensed`` pairs
     farther apart than it (None keeps all).  From ``_KDTREE_FROM`` (64) robots on, the sensed
     robot pairs within the radius are found with a k-d tree before any pair is evaluated
-    (:func:`_near_rows`: the same rows, without the N(N-1)/2 positions).
+    (:func:`_near_rows`: the same rows, without the N(N-1)/2 positions).  ``cache``: the caller
+    passes the same ``spec``, ``brake``, ``box`` and ``obstacle_brake`` objects every call, so
+    their state-independent terms are computed once (:func:`_static_terms`).
     """
     N = P.shape[1]
     X = np.concatenate([P, obs.centers, np.zeros((2, 1))], axis=1)
@@ -187,6 +190,7 @@ def evaluate(
     if sensing_radius is not None and N >= _KDTREE_FROM and spec.sensed.any():
         near = _near_rows(spec, P, sensing_radius)
         if near is not None:
+            cache = False
             spec = PairSpec(**{n: getattr(spec, n)[near] for n in PairSpec.__dataclass_fields__})
     a, b, c, wa, wb = spec.a, spec.b, spec.c, spec.wa, spec.wb
     Pr = X[:, a] * wa + X[:, b] * wb - X[:, c]
@@ -203,27 +207,10 @@ def evaluate(
     if d2.size and d2.min() < _TINY * _TINY:
         raise FormationError(_coincident(spec, int(np.argmin(d2)), N, what))
     Vr = XV[:, a] * wa + XV[:, b] * wb - XV[:, c]
-    awa, awb = np.abs(wa), np.abs(wb)
-    A = awa * brake[a] + awb * brake[b]
-    if obstacle_brake is not None:
-        robot_obs = spec.kind == KINDS.index("obstacle")
-        A = np.where(robot_obs, obstacle_brake[a], A)
-    acc = None
-    if obs.size and np.any(obs.accel > 0.0):
-        # a declared obstacle acceleration bound is reserved out of the braking authority, and
-        # each row holds for every obstacle acceleration within it
-        acc = np.concatenate([np.zeros(N), obs.accel, [0.0]])[c]
-        A = A - acc
-        bad = A <= 0.0
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise FormationError(
-                f"{what}: obstacle {int(c[k]) - N} declares accel_max {acc[k]} m/s², at least "
-                f"the robots' braking bound {A[k] + acc[k]} m/s² there; no braking-distance "
-                "barrier can guarantee clearance from it"
-            )
-    radii = np.concatenate([np.zeros(N), obs.radii, [0.0]])
-    D = spec.D0 + spec.Dr * radii[c]
+    st = _static_terms(
+        spec, brake, box, obs, N, what, obstacle_brake, dt is not None, cache and keep is None
+    )
+    A, D, acc = st["A"], st["D"], st["acc"]
     if dt is None:
         h, coef, rhs, scale = pair_terms(Pr, Vr, A, D, spec.gain, exact, spec.sign, what)
         if acc is not None:
@@ -241,28 +228,97 @@ def evaluate(
             other=spec.other,
             nu=spec.nu,
         )
-    amax = _SQRT2 * (awa * box[a] + awb * box[b])
-    h, coef, rhs = sampled_pair_rows(Pr, Vr, A, D, spec.gain, dt, spec.sign, what, amax)
-
-    def two(x):
-        return np.concatenate([x, x])
-
+    h, coef, rhs = sampled_pair_rows(Pr, Vr, A, D, spec.gain, dt, spec.sign, what, st["amax"])
     if acc is not None:
-        rhs = rhs - two(acc) * np.sqrt((coef * coef).sum(axis=0))
-
+        rhs = rhs - st["acc2"] * np.sqrt((coef * coef).sum(axis=0))
+    two = st["two"]
     return BarrierRows(
-        kind=two(spec.kind),
-        a=two(a),
-        b=two(b),
-        wa=two(wa),
-        wb=two(wb),
+        kind=two["kind"],
+        a=two["a"],
+        b=two["b"],
+        wa=two["wa"],
+        wb=two["wb"],
         coef=coef,
         rhs=rhs,
-        h=two(h),
-        scale=np.full(rhs.shape[0], np.nan),
-        other=two(spec.other),
-        nu=two(spec.nu),
+        h=np.concatenate([h, h]),
+        scale=two["scale"],
+        other=two["other"],
+        nu=two["nu"],
     )
+
+
+_STATIC: dict = {}
+
+
+def _static_terms(spec, brake, box, obs, N, what, obstacle_brake, sampled, cache) -> dict:
+    """The state-independent terms of :func:`evaluate` (braking authority ``A``, ``D``, the
+    reserved obstacle acceleration, the sampled form's box bound and the doubled row metadata),
+    cached per spec, bound arrays and obstacle radii and bounds (checked by identity and value:
+    the same numbers as computing them at every call) when ``cache`` (the caller keeps ``spec``
+    and the bound arrays from call to call)."""
+    acc_all = obs.accel
+    key = (id(spec), id(brake), id(box), id(obstacle_brake), N, obs.size, sampled)
+    rb, ab = obs.radii.tobytes(), acc_all.tobytes()
+    hit = _STATIC.get(key)
+    if (
+        hit is not None
+        and hit["_refs"][0] is spec
+        and hit["_refs"][1] is brake
+        and hit["_refs"][2] is box
+        and hit["_refs"][3] is obstacle_brake
+        and hit["_rb"] == rb
+        and hit["_ab"] == ab
+    ):
+        return hit
+    a, b, c, wa, wb = spec.a, spec.b, spec.c, spec.wa, spec.wb
+    awa, awb = np.abs(wa), np.abs(wb)
+    A = awa * brake[a] + awb * brake[b]
+    if obstacle_brake is not None:
+        robot_obs = spec.kind == KINDS.index("obstacle")
+        A = np.where(robot_obs, obstacle_brake[a], A)
+    acc = None
+    if obs.size and np.any(acc_all > 0.0):
+        # a declared obstacle acceleration bound is reserved out of the braking authority, and
+        # each row holds for every obstacle acceleration within it
+        acc = np.concatenate([np.zeros(N), acc_all, [0.0]])[c]
+        A = A - acc
+        bad = A <= 0.0
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise FormationError(
+                f"{what}: obstacle {int(c[k]) - N} declares accel_max {acc[k]} m/s², at least "
+                f"the robots' braking bound {A[k] + acc[k]} m/s² there; no braking-distance "
+                "barrier can guarantee clearance from it"
+            )
+    radii = np.concatenate([np.zeros(N), obs.radii, [0.0]])
+    D = spec.D0 + spec.Dr * radii[c]
+    out = {"A": A, "D": D, "acc": acc}
+    if sampled:
+        out["amax"] = _SQRT2 * (awa * box[a] + awb * box[b])
+        out["acc2"] = None if acc is None else np.concatenate([acc, acc])
+
+        def two(x):
+            return np.concatenate([x, x])
+
+        out["two"] = {
+            "kind": two(spec.kind),
+            "a": two(a),
+            "b": two(b),
+            "wa": two(wa),
+            "wb": two(wb),
+            "other": two(spec.other),
+            "nu": two(spec.nu),
+            "scale": np.full(2 * a.shape[0], np.nan),
+        }
+    for x in (A, D, acc, out.get("amax"), out.get("acc2"), *out.get("two", {}).values()):
+        if x is not None:
+            x.setflags(write=False)
+    if cache:
+        if len(_STATIC) > 32:
+            _STATIC.clear()
+        out.update(_refs=(spec, brake, box, obstacle_brake), _rb=rb, _ab=ab)
+        _STATIC[key] = out
+    return out
 
 
 class PairBarrier:

@@ -126,6 +126,21 @@ def rows_part(rows: dict) -> tuple:
     """A row dict of :func:`backup_rows` (or the moving-obstacle rows) as the filter's row part
     ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)``."""
     k = rows["rhs"].size
+    lay = rows.get("_layout")
+    if lay is not None:  # the cached structure of backup_rows: its constant fields once
+        if "nan" not in lay:
+            lay["nan"] = np.full(k, np.nan)
+            lay["rob_b"] = np.where(rows["b"] != rows["a"], rows["b"], -1)
+            lay["nan"].setflags(write=False)
+            lay["rob_b"].setflags(write=False)
+        nan = lay["nan"]
+        return (
+            *(rows[n] for n in ("kind", "a", "b", "ca", "cb", "rhs", "h")),
+            nan,
+            rows["other"],
+            nan,
+            lay["rob_b"],
+        )
     return (
         rows["kind"],
         rows["a"],
@@ -155,6 +170,7 @@ def backup_rows(
     walls: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
     cs: tuple[float, ...],
     U0: np.ndarray | None = None,
+    Ub: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Linear rows ``ca·u_a + cb·u_b ≤ rhs`` of the stopping-ball barriers.
 
@@ -171,6 +187,7 @@ def backup_rows(
         (M',) their index among all obstacles.
     walls : (robot, wall index, normal (2, K), offset − margin (K,)) or None.
     cs : integrator position gains (one row per gain and barrier).
+    Ub : the backup input :func:`backup_input` ``(V, beta, dt)`` if already computed.
 
     Returns a dict with ``kind`` ("collision"/"obstacle"/"arena" codes as strings), ``a``, ``b``,
     ``ca``, ``cb`` (2, m), ``rhs``, ``rhs_safe``, ``h`` (m,), ``other``.  ``rhs`` asks for the
@@ -180,7 +197,8 @@ def backup_rows(
     """
     lam = 0.5 * dt
     g = min(1.0, gain * dt)
-    Ub = backup_input(V, beta, dt)
+    if Ub is None:
+        Ub = backup_input(V, beta, dt)
     if U0 is None:
         U0 = Ub
     V0 = V + U0 * dt
@@ -291,6 +309,7 @@ def backup_rows(
         "b": lay["b"],
         "other": lay["other"],
         "h": h,
+        "_layout": lay,
     }
     if not m:
         res.update(ca=ca, cb=cb, rhs=rhs, rhs_safe=rhs)
@@ -534,7 +553,7 @@ class ExactCheck:
         if not self.target.size:
             return np.inf if U.ndim == 2 else np.full(U.shape[0], np.inf)
         rows = self._full
-        if self._near is not None and np.all(np.abs(U) <= self._ulim):
+        if self._near is not None and (np.abs(U) <= self._ulim).all():
             rows = self._near
         i, j, tp, ri, oc, od, to, walls, tw = rows
         dt, beta, lam = self.dt, self.beta, self.lam

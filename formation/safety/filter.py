@@ -118,6 +118,8 @@ _ADD_TOL = 1e-12
 _REACH_FROM = 20
 #: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
 _FULL_QP_SHARE = 0.5
+#: the state-independent fields of a row part (kind, a, b, scale, other, nu, rob_b)
+_STATIC_FIELDS = (0, 1, 2, 7, 8, 9, 10)
 
 
 @dataclass
@@ -418,6 +420,8 @@ class SafetyFilter:
             0,
         )
         self._eyes: dict[int, np.ndarray] = {}
+        self._rows_cache: dict = {}
+        self._robb_cache: dict = {}
         self._checked_radii: np.ndarray | None = None
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
@@ -477,6 +481,7 @@ class SafetyFilter:
                 f"brake_accel must not exceed accel_max (robot {k}: {brake[k]} > {alpha[k]} m/s²)"
             )
         self._brake = brake
+        self._obs_brake = MOVING_OBSTACLE_SHARE * alpha
         self._lb = np.repeat(-alpha, 2)
         self._ub = np.repeat(alpha, 2)
         self._P = np.eye(2 * N)
@@ -724,7 +729,8 @@ class SafetyFilter:
                     "SafetyFilter",
                     # moving obstacles: the robot may use this share of its box to get out of
                     # the way
-                    MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
+                    self._obs_brake if backup_form else None,
+                    cache=True,
                 )
             )
         blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
@@ -740,10 +746,24 @@ class SafetyFilter:
                 blk.scale,
                 blk.other,
                 blk.nu,
-                np.where(blk.wb != 0.0, blk.b, -1),
+                self._rob_b(blk),
             )
             for blk in blocks
         ]
+
+    def _rob_b(self, blk: BarrierRows) -> np.ndarray:
+        """``b`` where the row has a second robot (``wb ≠ 0``), else -1; cached while a block
+        hands back the same ``b`` and ``wb`` arrays (cached row structure)."""
+        hit = self._robb_cache.get(id(blk.b))
+        if hit is not None and hit[0] is blk.b and hit[1] is blk.wb:
+            return hit[2]
+        out = np.where(blk.wb != 0.0, blk.b, -1)
+        if not (blk.b.flags.writeable or blk.wb.flags.writeable):  # read-only: cached arrays
+            if len(self._robb_cache) > 8:
+                self._robb_cache.clear()
+            out.setflags(write=False)
+            self._robb_cache[id(blk.b)] = (blk.b, blk.wb, out)
+        return out
 
     def _backup_data(self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet) -> dict:
         """Backup form: the sensed pairs, static obstacles, the exact check and the backup."""
@@ -762,6 +782,7 @@ class SafetyFilter:
         else:
             odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
         d_min = self.d_min if self.d_min is not None else 0.0
+        Ub = _backup.backup_input(V, self._brake, self._dt)
         args = (
             P,
             V,
@@ -799,7 +820,7 @@ class SafetyFilter:
             "odmin": odmin,
             "sidx": sidx,
             "args": args,
-            "backup": _backup.backup_input(V, self._brake, self._dt),
+            "backup": Ub,
             "count": len(self._cs) * int(exact.target.size),
         }
 
@@ -808,34 +829,75 @@ class SafetyFilter:
         last = self._last_u
         alpha = self._alpha
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-        rows = _backup.backup_rows(*bd["args"], U0=U0)
+        rows = _backup.backup_rows(*bd["args"], U0=U0, Ub=bd["backup"])
         # the certified targets, where the recovery targets of h < 0 rows differ
-        bd["rhs_safe"] = rows["rhs_safe"] if np.any(rows["h"] < 0.0) else None
+        bd["rhs_safe"] = rows["rhs_safe"] if (rows["h"] < 0.0).any() else None
         return _backup.rows_part(rows)
+
+    def _static_rows(self, parts: list[tuple]) -> dict:
+        """The concatenated state-independent fields of the row parts (kind, robots, scale,
+        other, nu, and the box bound per row), cached while every part hands back the same
+        arrays (the row structure is unchanged); the same values as concatenating them."""
+        key = tuple(id(p[k]) for p in parts for k in _STATIC_FIELDS)
+        hit = self._rows_cache.get(key)
+        if hit is not None and all(
+            x is p[k]
+            for x, (p, k) in zip(hit["_refs"], ((p, k) for p in parts for k in _STATIC_FIELDS))
+        ):
+            return hit
+        alpha = self._alpha
+        cat = np.concatenate
+        kind, a, b, scale, other, nu, rob_b = (cat([p[k] for p in parts]) for k in _STATIC_FIELDS)
+        out = {
+            "kind": kind,
+            "a": a,
+            "b": b,
+            "scale": scale,
+            "other": other,
+            "nu": nu,
+            "robots": np.stack([a, rob_b], axis=1),
+            "alpha_a": alpha[a],
+            "alpha_b": alpha[b],
+            "soft": ~_HARD_CODES[kind],
+        }
+        for x in out.values():
+            x.setflags(write=False)
+        if len(self._rows_cache) > 8:
+            self._rows_cache.clear()
+        out["_refs"] = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
+        self._rows_cache[key] = out
+        return out
 
     def _assemble(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict | None) -> SafetyProblem:
         N = P.shape[1]
         alpha = self._alpha
         if parts:
-            kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
-                np.concatenate([p[k] for p in parts], axis=-1) for k in range(11)
+            st = self._static_rows(parts)
+            kind, a, b, scale, other, nu = (
+                st[k] for k in ("kind", "a", "b", "scale", "other", "nu")
             )
+            robots, alpha_a, alpha_b, soft = st["robots"], st["alpha_a"], st["alpha_b"], st["soft"]
+            if len(parts) == 1:
+                ca, cb, rhs, hb = parts[0][3], parts[0][4], parts[0][5], parts[0][6]
+            else:
+                cat = np.concatenate
+                ca = cat([p[3] for p in parts], axis=-1)
+                cb = cat([p[4] for p in parts], axis=-1)
+                rhs = cat([p[5] for p in parts])
+                hb = cat([p[6] for p in parts])
         else:
             z = np.zeros(0)
             zi = np.zeros(0, dtype=np.intp)
             kind, a, b, rhs, hb, scale, nu = np.zeros(0, np.int8), zi, zi, z, z, z, z
-            other, rob_b = zi, zi
+            other = zi
             ca = cb = np.zeros((2, 0))
+            robots = np.stack([a, zi], axis=1)
+            alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
         # max over the box of each row's left side: rows that cannot bind are left to no solver
-        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
+        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
             np.abs(cb[0]) + np.abs(cb[1])
-        ) * alpha[b]
-        rows_info = RowInfo(
-            kind_code=kind,
-            robots=np.stack([a, rob_b], axis=1),
-            other=other,
-            nu=nu,
-        )
+        ) * alpha_b
+        rows_info = RowInfo(kind_code=kind, robots=robots, other=other, nu=nu)
         problem = SafetyProblem(
             n_robots=N,
             P=self._P,
@@ -853,7 +915,7 @@ class SafetyFilter:
             _cb=cb,
             alpha=alpha,
             velocity=V,
-            soft=~_HARD_CODES[kind],
+            soft=soft,
             backup=bd["backup"] if bd is not None else None,
             position=P,
             _check=bd,
@@ -941,7 +1003,11 @@ class SafetyFilter:
         """Stopping-ball rows linearized at ``U0`` (2, N), compact ``(a, b, ca, cb, rhs)``:
         outer cuts of the convex set."""
         c = problem._check
-        rows = c.get("rows_fn", _backup.backup_rows)(*c["args"], U0=U0)
+        fn = c.get("rows_fn")
+        if fn is None:
+            rows = _backup.backup_rows(*c["args"], U0=U0, Ub=c["backup"])
+        else:
+            rows = fn(*c["args"], U0=U0)
         if c.get("used_safe"):
             rows["rhs"] = rows["rhs_safe"]
         return rows["a"], rows["b"], rows["ca"], rows["cb"], rows["rhs"]
@@ -954,7 +1020,7 @@ class SafetyFilter:
         x, status, lhs = self._subqp(self._cut_solver, problem, a, b, ca, cb, rhs)
         if x is None:
             return None, status
-        if np.any(lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))):
+        if (lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))).any():
             return None, f"inaccurate ({status})"
         return np.clip(x, problem.lb, problem.ub), "optimal"
 
@@ -1056,9 +1122,9 @@ class SafetyFilter:
             if x is None:
                 return None, status
             if (
-                np.any(lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc)))
-                or np.any(x < lb - _FEAS_TOL)
-                or np.any(x > ub + _FEAS_TOL)
+                (lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc))).any()
+                or (x < lb - _FEAS_TOL).any()
+                or (x > ub + _FEAS_TOL).any()
             ):
                 return None, f"inaccurate ({status})"
             return np.clip(x, lb, ub), "optimal"
@@ -1121,9 +1187,9 @@ class SafetyFilter:
             x = np.clip(uf, lb, ub)
             status = "nominal" if np.array_equal(x, uf) else "box"
         elif (
-            np.all(uf >= lb)
-            and np.all(uf <= ub)
-            and np.all(problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx])
+            (uf >= lb).all()
+            and (uf <= ub).all()
+            and (problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx]).all()
         ):
             x, status = uf, "nominal"
         else:
