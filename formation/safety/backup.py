@@ -127,12 +127,7 @@ def rows_part(rows: dict) -> tuple:
     ``(kind, a, b, ca, cb, rhs, h, scale, other, nu, rob_b)``."""
     k = rows["rhs"].size
     lay = rows.get("_layout")
-    if lay is not None:  # the cached structure of backup_rows: its constant fields once
-        if "nan" not in lay:
-            lay["nan"] = np.full(k, np.nan)
-            lay["rob_b"] = np.where(rows["b"] != rows["a"], rows["b"], -1)
-            lay["nan"].setflags(write=False)
-            lay["rob_b"].setflags(write=False)
+    if lay is not None:  # the cached structure of backup_rows: its constant fields
         nan = lay["nan"]
         return (
             *(rows[n] for n in ("kind", "a", "b", "ca", "cb", "rhs", "h")),
@@ -219,36 +214,43 @@ def backup_rows(
     cb = np.empty((2, m))
     rhs = np.empty(m)
     h = np.empty(m)
-    # the next positions under the backup, one per integrator gain (shared by every block)
-    PV = P + V * dt
-    Pbs = [PV + (c * dt * dt) * Ub for c in cs]
+    # the next positions under the backup, every integrator gain at once along a leading axis
+    # (nc, 2, N), shared by every block; a block's rows are gain-major (all rows of cs[0] first)
+    cc = np.array([c * dt * dt for c in cs]).reshape(nc, 1, 1)
+    Pb = (P + V * dt) + cc * Ub
     r0 = 0
+
+    def put(k, ai, aj, K, t, hb):
+        # rows r0 .. r0 + nc·k of the block: ca = -ai, cb = -aj (or 0·ai), rhs = K - t, h
+        nonlocal r0
+        r1 = r0 + nc * k
+        np.negative(ai, out=ai)
+        ca[:, r0:r1] = ai.transpose(1, 0, 2).reshape(2, nc * k)
+        if aj is None:
+            cb[:, r0:r1] = 0.0 * ai.transpose(1, 0, 2).reshape(2, nc * k)
+            # 0·(-ai) is 0·ai with the sign of zero flipped: restore 0·ai
+            np.negative(cb[:, r0:r1], out=cb[:, r0:r1])
+        else:
+            np.negative(aj, out=aj)
+            cb[:, r0:r1] = aj.transpose(1, 0, 2).reshape(2, nc * k)
+        rhs[r0:r1] = (K - t).reshape(nc * k)
+        h[r0:r1].reshape(nc, k)[...] = hb
+        r0 = r1
+
     if npair:
         dp, d = pair_distances(P, i, j)
         speed = np.sqrt((V * V).sum(axis=0))
         s = stopping_distance(speed, beta, lam)
         hp = d - d_min - s[i] - s[j]
         t = (1.0 - g) * hp
-        gi, gj = grad[:, i], grad[:, j]
-        sbi, sbj = sb[i], sb[j]
-        dU = Ub[:, i] - Ub[:, j]
-        for Pb, c in zip(Pbs, cs):
-            db = Pb[:, i] - Pb[:, j]
-            dn = np.sqrt((db * db).sum(axis=0))
-            n = db / np.maximum(dn, _TINY)
-            lin = (c * dt * dt) * n
-            r1 = r0 + npair
-            out = ca[:, r0:r1]  # -(lin - grad_i)
-            np.subtract(lin, gi, out=out)
-            np.negative(out, out=out)
-            out = cb[:, r0:r1]  # -(-lin - grad_j)
-            np.negative(lin, out=out)
-            np.subtract(out, gj, out=out)
-            np.negative(out, out=out)
-            K = dn - d_min - sbi - sbj - (lin * dU).sum(0)
-            np.subtract(K, t, out=rhs[r0:r1])
-            h[r0:r1] = hp
-            r0 = r1
+        db = Pb[:, :, i] - Pb[:, :, j]
+        dn = np.sqrt((db * db).sum(axis=1))
+        n = db / np.maximum(dn, _TINY)[:, None, :]
+        lin = cc * n
+        ai = lin - grad[:, i]
+        aj = -cc * n - grad[:, j]
+        K = dn - d_min - sb[i] - sb[j] - (lin * (Ub[:, i] - Ub[:, j])).sum(axis=1)
+        put(npair, ai, aj, K, t, hp)
     if M or nw:
         # k(σ), k'(σ) and v̂ per robot: at the current velocity (for h) and after the backup
         # step (for the rows; the same for both integrators)
@@ -259,50 +261,36 @@ def backup_rows(
         # static obstacle: h = d - D - φ(v), φ = (n̂ᵀv)⁺ k(σ), n̂ from the robot to the centre
         # (the braking path is straight; its approach only shrinks as the robot passes)
         ri, oj = lay["ri"], lay["oj"]
-        dp = P[:, ri] - obs_centers[:, oj]
+        cen = obs_centers[:, oj]
+        dp = P[:, ri] - cen
         d = np.sqrt((dp * dp).sum(axis=0))
         od = obs_dmin[oj]
         ho = d - od - np.maximum((-dp / d * V[:, ri]).sum(axis=0), 0.0) * k0[ri]
         t = (1.0 - g) * ho
-        kr, dkr, Vr, vhr, Ur = kb[ri], dkb[ri], Vb1[:, ri], vhb[:, ri], Ub[:, ri]
-        cen = obs_centers[:, oj]
-        for Pb, c in zip(Pbs, cs):
-            db = Pb[:, ri] - cen
-            dn = np.sqrt((db * db).sum(axis=0))
-            n = db / np.maximum(dn, _TINY)
-            mm = -n
-            a = (mm * Vr).sum(axis=0)
-            phi = np.maximum(a, 0.0) * kr
-            gphi = dt * ((mm * kr + vhr * (a * dkr)) * (a > 0.0))
-            ai = (c * dt * dt) * n - gphi
-            K = dn - od - phi - (ai * Ur).sum(0)
-            r1 = r0 + nobs
-            np.negative(ai, out=ca[:, r0:r1])
-            np.multiply(ai, 0.0, out=cb[:, r0:r1])
-            np.subtract(K, t, out=rhs[r0:r1])
-            h[r0:r1] = ho
-            r0 = r1
+        kr = kb[ri]
+        db = Pb[:, :, ri] - cen
+        dn = np.sqrt((db * db).sum(axis=1))
+        n = db / np.maximum(dn, _TINY)[:, None, :]
+        mm = -n
+        a = (mm * Vb1[:, ri]).sum(axis=1)
+        phi = np.maximum(a, 0.0) * kr
+        gphi = dt * ((mm * kr + vhb[:, ri] * (a * dkb[ri])[:, None, :]) * (a > 0.0)[:, None, :])
+        ai = cc * n - gphi
+        K = dn - od - phi - (ai * Ub[:, ri]).sum(axis=1)
+        put(nobs, ai, None, K, t, ho)
     if nw:
         # wall: h = (off - nᵀp) - margin - φ(v), φ = (nᵀv)⁺ k(σ), n the outward normal
         wi, _ww, wn, woff = walls
         hw = woff - (wn * P[:, wi]).sum(0) - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
         t = (1.0 - g) * hw
         # φ and its gradient at the backup velocity do not depend on the integrator
-        Vw = Vb1[:, wi]
         kw = kb[wi]
-        aw = (wn * Vw).sum(axis=0)
+        aw = (wn * Vb1[:, wi]).sum(axis=0)
         phi = np.maximum(aw, 0.0) * kw
         gphi = dt * ((wn * kw + vhb[:, wi] * (aw * dkb[wi])) * (aw > 0.0))
-        Uw = Ub[:, wi]
-        for Pb, c in zip(Pbs, cs):
-            ai = -(c * dt * dt) * wn - gphi
-            K = woff - (wn * Pb[:, wi]).sum(0) - phi - (ai * Uw).sum(0)
-            r1 = r0 + nw
-            np.negative(ai, out=ca[:, r0:r1])
-            np.multiply(ai, 0.0, out=cb[:, r0:r1])
-            np.subtract(K, t, out=rhs[r0:r1])
-            h[r0:r1] = hw
-            r0 = r1
+        ai = -cc * wn - gphi
+        K = woff - (wn * Pb[:, :, wi]).sum(axis=1) - phi - (ai * Ub[:, wi]).sum(axis=1)
+        put(nw, ai, None, K, t, hw)
     res = {
         "kind": lay["kind"],
         "a": lay["a"],
@@ -344,20 +332,51 @@ def _obstacle_layout(N: int, M: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _layout(N, i, j, M, obs_index, walls, nc) -> dict:
-    """The row structure of :func:`backup_rows` (kinds, robots, other index), cached per pair
-    arrays, obstacle indices and walls (the same objects each cycle below the sensing radius)."""
+    """The row structure of :func:`backup_rows` (kinds, robots, other index, and the row part's
+    ``rob_b`` and NaN fields), cached per pair arrays, obstacle indices and walls (the same
+    objects each cycle below the sensing radius); with sensed pairs (new arrays each cycle) the
+    obstacle and wall part comes from the cache and only the pair part is built."""
     wid = None if walls is None else id(walls)
     key = (N, id(i), id(j), i.size, M, obs_index.tobytes(), wid, nc)
     hit = _LAYOUTS.get(key)
     if hit is not None and hit["_i"] is i and hit["_j"] is j and hit["_w"] is walls:
         return hit
-    kind, a, b, other = [], [], [], []
+    rkey = ("rest", N, M, obs_index.tobytes(), wid, nc)
+    rest = _LAYOUTS.get(rkey)
+    if rest is None or rest["_w"] is not walls:
+        rest = _rest_layout(N, M, obs_index, walls, nc)
+    names = ("kind", "a", "b", "other", "rob_b", "nan")
     if i.size:
-        for _ in range(nc):
-            kind.append(np.full(i.size, _CODES["collision"], dtype=np.int8))
-            a.append(np.asarray(i, dtype=np.intp))
-            b.append(np.asarray(j, dtype=np.intp))
-            other.append(np.full(i.size, -1, dtype=np.intp))
+        pi = np.asarray(i, dtype=np.intp)
+        pj = np.asarray(j, dtype=np.intp)
+        k = pi.size * nc
+        cat = np.concatenate
+        out = {
+            "kind": cat([np.full(k, _CODES["collision"], dtype=np.int8), rest["kind"]]),
+            "a": cat([*([pi] * nc), rest["a"]]),
+            "b": cat([*([pj] * nc), rest["b"]]),
+            "other": cat([np.full(k, -1, dtype=np.intp), rest["other"]]),
+            "rob_b": cat([*([np.where(pj != pi, pj, -1)] * nc), rest["rob_b"]]),
+        }
+        out["nan"] = np.full(out["kind"].size, np.nan)
+        for v in out.values():
+            v.setflags(write=False)
+    else:
+        out = {name: rest[name] for name in names}
+    out.update(ri=rest["ri"], oj=rest["oj"], _i=i, _j=j, _w=walls)
+    if len(_LAYOUTS) > 64:
+        _LAYOUTS.clear()
+    # the keys hold ids: the entries keep their arrays alive (checked by identity above)
+    _LAYOUTS[rkey] = rest
+    _LAYOUTS[key] = out
+    return out
+
+
+def _rest_layout(N, M, obs_index, walls, nc) -> dict:
+    """The obstacle and wall rows of :func:`_layout`."""
+    kind, a, b, other = [np.zeros(0, np.int8)], [np.zeros(0, np.intp)], [], []
+    b.append(a[0])
+    other.append(a[0])
     ri, oj = _obstacle_layout(N, M)
     if M:
         for _ in range(nc):
@@ -372,23 +391,17 @@ def _layout(N, i, j, M, obs_index, walls, nc) -> dict:
             a.append(np.asarray(wi, dtype=np.intp))
             b.append(np.asarray(wi, dtype=np.intp))
             other.append(np.asarray(ww, dtype=np.intp))
-    if kind:
-        out = {
-            "kind": np.concatenate(kind),
-            "a": np.concatenate(a),
-            "b": np.concatenate(b),
-            "other": np.concatenate(other),
-        }
-    else:
-        zi = np.zeros(0, dtype=np.intp)
-        out = {"kind": np.zeros(0, dtype=np.int8), "a": zi, "b": zi, "other": zi}
+    out = {
+        "kind": np.concatenate(kind),
+        "a": np.concatenate(a),
+        "b": np.concatenate(b),
+        "other": np.concatenate(other),
+    }
+    out["rob_b"] = np.where(out["b"] != out["a"], out["b"], -1)
+    out["nan"] = np.full(out["kind"].size, np.nan)
     for v in out.values():
         v.setflags(write=False)
-    out.update(ri=ri, oj=oj, _i=i, _j=j, _w=walls)
-    if len(_LAYOUTS) > 64:
-        _LAYOUTS.clear()
-    # the key holds ids: keep the arrays alive with the entry (checked by identity above)
-    _LAYOUTS[key] = out
+    out.update(ri=ri, oj=oj, _w=walls)
     return out
 
 

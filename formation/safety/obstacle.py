@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -145,15 +146,17 @@ class ObstacleSet:
         )
         return ObstacleSet._trusted(c, v, self.radii, self.accels)
 
-    @property
+    @functools.cached_property
     def accel(self) -> np.ndarray:
-        """(M,) declared acceleration bounds [m/s²]."""
-        return np.zeros(self.size) if self.accels is None else self.accels
+        """(M,) declared acceleration bounds [m/s²] (read-only; computed once per set)."""
+        return _frozen(np.zeros(self.size)) if self.accels is None else self.accels
 
-    @property
+    @functools.cached_property
     def static(self) -> np.ndarray:
-        """(M,) bool: zero velocity and zero declared acceleration."""
-        return (self.accel == 0.0) & ~np.any(self.velocities != 0.0, axis=0)
+        """(M,) bool: zero velocity and zero declared acceleration (read-only; once per set)."""
+        out = (self.accel == 0.0) & ~np.any(self.velocities != 0.0, axis=0)
+        out.setflags(write=False)
+        return out
 
     @property
     def size(self) -> int:
