@@ -166,6 +166,7 @@ def backup_rows(
     cs: tuple[float, ...],
     U0: np.ndarray | None = None,
     Ub: np.ndarray | None = None,
+    h_rest: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Linear rows ``ca·u_a + cb·u_b ≤ rhs`` of the stopping-ball barriers.
 
@@ -183,6 +184,8 @@ def backup_rows(
     walls : (robot, wall index, normal (2, K), offset − margin (K,)) or None.
     cs : integrator position gains (one row per gain and barrier).
     Ub : the backup input :func:`backup_input` ``(V, beta, dt)`` if already computed.
+    h_rest : the obstacle and wall barrier values ``h`` if already computed (the
+        :class:`ExactCheck` of the same state has them: ``ExactCheck.h_rest``).
 
     Returns a dict with ``kind`` ("collision"/"obstacle"/"arena" codes as strings), ``a``, ``b``,
     ``ca``, ``cb`` (2, m), ``rhs``, ``rhs_safe``, ``h`` (m,), ``other``.  ``rhs`` asks for the
@@ -254,7 +257,8 @@ def backup_rows(
     if M or nw:
         # k(σ), k'(σ) and v̂ per robot: at the current velocity (for h) and after the backup
         # step (for the rows; the same for both integrators)
-        k0, _dk0 = _k(np.sqrt((V * V).sum(axis=0)), beta, lam, eps)
+        if h_rest is None:
+            k0, _dk0 = _k(np.sqrt((V * V).sum(axis=0)), beta, lam, eps)
         Vb1 = V + Ub * dt
         kb, dkb, vhb = _k_terms(Vb1, beta, lam, eps)
     if M:
@@ -262,10 +266,13 @@ def backup_rows(
         # (the braking path is straight; its approach only shrinks as the robot passes)
         ri, oj = lay["ri"], lay["oj"]
         cen = obs_centers[:, oj]
-        dp = P[:, ri] - cen
-        d = np.sqrt((dp * dp).sum(axis=0))
         od = obs_dmin[oj]
-        ho = d - od - np.maximum((-dp / d * V[:, ri]).sum(axis=0), 0.0) * k0[ri]
+        if h_rest is None:
+            dp = P[:, ri] - cen
+            d = np.sqrt((dp * dp).sum(axis=0))
+            ho = d - od - np.maximum((-dp / d * V[:, ri]).sum(axis=0), 0.0) * k0[ri]
+        else:
+            ho = h_rest[0]
         t = (1.0 - g) * ho
         kr = kb[ri]
         db = Pb[:, :, ri] - cen
@@ -281,7 +288,14 @@ def backup_rows(
     if nw:
         # wall: h = (off - nᵀp) - margin - φ(v), φ = (nᵀv)⁺ k(σ), n the outward normal
         wi, _ww, wn, woff = walls
-        hw = woff - (wn * P[:, wi]).sum(0) - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
+        if h_rest is None:
+            hw = (
+                woff
+                - (wn * P[:, wi]).sum(0)
+                - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
+            )
+        else:
+            hw = h_rest[1]
         t = (1.0 - g) * hw
         # φ and its gradient at the backup velocity do not depend on the integrator
         kw = kb[wi]
@@ -359,8 +373,6 @@ def _layout(N, i, j, M, obs_index, walls, nc) -> dict:
             "rob_b": cat([*([np.where(pj != pi, pj, -1)] * nc), rest["rob_b"]]),
         }
         out["nan"] = np.full(out["kind"].size, np.nan)
-        for v in out.values():
-            v.setflags(write=False)
     else:
         out = {name: rest[name] for name in names}
     out.update(ri=rest["ri"], oj=rest["oj"], _i=i, _j=j, _w=walls)
@@ -368,8 +380,22 @@ def _layout(N, i, j, M, obs_index, walls, nc) -> dict:
         _LAYOUTS.clear()
     # the keys hold ids: the entries keep their arrays alive (checked by identity above)
     _LAYOUTS[rkey] = rest
-    _LAYOUTS[key] = out
+    if not i.size or _cached_pairs(N, i, j):
+        # the same pair arrays every cycle (all pairs, below the sensing radius): keep the
+        # structure, read-only (the filter then caches its concatenation too); sensed pairs
+        # are new arrays each cycle and stay writable, uncached
+        for name in names:
+            out[name].setflags(write=False)
+        _LAYOUTS[key] = out
     return out
+
+
+def _cached_pairs(N, i, j) -> bool:
+    """``(i, j)`` are the cached all-pairs arrays of ``N`` robots."""
+    from formation.safety.collision import _PAIRS
+
+    hit = _PAIRS.get(N)
+    return hit is not None and hit[0] is i and hit[1] is j
 
 
 def _rest_layout(N, M, obs_index, walls, nc) -> dict:
@@ -485,6 +511,8 @@ class ExactCheck:
                 - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
             )
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
+        #: the obstacle and the wall barrier values (the same expressions as backup_rows')
+        self.h_rest = (h0[npair : npair + nobs], h0[npair + nobs :])
         # per-block targets, and the position before the input term (U-independent)
         self._t_pair = self.target[:npair] if i.size else None
         self._t_obs = self.target[npair : npair + nobs] if M else None

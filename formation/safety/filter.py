@@ -612,7 +612,7 @@ class SafetyFilter:
         return i, j
 
     def _check_margins(self, obs: ObstacleSet) -> None:
-        if not obs.size:
+        if not obs.size or (self.obstacle_d_min is None and self.sheet_d_min is None):
             return
         r = float(obs.radii.max())
         given = (("obstacle_d_min", self.obstacle_d_min), ("sheet_d_min", self.sheet_d_min))
@@ -829,7 +829,7 @@ class SafetyFilter:
         last = self._last_u
         alpha = self._alpha
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-        rows = _backup.backup_rows(*bd["args"], U0=U0, Ub=bd["backup"])
+        rows = _backup.backup_rows(*bd["args"], U0=U0, Ub=bd["backup"], h_rest=bd["exact"].h_rest)
         # the certified targets, where the recovery targets of h < 0 rows differ
         bd["rhs_safe"] = rows["rhs_safe"] if (rows["h"] < 0.0).any() else None
         return _backup.rows_part(rows)
@@ -837,7 +837,7 @@ class SafetyFilter:
     def _static_rows(self, parts: list[tuple]) -> dict:
         """The concatenated state-independent fields of the row parts (kind, robots, scale,
         other, nu, and the box bound per row), cached while every part hands back the same
-        arrays (the row structure is unchanged); the same values as concatenating them."""
+        read-only arrays (a cached row structure); the same values as concatenating them."""
         key = tuple(id(p[k]) for p in parts for k in _STATIC_FIELDS)
         hit = self._rows_cache.get(key)
         if hit is not None and all(
@@ -848,6 +848,7 @@ class SafetyFilter:
         alpha = self._alpha
         cat = np.concatenate
         kind, a, b, scale, other, nu, rob_b = (cat([p[k] for p in parts]) for k in _STATIC_FIELDS)
+        keep = not any(p[k].flags.writeable for p in parts for k in _STATIC_FIELDS)
         out = {
             "kind": kind,
             "a": a,
@@ -860,6 +861,8 @@ class SafetyFilter:
             "alpha_b": alpha[b],
             "soft": ~_HARD_CODES[kind],
         }
+        if not keep:  # a part built this cycle (sensed pairs): nothing to reuse
+            return out
         for x in out.values():
             x.setflags(write=False)
         if len(self._rows_cache) > 8:
@@ -946,7 +949,7 @@ class SafetyFilter:
         # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
         # answer and solve again; the backup stays feasible for all of them.
-        idx = np.flatnonzero(problem.candidate)
+        idx = problem.candidate.nonzero()[0]
         base = (problem._a[idx], problem._b[idx], problem._ca[:, idx], problem._cb[:, idx])
         cuts = [(*base, problem.h[idx])]
         best = (Ub + theta * (U - Ub), theta)
@@ -1005,7 +1008,7 @@ class SafetyFilter:
         c = problem._check
         fn = c.get("rows_fn")
         if fn is None:
-            rows = _backup.backup_rows(*c["args"], U0=U0, Ub=c["backup"])
+            rows = _backup.backup_rows(*c["args"], U0=U0, Ub=c["backup"], h_rest=c["exact"].h_rest)
         else:
             rows = fn(*c["args"], U0=U0)
         if c.get("used_safe"):
@@ -1022,7 +1025,7 @@ class SafetyFilter:
             return None, status
         if (lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))).any():
             return None, f"inaccurate ({status})"
-        return np.clip(x, problem.lb, problem.ub), "optimal"
+        return x.clip(problem.lb, problem.ub), "optimal"
 
     def _subqp(self, solver, problem: SafetyProblem, a, b, ca, cb, rhs):
         """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
@@ -1056,7 +1059,7 @@ class SafetyFilter:
                 solver = self._large_solver
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
-        x = np.clip(-problem.q, lb, ub)
+        x = (-problem.q).clip(lb, ub)
         X = x.reshape(N, 2).T
         lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
         tol = _ADD_TOL * (1.0 + np.abs(rhs))
@@ -1066,7 +1069,7 @@ class SafetyFilter:
         pos = np.empty(N, dtype=np.intp)
         while new.any():
             work |= new
-            w = np.flatnonzero(work)
+            w = work.nonzero()[0]
             aw, bw = a[w], b[w]
             robots = np.unique(np.concatenate([aw, bw]))
             R = robots.shape[0]
@@ -1088,7 +1091,7 @@ class SafetyFilter:
             xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
             if xs is None:
                 return None, status, lhs
-            x = np.clip(-problem.q, lb, ub)
+            x = (-problem.q).clip(lb, ub)
             x[cols] = xs
             X = x.reshape(N, 2).T
             lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
@@ -1127,7 +1130,7 @@ class SafetyFilter:
                 or (x > ub + _FEAS_TOL).any()
             ):
                 return None, f"inaccurate ({status})"
-            return np.clip(x, lb, ub), "optimal"
+            return x.clip(lb, ub), "optimal"
         G = problem.dense_rows(idx)
         if soft_idx is None:
             x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
@@ -1139,7 +1142,7 @@ class SafetyFilter:
                     or np.any(x > ub + _FEAS_TOL)
                 ):
                     return None, f"inaccurate ({status})"
-                return np.clip(x, lb, ub), "optimal"
+                return x.clip(lb, ub), "optimal"
             return None, status
         # relaxation: slack e_k ≥ 0 on the rows of soft_idx (positions within idx)
         k = soft_idx.shape[0]
@@ -1177,14 +1180,14 @@ class SafetyFilter:
         N = problem.n_robots
         uf = -problem.q
         lb, ub = problem.lb, problem.ub
-        idx = np.flatnonzero(problem.candidate)
+        idx = problem.candidate.nonzero()[0]
         fallback = None
         theta = 1.0
         self.counts["cycles"] += 1
         hard_ok = True
         certified_ok = False
         if idx.size == 0:
-            x = np.clip(uf, lb, ub)
+            x = uf.clip(lb, ub)
             status = "nominal" if np.array_equal(x, uf) else "box"
         elif (
             (uf >= lb).all()
@@ -1248,7 +1251,7 @@ class SafetyFilter:
             self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
         U = x.reshape(N, 2).T.copy()
         slack = problem.h - problem.lhs(U)
-        active = np.flatnonzero(slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+        active = (slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h))).nonzero()[0]
         self._last_u = U
         self._last_kept = fallback == "keep_last"
         return SafetyResult(
