@@ -166,7 +166,7 @@ def backup_rows(
     cs: tuple[float, ...],
     U0: np.ndarray | None = None,
     Ub: np.ndarray | None = None,
-    h_rest: tuple[np.ndarray, np.ndarray] | None = None,
+    h_rest: tuple | None = None,
 ) -> dict[str, np.ndarray]:
     """Linear rows ``ca·u_a + cb·u_b ≤ rhs`` of the stopping-ball barriers.
 
@@ -184,8 +184,9 @@ def backup_rows(
     walls : (robot, wall index, normal (2, K), offset − margin (K,)) or None.
     cs : integrator position gains (one row per gain and barrier).
     Ub : the backup input :func:`backup_input` ``(V, beta, dt)`` if already computed.
-    h_rest : the obstacle and wall barrier values ``h`` if already computed (the
-        :class:`ExactCheck` of the same state has them: ``ExactCheck.h_rest``).
+    h_rest : ``(h of the obstacle rows, h of the wall rows, stopping distances (N,) or None)``
+        if already computed (the :class:`ExactCheck` of the same state has them:
+        ``ExactCheck.h_rest``).
 
     Returns a dict with ``kind`` ("collision"/"obstacle"/"arena" codes as strings), ``a``, ``b``,
     ``ca``, ``cb`` (2, m), ``rhs``, ``rhs_safe``, ``h`` (m,), ``other``.  ``rhs`` asks for the
@@ -224,26 +225,27 @@ def backup_rows(
     r0 = 0
 
     def put(k, ai, aj, K, t, hb):
-        # rows r0 .. r0 + nc·k of the block: ca = -ai, cb = -aj (or 0·ai), rhs = K - t, h
+        # rows r0 .. r0 + nc·k of the block, written in place: ca = -ai, cb = -aj (or 0·ai),
+        # rhs = K - t, h (the column slices of ca, cb split into (2, nc, k) are views)
         nonlocal r0
         r1 = r0 + nc * k
-        np.negative(ai, out=ai)
-        ca[:, r0:r1] = ai.transpose(1, 0, 2).reshape(2, nc * k)
+        ca3 = ca[:, r0:r1].reshape(2, nc, k)
+        cb3 = cb[:, r0:r1].reshape(2, nc, k)
         if aj is None:
-            cb[:, r0:r1] = 0.0 * ai.transpose(1, 0, 2).reshape(2, nc * k)
-            # 0·(-ai) is 0·ai with the sign of zero flipped: restore 0·ai
-            np.negative(cb[:, r0:r1], out=cb[:, r0:r1])
+            np.multiply(ai.transpose(1, 0, 2), 0.0, out=cb3)
         else:
-            np.negative(aj, out=aj)
-            cb[:, r0:r1] = aj.transpose(1, 0, 2).reshape(2, nc * k)
-        rhs[r0:r1] = (K - t).reshape(nc * k)
+            np.negative(aj.transpose(1, 0, 2), out=cb3)
+        np.negative(ai.transpose(1, 0, 2), out=ca3)
+        np.subtract(K, t, out=rhs[r0:r1].reshape(nc, k))
         h[r0:r1].reshape(nc, k)[...] = hb
         r0 = r1
 
     if npair:
         dp, d = pair_distances(P, i, j)
-        speed = np.sqrt((V * V).sum(axis=0))
-        s = stopping_distance(speed, beta, lam)
+        if h_rest is None or h_rest[2] is None:
+            s = stopping_distance(np.sqrt((V * V).sum(axis=0)), beta, lam)
+        else:
+            s = h_rest[2]
         hp = d - d_min - s[i] - s[j]
         t = (1.0 - g) * hp
         db = Pb[:, :, i] - Pb[:, :, j]
@@ -482,8 +484,10 @@ class ExactCheck:
         nw = 0 if walls is None else walls[0].size
         npair, nobs = i.size, N * M
         h0 = np.empty(npair + nobs + nw)
+        #: the stopping distance of every robot at its velocity (None without pair rows)
+        self.s0 = None
         if npair:
-            s = stopping_distance(speed, beta, lam)
+            s = self.s0 = stopping_distance(speed, beta, lam)
             h0[:npair] = np.hypot(*(P[:, i] - P[:, j])) - d_min - s[i] - s[j]
         self._eps = eps = beta * dt
         k0 = None
@@ -511,13 +515,15 @@ class ExactCheck:
                 - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
             )
         self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
-        #: the obstacle and the wall barrier values (the same expressions as backup_rows')
-        self.h_rest = (h0[npair : npair + nobs], h0[npair + nobs :])
+        #: the obstacle and the wall barrier values (the same expressions as backup_rows'), and
+        #: the robots' stopping distances: what :func:`backup_rows` can reuse
+        self.h_rest = (h0[npair : npair + nobs], h0[npair + nobs :], self.s0)
         # per-block targets, and the position before the input term (U-independent)
         self._t_pair = self.target[:npair] if i.size else None
         self._t_obs = self.target[npair : npair + nobs] if M else None
         self._t_wall = self.target[npair + nobs :] if walls is not None else None
         self._PV = P + V * dt
+        self._gains: dict[int, np.ndarray] = {}
         self._full = (
             self.i,
             self.j,
@@ -612,7 +618,11 @@ class ExactCheck:
         # every integrator gain at once: a leading axis over cs (the minimum is exact, so the
         # same value as one pass per gain)
         nc = len(self.cs)
-        cc = np.array([c * dt * dt for c in self.cs]).reshape((nc,) + (1,) * U.ndim)
+        cc = self._gains.get(U.ndim)
+        if cc is None:
+            cc = self._gains[U.ndim] = np.array([c * dt * dt for c in self.cs]).reshape(
+                (nc,) + (1,) * U.ndim
+            )
         P1 = self._PV + cc * U
         worst = np.full((nc, *U.shape[:-2]), np.inf)
         if i.size:
