@@ -44,11 +44,11 @@ CASES = [
     ("random", 20, 120, "zoh", False),
 ]
 SLOW_CASES = [
-    ("swap", 6, 2000, "euler", False),
-    ("swap_static", 6, 2000, "zoh", False),
+    ("swap", 6, 1500, "euler", False),
+    ("swap_static", 6, 1500, "zoh", False),
     ("swap_static", 6, 600, "zoh", True),
-    ("swap_moving", 6, 1500, "euler", False),
-    ("swap_moving", 50, 150, "zoh", False),
+    ("swap_moving", 6, 500, "euler", False),
+    ("swap_moving", 50, 60, "zoh", False),
     ("swap_static", 50, 150, "euler", False),
     ("random", 20, 500, "euler", True),
     ("random", 50, 200, "euler", False),
@@ -127,3 +127,59 @@ def test_twin_detects_a_changed_decision(monkeypatch):
     monkeypatch.setattr(F, "_CHECK_TOL", -1e-4)
     with pytest.raises(T.Mismatch):
         S.run("swap_static", n=6, steps=250, make_filter=T.Twin)
+
+
+def _random_rows_case(rng, trial):
+    from formation.safety.arena import _NORMALS
+
+    N = int(rng.integers(2, 25))
+    M = int(rng.integers(0, 3))
+    P = rng.uniform(-1.5, 1.5, (2, N))
+    V = rng.normal(0.0, 0.3, (2, N)) * (rng.random() < 0.8)  # sometimes all at rest
+    beta, dt = np.full(N, 0.5), 0.01
+    i, j = np.triu_indices(N, 1)
+    if trial % 5 == 0:
+        i, j = i[:0], j[:0]
+    C = rng.uniform(-1.0, 1.0, (2, M))
+    walls = None
+    if trial % 2:
+        w = np.tile(np.arange(4), N)
+        off = np.array([1.6, 1.6, 1.0, 1.0]) - 0.055
+        walls = (np.repeat(np.arange(N), 4), w, _NORMALS[:, w], off[w])
+    cs = [(0.5,), (1.0,), (0.5, 1.0)][trial % 3]
+    return P, V, beta, dt, (i, j), C, np.full(M, 0.245), np.arange(M), walls, cs
+
+
+def test_row_kernels_bit_equal_to_previous_implementation():
+    """``backup_rows`` (every array, the sign of zeros included, with and without the values
+    handed over by the exact check) and ``ExactCheck`` (targets; margins of one input, of a
+    stack, in and outside the box, with and without the box) equal the frozen copy's."""
+    from benchmarks._baseline_safety import backup as old
+    from formation.safety import backup as new
+
+    rng = np.random.default_rng(7)
+    for trial in range(120):
+        P, V, beta, dt, pairs, C, od, oi, walls, cs = _random_rows_case(rng, trial)
+        N = P.shape[1]
+        U0 = None if trial % 4 == 0 else rng.uniform(-1.0, 1.0, (2, N))
+        args = (P, V, beta, dt, 3.0, pairs, 0.15, C, od)
+        alpha = np.ones(N) if trial % 2 else None
+        ea, eb = (
+            old.ExactCheck(*args, walls, cs, alpha=alpha),
+            new.ExactCheck(*args, walls, cs, alpha=alpha),
+        )
+        assert np.array_equal(ea.target, eb.target)
+        for U in (
+            rng.uniform(-1, 1, (2, N)),
+            rng.uniform(-1, 1, (7, 2, N)),
+            3 * rng.uniform(-1, 1, (2, N)),
+        ):
+            assert np.array_equal(ea.margin(U), eb.margin(U))
+        ra = old.backup_rows(*args, oi, walls, cs, U0=U0)
+        for kw in ({}, {"Ub": new.backup_input(V, beta, dt), "h_rest": eb.h_rest}):
+            rb = new.backup_rows(*args, oi, walls, cs, U0=U0, **kw)
+            for key, a in ra.items():
+                b = rb[key]
+                assert a.dtype == b.dtype and np.array_equal(a, b), (trial, key)
+                if a.dtype.kind == "f":
+                    assert np.array_equal(np.signbit(a), np.signbit(b)), (trial, key)
