@@ -110,6 +110,7 @@ INTEGRATORS = ("any", "zoh", "euler")
 #: Row kinds that are hard (never relaxed before the soft ones).
 HARD_KINDS = ("collision", "obstacle", "arena")
 _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
+_SQRT2 = float(np.sqrt(2.0))
 _SQP_STEPS = 2
 _BISECT_STEPS = 6  # a multiple of 3 (see SafetyFilter._bisect)
 _EIGHTHS = np.arange(1, 8) / 8.0
@@ -566,10 +567,15 @@ class SafetyFilter:
         """Smallest sensing radius [m] at which no robot pair can enter the sensed set already
         in violation, at the current speeds ``V`` (2, N) (docs/safety.md, *Sensing radius*).
 
-        Backup form: ``D_min + 2 s(σ_max) + 2 (σ_max Δt + α_max Δt²)`` with
-        ``s(σ) = σ²/(2β_min) + σΔt/2``; continuous and sampled forms: the braking distance at the
-        largest closing speed ``2σ_max``, ``D_min + (2σ_max)²/(2·2β_min)``, plus the same
-        one-step motion.
+        One step of any input in the box can raise a speed to ``σ⁺ = σ_max + √2 α_max Δt``
+        (``‖u‖ ≤ √2 α`` for ``|u_x|, |u_y| ≤ α``) and close a pair by at most
+        ``2(σ_max Δt + √2 α_max Δt²)`` (semi-implicit Euler; the zero-order hold moves less).
+        Backup form: ``D_min + 2 s(σ⁺) + 2(σ_max Δt + √2 α_max Δt²)`` with ``s`` the stopping
+        distance of :func:`formation.safety.backup.stopping_distance` at ``β_min``; continuous
+        and sampled forms: the braking distance at the largest closing speed ``2σ⁺``,
+        ``D_min + (2σ⁺)²/(4β_min)``, plus the same one-step motion.  A pair farther apart than
+        this has ``h ≥ 0`` at the next step whatever the inputs, so a pair that enters the
+        sensed set does so inside the safe set.
         """
         if self.d_min is None:
             return 0.0
@@ -577,11 +583,13 @@ class SafetyFilter:
         beta = float(np.min(self._brake))
         amax = float(np.max(self._alpha))
         dt = self._dt
-        step = 2.0 * (speed * dt + amax * dt * dt)
+        gain = _SQRT2 * amax * dt  # the largest speed gain of one step [m/s]
+        step = 2.0 * (speed * dt + gain * dt)
+        fast = speed + gain
         if self.cbf_form == "backup":
-            s = _backup.stopping_distance(speed, beta, 0.5 * dt)
+            s = _backup.stopping_distance(fast, beta, 0.5 * dt)
             return self.d_min + 2.0 * s + step
-        return self.d_min + (2.0 * speed) ** 2 / (4.0 * beta) + step
+        return self.d_min + (2.0 * fast) ** 2 / (4.0 * beta) + step
 
     def _sensed_pairs(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Robot pairs ``i < j`` that get collision rows (all of them below ``sensing_from``)."""

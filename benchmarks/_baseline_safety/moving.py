@@ -50,6 +50,7 @@ __all__ = [
 ]
 
 _TINY = 1e-12
+_SQRT2 = float(np.sqrt(2.0))
 #: Flee speed κ of the backup, as a multiple of ``a_oΔt`` (the velocity the obstacle can gain
 #: within one step, which a held input cannot see): κ = 2 a_oΔt.
 FLEE_FACTOR = 2.0
@@ -104,13 +105,13 @@ def frame_backup(P, V, center, v_o, beta, a_o, dt) -> np.ndarray:
 
 def frame_sensing_radius(P, V, center, v_o, beta, alpha, a_o, dt, d_min, D) -> float:
     """Smallest sensing radius [m] at which no pair can enter with ``h ≤ 0`` within a step:
-    ``d_min + 2 s̄(σ̃_max + (α_max + a_o)Δt + κ) + 2((σ̃_max + κ)Δt + α_max Δt²)``, ``σ̃_max`` the
-    largest ``‖w̃‖`` (a pair's relative velocity ``w_i - w_j`` is at most ``2(σ̃_max + κ)``;
-    ``h ≥ d - d_min - s̄_i - s̄_j``)."""
+    ``d_min + 2 s̄(σ̃_max + (√2 α_max + a_o)Δt + κ) + 2((σ̃_max + κ)Δt + √2 α_max Δt²)``,
+    ``σ̃_max`` the largest ``‖w̃‖`` (a pair's relative velocity ``w_i - w_j`` is at most
+    ``2(σ̃_max + κ)``; ``h ≥ d - d_min - s̄_i - s̄_j``; ``‖u‖ ≤ √2 α`` in the box)."""
     bp, kappa, floor = params(beta, a_o, dt, D)
     W = relative(P, V, center, v_o, kappa)
     sig = float(np.sqrt((W * W).sum(axis=0)).max()) if W.size else 0.0
-    amax = float(np.max(alpha))
+    amax = _SQRT2 * float(np.max(alpha))  # the largest ‖u‖ in the box
     s = float(_s(sig + (amax + a_o) * dt + kappa, float(np.min(bp)), dt, floor))
     return d_min + 2.0 * s + 2.0 * ((sig + kappa) * dt + amax * dt * dt)
 
@@ -124,7 +125,9 @@ def _approach(xhat, Wt, sig, extra, bp, dt, floor, a_o, xturn=0.0):
     ``a`` from the uncertain line of centres."""
     a = -(xhat * Wt).sum(axis=0) + extra + xturn
     sg = np.maximum(sig + extra, floor)
-    k = _s(sg, bp, dt, floor) / sg
+    # k̄ → 0 at rest (s̄(0) = 0): with a_o = 0 the floor is 0, and a robot exactly at rest in
+    # the frame (the backup's last step makes w̃ = 0 exactly) must not give 0/0
+    k = _s(sg, bp, dt, floor) / np.maximum(sg, _TINY)
     mu = a_o * sg * sg / (4.0 * bp * bp)
     return np.maximum(a, 0.0) * k + mu, a, sg, k, mu
 
@@ -272,7 +275,7 @@ def frame_rows(
         xturn = sigd * a_o * dt * dt / np.maximum(rd, 0.5 * D)
         phi, a, sg, k, _mu = _approach(md, Wd, sigd, extra, bp, dt, floor, a_o, xturn)
         dsg = _ds(sg, bp, dt, floor)  # s̄'(σ)
-        dk = np.where(sg > floor, (dsg - k) / sg, 0.0)  # k̄'(σ)
+        dk = np.where(sg > floor, (dsg - k) / np.maximum(sg, _TINY), 0.0)  # k̄'(σ)
         dmu = np.where(sg > floor, a_o * sg / (2.0 * bp * bp), 0.0)
         gphi = dt * ((a > 0.0) * (k * -md + (np.maximum(a, 0.0) * dk) * wdh) + dmu * wdh)
         ai = lin * md - gphi
@@ -338,12 +341,15 @@ class FrameCheck:
         return hp, ho
 
     def margin(self, U: np.ndarray) -> float:
+        """The worst margin of the exact conditions at ``U``; a NaN counts as failed (-inf)."""
         worst = np.inf
         for c in self.cs:
             hp, ho = self.next_h(U, c)
-            if hp.size:
-                worst = min(worst, float((hp - self._tp).min()))
-            worst = min(worst, float((ho - self._to).min()))
+            for m in ((hp - self._tp).min() if hp.size else np.inf, (ho - self._to).min()):
+                m = float(m)  # numpy's min keeps a NaN; Python's min() would drop it
+                if m != m:
+                    return -np.inf
+                worst = min(worst, m)
         return worst
 
 
