@@ -40,8 +40,6 @@ working arrays.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
-from scipy.optimize import nnls
 
 __all__ = ["polish"]
 
@@ -62,6 +60,8 @@ def _schur_solve(S: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, bool]:
     Returns ``(λ, dependent)``."""
     if S.shape[0] == 0:
         return np.zeros(0), False
+    from scipy.linalg import cho_factor, cho_solve  # imported on first use (package import)
+
     try:
         c, low = cho_factor(S, check_finite=False)
         d = np.abs(np.diag(c))
@@ -178,6 +178,8 @@ def _polish(
                 xu = -c / dF
                 Y = GF / dF  # G_F P_FF⁻¹
             else:
+                from scipy.linalg import cho_factor, cho_solve
+
                 try:
                     fac = cho_factor(P[np.ix_(free, free)], check_finite=False)
                 except np.linalg.LinAlgError:
@@ -261,6 +263,8 @@ def _nonnegative_multipliers(Gw, g, at_l, at_u) -> np.ndarray:
     """Row multipliers ``λ ≥ 0`` minimizing the stationarity residual over the free variables
     and the wrong-signed part on the fixed ones (non-negative least squares on
     ``[G_w; ±e_j]ᵀ (λ, μ) = -g``, every column scaled to unit norm)."""
+    from scipy.optimize import nnls
+
     n = g.shape[0]
     fixed = np.flatnonzero(at_l | at_u)
     sign = np.where(at_u[fixed], 1.0, -1.0)

@@ -11,6 +11,18 @@ directly with its options passed per call (``cvxopt.solvers.options`` is never w
 writes it when imported, so the import below restores the caller's options).
 
 ``"proxqp"`` is no longer selectable (:data:`WITHDRAWN`, docs/safety.md *QP corpus*).
+
+Polishing.  For the solvers in :data:`POLISHED` an ``"optimal"`` answer is handed to
+:func:`formation.safety.qp_polish.polish`, which solves the KKT system on the active set read off
+the answer exactly and keeps the result only when it verifies as a KKT point (primal feasibility
+to 1e-9, non-negative multipliers, stationarity to 1e-9 per component); otherwise the solver's
+answer is kept.  Only answers already reported optimal are polished, so an infeasible verdict is
+never changed.  The interior-point (piqp, cvxopt) and first-order (osqp) solvers stop at their
+tolerance, up to 3.6e-3 from the solution on the filter's degenerate QPs (a bound or row active
+with a zero multiplier); polished they agree with daqp to 5e-13 on the QP corpus.  daqp (the
+default) and the internal sparse piqp are not polished: daqp's answer is already an exact
+vertex solution, and both sit on the control loop.  ``solver_options={"kkt_polish": False}``
+switches it off, ``True`` on (also for daqp).
 """
 
 from __future__ import annotations
@@ -21,10 +33,12 @@ from typing import Any
 import numpy as np
 
 from formation.errors import ConfigError, SolverError
+from formation.safety.qp_polish import polish
 from formation.validation import check_choice, did_you_mean
 
 __all__ = [
     "DEFAULT_OPTIONS",
+    "POLISHED",
     "SOLVERS",
     "WITHDRAWN",
     "QPSolver",
@@ -40,6 +54,9 @@ SOLVERS = ("piqp", "daqp", "quadprog", "osqp", "cvxopt")
 LARGE_QP_VARS = 160
 #: Back ends the filter selects itself, not selectable by name in a config.
 _INTERNAL = ("piqp_sparse",)
+#: Solvers whose "optimal" answers are polished (:func:`formation.safety.qp_polish.polish`)
+#: unless ``kkt_polish=False`` is among the options.
+POLISHED = ("piqp", "quadprog", "osqp", "cvxopt")
 
 #: Solvers no longer selectable, with the reason (measured on the QP corpus of
 #: tests/formation/safety/data, tools/record_qp_corpus.py).
@@ -65,24 +82,38 @@ def check_solver_name(name: str) -> str:
     return check_choice("solver", name, SOLVERS)
 
 
-#: Per-solver options used unless overridden (tight, so all back ends agree to ~1e-7).
+#: Per-solver options used unless overridden.  The accuracy of piqp, osqp and cvxopt comes
+#: from the KKT polish (:data:`POLISHED`); their own tolerances only need to find the active set
+#: (measured on the QP corpus, tests/formation/safety/test_safety_qp_corpus.py).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
-    # the duality gap stays at piqp's default (1e-8): at 1e-14 its interior point would be
-    # within 1e-6 of daqp on all but 3 corpus QPs, but reaches max_iter on 2 (QP corpus)
+    # the duality gap stays at piqp's default (1e-8): unpolished, its interior point ends up to
+    # 3.6e-3 from daqp on degenerate corpus QPs; at a gap of 1e-14 it reaches max_iter on 2
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500},
     # daqp's default primal tolerance (1e-6) accepts a row violated by 7e-7 and then ends on
     # another vertex, up to 2.7e-4 from the optimum on coupled QPs (N >= 50; QP corpus)
     "daqp": {"primal_tol": 1e-9},
     "quadprog": {},
+    # at eps 1e-10 osqp needed up to 200,000 iterations (20-40 s) and still failed on 3 corpus
+    # QPs; at 1e-6 it finds the active set of all of them in < 0.5 s each and the polish
+    # makes the answer exact (at 1e-5 the polish fails on 2, the answer then 1.8e-3 off)
     "osqp": {
-        "eps_abs": 1e-10,
-        "eps_rel": 1e-10,
-        "max_iter": 200000,
+        "eps_abs": 1e-6,
+        "eps_rel": 1e-6,
+        "max_iter": 50000,
         "polishing": True,
         "verbose": False,
         "raise_error": False,
     },
-    "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10, "maxiters": 200},
+    # one step of iterative refinement of the KKT solves (as the export's adapter,
+    # harness/export/templates/cvxopt_qp.py): without it cvxopt stopped "unknown" on a
+    # feasible N = 20 corpus QP (p074)
+    "cvxopt": {
+        "abstol": 1e-10,
+        "reltol": 1e-10,
+        "feastol": 1e-10,
+        "maxiters": 200,
+        "refinement": 1,
+    },
 }
 
 SolveFn = Callable[..., tuple[Any, str]]
@@ -255,7 +286,12 @@ class _Daqp:
 
 
 class _QpSolvers:
-    """A qpsolvers back end by name."""
+    """A qpsolvers back end by name.
+
+    quadprog is called on the Jacobi-scaled problem ``x = D y``, ``D = diag(P)^(-1/2)`` (unit
+    diagonal Hessian): on a relaxation QP whose ``P`` diagonal spans 1 to 1e8 (slack weights)
+    its dual active-set method declared feasible rows "inconsistent" (QP corpus p000).  With
+    ``P = I`` the scaling is the identity, exactly."""
 
     def __init__(self, name: str, options: Mapping[str, Any]) -> None:
         qpsolvers = _import_qpsolvers()
@@ -267,9 +303,16 @@ class _QpSolvers:
         self._name = name
         self._options = dict(options)
         self._sparse = name == "osqp"
+        self._jacobi = name == "quadprog"
 
     def __call__(self, P, q, G, h, lb, ub):
         P_, G_ = P, G
+        s = None
+        if self._jacobi:
+            d = np.diag(P)
+            if np.all(d > 0.0) and np.all(np.isfinite(d)):
+                s = 1.0 / np.sqrt(d)
+                P_, q, G_, lb, ub = P * np.outer(s, s), q * s, G * s, lb / s, ub / s
         if self._sparse:
             from scipy import sparse
 
@@ -283,7 +326,8 @@ class _QpSolvers:
             return None, f"{self._name}: {type(exc).__name__}: {exc}"
         if not sol.found or sol.x is None:
             return None, "not_found"
-        return np.asarray(sol.x, dtype=float), "optimal"
+        x = np.asarray(sol.x, dtype=float)
+        return (x if s is None else x * s), "optimal"
 
 
 class _Cvxopt:
@@ -305,7 +349,13 @@ class QPSolver:
             check_solver_name(solver)
         self.solver = solver
         self.name = solver if isinstance(solver, str) else getattr(solver, "__name__", "callable")
-        self._user_options = dict(options or {})
+        user = dict(options or {})
+        flag = user.pop("kkt_polish", None)
+        if flag is not None and not isinstance(flag, bool):
+            raise ConfigError(f"solver_options: kkt_polish must be True or False, got {flag!r}")
+        #: polish "optimal" answers (:mod:`formation.safety.qp_polish`)
+        self.polish = flag if flag is not None else solver in POLISHED
+        self._user_options = user
         self._impl: SolveFn | None = None if isinstance(solver, str) else solver
 
     def _make(self) -> SolveFn:
@@ -341,6 +391,10 @@ class QPSolver:
             )
         if not np.all(np.isfinite(x)):
             return None, "non_finite_solution"
+        if self.polish and status == "optimal":
+            xp = polish(P, q, G, h, lb, ub, x)
+            if xp is not None:
+                x = xp
         return x, str(status)
 
 

@@ -24,12 +24,13 @@ when ``‖x - x_ref‖∞ ≤ 1e-6`` and ``|f(x) - f(x_ref)| ≤ 1e-6 (1 + |f(x_
 ``f(x) = ½ xᵀPx + qᵀx``; on an infeasible problem it must return no solution, and piqp (the
 solver with an infeasibility verdict, which the relaxation policy relies on) must give it
 (status ``"infeasible"``).  Solvers whose package is not installed are skipped.  The
-(solver, problem) pairs where a solver with its default options misses 1e-6 are listed in
-``KNOWN_GAPS`` with the cause (strict xfail: a fix shows up as XPASS).  proxqp is withdrawn
+(solver, problem) pairs where a solver with its default options misses 1e-6 would be listed in
+``KNOWN_GAPS`` with the cause (strict xfail); there are none.  piqp, osqp, cvxopt and quadprog
+reach 1e-6 through the KKT polish of ``formation.safety.qp_polish`` (tested there on its own,
+and here with the polish off, to show it is what closes the gap).  proxqp is withdrawn
 (``formation.safety.solvers.WITHDRAWN``): selecting it raises with the reason.  The pairs that
-take seconds each (the N ≥ 100 stopping-ball QPs for every solver but daqp, osqp on the
-relaxation QPs) are marked ``slow``: ``pytest tests/formation/safety/test_safety_qp_corpus.py
--m slow`` runs them.
+take seconds each (the N ≥ 100 stopping-ball QPs for every solver but daqp) are marked
+``slow``: ``pytest tests/formation/safety/test_safety_qp_corpus.py -m slow`` runs them.
 """
 
 from __future__ import annotations
@@ -60,42 +61,14 @@ DETECTS_INFEASIBILITY = ("piqp",)
 REFERENCE_OPTIONS = {"primal_tol": 1e-12, "dual_tol": 1e-12}
 
 #: (solver, problem) pairs where the solver with the filter's default options misses the 1e-6
-#: agreement on this corpus, with the measured cause (docs/safety.md, *QP corpus*).  Regenerate
-#: with the corpus: ``python tools/record_qp_corpus.py --report`` prints the pairs.
-KNOWN_GAPS: dict[str, tuple[str, frozenset[str]]] = {
-    # daqp: none since DEFAULT_OPTIONS["daqp"] sets primal_tol 1e-9 (at its default 1e-6 it
-    # accepted a row violated by 7e-7 and stopped up to 2.7e-4 from the solution at N >= 50)
-    "piqp": (
-        "interior point: a bound or row active with a zero multiplier (a nominal input "
-        "component exactly on the box) ends ~sqrt(duality-gap tolerance 1e-8) = 1e-5 off it; "
-        "relaxation QPs (slack weights 1e6-1e8) up to 3.6e-3. At a duality-gap tolerance of "
-        "1e-14 all but 3 agree, but 2 reach max_iter, so the default gap is kept",
-        frozenset(
-            """p000 p005 p011 p012 p013 p014 p017 p018 p019 p020 p023 p024 p025 p026 p027 p028
-            p031 p032 p033 p034 p037 p038 p039 p040 p053 p057 p065 p066 p069 p070 p075 p077
-            p081 p082 p083 p085 p086 p097 p099 p101 p103 p105 p107 p111 p113 p115 p127""".split()
-        ),
-    ),
-    "quadprog": (
-        "through qpsolvers, no solution on one N = 50 exact-form QP (bench conflict state); "
-        "the cause is not established",
-        frozenset({"p000"}),
-    ),
-    "cvxopt": (
-        "interior point with the degenerate bounds of piqp (up to 3.7e-4 at tolerances 1e-10)",
-        frozenset(
-            """p000 p005 p011 p012 p013 p014 p017 p018 p019 p020 p021 p022 p023 p024 p025 p026
-            p027 p028 p031 p032 p033 p034 p037 p038 p039 p040 p053 p057 p065 p066 p069 p070
-            p074 p075 p077 p081 p082 p083 p085 p086 p097 p099 p101 p103 p105 p107 p111 p115
-            p127""".split()
-        ),
-    ),
-    "osqp": (
-        "no solution within max_iter 200,000 on three stopping-ball QPs: two at N = 200 (bench "
-        "ring) and one at N = 20 (random goals with noise)",
-        frozenset("p021 p022 p050".split()),
-    ),
-}
+#: agreement on this corpus, with the measured cause (strict xfail: a fix shows up as XPASS).
+#: ``python tools/record_qp_corpus.py --report`` prints the pairs.  None since the KKT polish
+#: (formation.safety.qp_polish) and the solver settings of formation.safety.solvers: before them
+#: piqp missed 47 and cvxopt 48 (interior point on degenerate bounds, up to 3.6e-3), cvxopt 1
+#: more (status "unknown" without iterative refinement), osqp 3 (max_iter 200,000 at eps 1e-10)
+#: and quadprog 1 (p000, "constraints are inconsistent" on the unscaled relaxation QP, P's
+#: diagonal 1 to 1e8).
+KNOWN_GAPS: dict[str, tuple[str, frozenset[str]]] = {}
 
 
 @functools.lru_cache(maxsize=1)
@@ -250,11 +223,10 @@ def test_qp_corpus_reference_is_a_kkt_point(key):
 
 # ------------------------------------------------------------------------------ agreement
 def _slow(solver: str, key: str) -> bool:
-    """The large stopping-ball QPs (N ≥ 100, > 200 rows; quadprog, cvxopt and osqp take
-    seconds to tens of seconds on each) and osqp on the relaxation QPs (~20 s each)."""
+    """The large stopping-ball QPs (N ≥ 100, > 200 rows): quadprog and cvxopt take up to
+    seconds on each."""
     m = _corpus()[0][key]
-    big = m["N"] >= 100 and m["n_rows"] > 200
-    return (big and solver != "daqp") or (solver == "osqp" and m["site"] == "relax")
+    return m["N"] >= 100 and m["n_rows"] > 200 and solver != "daqp"
 
 
 def _cases():
