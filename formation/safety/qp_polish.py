@@ -209,8 +209,19 @@ def _polish(
                 else:
                     at_u[int(np.argmax(vu))] = True
                 continue
-            if np.any(Gw @ xk - h[w] > tol_h[w]):
-                return None, "equality rows not met (inconsistent)", it
+            unmet = Gw @ xk - h[w] > tol_h[w]
+            if unmet.any():
+                # the working rows cannot all hold with the fixed variables where they are
+                # (inconsistent equalities): release the bounds of the variables in those rows,
+                # or with none fixed (nearly dependent rows, solved in the least-squares sense)
+                # drop the working row with the most slack: the violated ones are the tighter
+                release = fixed & np.any(Gw[unmet] != 0.0, axis=0)
+                if release.any():
+                    at_l &= ~release
+                    at_u &= ~release
+                else:
+                    work[w[int(np.argmin((Gw @ xk - h[w]) / tol_h[w]))]] = False
+                continue
 
             # dual: multipliers clipped at zero, then stationarity component by component
             Px = pd * xk if diagonal else P @ xk
@@ -243,13 +254,17 @@ def _polish(
                 at_l[j_b] = at_u[j_b] = False
         return None, "max_iter", budget
 
-    # from the solver's answer in bulk steps; failing that, one constraint at a time from the
-    # constraints it meets to the primal tolerance
-    xk, why, used = steps(*guess(active_tol), True, max_iter)
-    if xk is not None:
-        return xk, why, used
-    xk, why2, used2 = steps(*guess(feas_tol), False, max_iter)
-    return xk, (why2 if xk is not None else f"{why}; then {why2}"), used + used2
+    # from the solver's answer in bulk steps, with the guess at active_tol and then 100 times
+    # wider (an answer less accurate than active_tol); failing both, one constraint at a time
+    # from the constraints it meets to the primal tolerance
+    reasons, used = [], 0
+    for tol, bulk in ((active_tol, True), (100.0 * active_tol, True), (feas_tol, False)):
+        xk, why, k = steps(*guess(tol), bulk, max_iter)
+        used += k
+        if xk is not None:
+            return xk, why, used
+        reasons.append(why)
+    return None, "; then ".join(reasons), used
 
 
 def _stationary(res, at_l, at_u, scale) -> bool:
