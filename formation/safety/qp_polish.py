@@ -132,29 +132,32 @@ def _polish(
     m = h.shape[0]
     gn = np.abs(G).max(axis=1) if m else np.zeros(0)
     live = gn > 0.0
-    tol_h = feas_tol * (1.0 + np.abs(h))
-    if np.any(h[~live] < -tol_h[~live]):
+    rel_h = 1.0 + np.abs(h)
+    tol_h = feas_tol * rel_h
+    if not live.all() and np.any(h[~live] < -tol_h[~live]):
         return None, "constant row infeasible", 0  # 0 ≤ h_k < 0
-    fin_l, fin_u = np.isfinite(lb), np.isfinite(ub)
     if np.any(lb > ub):
         return None, "lb > ub", 0
+    fin_l, fin_u = np.isfinite(lb), np.isfinite(ub)
     lbz = np.where(fin_l, lb, 0.0)
     ubz = np.where(fin_u, ub, 0.0)
-    tol_l = feas_tol * (1.0 + np.abs(lbz))
-    tol_u = feas_tol * (1.0 + np.abs(ubz))
+    rel_l, rel_u = 1.0 + np.abs(lbz), 1.0 + np.abs(ubz)
+    tol_l, tol_u = feas_tol * rel_l, feas_tol * rel_u
     pd = np.diag(P)
     if not np.all(pd > 0.0):
         return None, "P has a non-positive diagonal", 0
     diagonal = np.count_nonzero(P) == np.count_nonzero(pd)
+    gs = np.where(live, gn, 1.0)
+    rel_gh = rel_h / gs  # the normalized slack's scale, 1 + |h|/‖G_i‖ up to the +1
+    pinned = fin_u & fin_l & (lb == ub)  # a fixed variable sits on its (single) bound
+    row_slack = h - G @ x
+    lo_slack, up_slack = x - lbz, ubz - x
 
     def guess(tol):
-        """Constraints (nearly) tight at x, normalized slack ≤ tol."""
-        with np.errstate(invalid="ignore"):
-            slack = (h - G @ x) / np.where(live, gn, 1.0)
-        work = live & (slack <= tol * (1.0 + np.abs(h) / np.where(live, gn, 1.0)))
-        at_l = fin_l & (x - lbz <= tol * (1.0 + np.abs(lbz)))
-        at_u = fin_u & (ubz - x <= tol * (1.0 + np.abs(ubz))) & ~at_l
-        at_u |= fin_u & fin_l & (lb == ub)  # a fixed variable sits on its (single) bound
+        """Constraints (nearly) tight at x: slack ≤ tol (1 + |b|), rows by their norm."""
+        work = live & (row_slack <= tol * gs * rel_gh)
+        at_l = fin_l & (lo_slack <= tol * rel_l)
+        at_u = (fin_u & (up_slack <= tol * rel_u) & ~at_l) | pinned
         return work, at_l & ~at_u, at_u
 
     def steps(work, at_l, at_u, bulk, budget):
