@@ -44,7 +44,9 @@ problems per (source, N, form, kind, relaxation QP or not), spread over the run;
 the first further problem of a bucket on which a selectable solver misses the test's 1e-6
 agreement (off by default: the committed fixture was written without it).  ``--report`` prints,
 per solver, the worst ``‖x - x_ref‖∞`` and the problems missing 1e-6 (the test's
-``KNOWN_GAPS``), with ``x_ref`` from daqp at tolerances 1e-12 as in the test.
+``KNOWN_GAPS``), with ``x_ref`` from daqp at tolerances 1e-12 as in the test, with the filter's
+solver settings and again with the KKT polish off (``kkt_polish=False``: the solvers' own
+accuracy).
 """
 
 from __future__ import annotations
@@ -345,13 +347,15 @@ def label(item) -> dict | None:
 
 
 # ---------------------------------------------------------------------------- solver check
-def solve_all(item) -> dict[str, tuple]:
-    """Each selectable solver's answer through the filter's solver interface."""
+def solve_all(item, polish: bool | None = None) -> dict[str, tuple]:
+    """Each selectable solver's answer through the filter's solver interface (``polish``:
+    force the KKT polish on or off; None: the filter's default per solver)."""
     out = {}
     args = (item["P"].toarray(), item["q"], item["G"].toarray(), item["h"], item["lb"], item["ub"])
+    opts = {} if polish is None else {"kkt_polish": polish}
     for name in solvers.SOLVERS:
         try:
-            x, status = solvers.QPSolver(name)(*args)
+            x, status = solvers.QPSolver(name, opts)(*args)
         except Exception as exc:  # not installed, or the solver's own error
             x, status = None, f"error: {type(exc).__name__}: {exc}"
         out[name] = (x, status)
@@ -518,18 +522,21 @@ def main(argv=None) -> int:
     size = args.out.stat().st_size
     print(f"wrote {args.out} ({len(chosen)} problems {kinds}, {size / 1024:.0f} KiB)")
     if args.report:
-        worst: dict[str, float] = {}
-        misses: dict[str, list[str]] = {}
-        for k, it in enumerate(chosen):
-            for name, v in disagreement(it, it, solve_all(it)).items():
-                if isinstance(v, str) or v > 1e-6:
-                    misses.setdefault(name, []).append(f"p{k:03d}")
-                if not isinstance(v, str):
-                    worst[name] = max(worst.get(name, 0.0), v)
-        for name in solvers.SOLVERS:
-            keys = misses.get(name, [])
-            print(f"{name}: worst |x - x_ref| {worst.get(name, 0.0):.2g}, {len(keys)} miss 1e-6:")
-            print("   ", " ".join(keys))
+        for polish, title in ((None, "filter defaults"), (False, "KKT polish off")):
+            print(f"-- {title}")
+            worst: dict[str, float] = {}
+            misses: dict[str, list[str]] = {}
+            for k, it in enumerate(chosen):
+                for name, v in disagreement(it, it, solve_all(it, polish)).items():
+                    if isinstance(v, str) or v > 1e-6:
+                        misses.setdefault(name, []).append(f"p{k:03d}")
+                    if not isinstance(v, str):
+                        worst[name] = max(worst.get(name, 0.0), v)
+            for name in solvers.SOLVERS:
+                keys = misses.get(name, [])
+                w = worst.get(name, 0.0)
+                print(f"{name}: worst |x - x_ref| {w:.2g}, {len(keys)} miss 1e-6:")
+                print("   ", " ".join(keys))
     return 0
 
 

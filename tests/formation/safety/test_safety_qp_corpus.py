@@ -264,6 +264,29 @@ def test_qp_corpus_solver_agrees_with_daqp(solver, key, request):
     assert df <= TOL * (1.0 + abs(_objective(p, ref))), f"{solver}: |Δf| = {df:.3g} on {where}"
 
 
+def test_qp_corpus_polish_is_what_closes_the_interior_point_gap():
+    """With the KKT polish off, piqp (an interior point) misses 1e-6 on many feasible corpus
+    QPs (47 at the last count; the fast ones are checked here); polished, every miss goes
+    (the agreement test above), and from piqp's raw answer the polish lands on daqp's."""
+    pytest.importorskip("piqp")
+    from formation.safety.qp_polish import polish
+
+    raw = solvers.QPSolver("piqp", {"kkt_polish": False})
+    misses = 0
+    for key in _keys():
+        p = _problem(key)
+        if p["kind"] == "infeasible" or _slow("piqp", key):
+            continue
+        x, status = raw(*_args(p))
+        assert status == "optimal", key
+        ref = _reference(key)[0]
+        if np.max(np.abs(x - ref)) > TOL:
+            misses += 1
+            xp = polish(*_args(p), x)
+            assert xp is not None and np.max(np.abs(xp - ref)) <= 1e-10, key
+    assert misses >= 30
+
+
 def test_qp_corpus_proxqp_is_withdrawn_with_the_reason():
     """Selecting proxqp raises a ConfigError naming the value, the reason and the choices."""
     from formation.errors import ConfigError, HarnessError
