@@ -7,16 +7,21 @@ The safety filter's QP (method-notes §A.6) is
 with ``P`` (n, n), ``G`` (m, n) and ``lb``/``ub`` entries possibly infinite.  Interior-point
 (piqp, cvxopt) and first-order (osqp) solvers stop at a tolerance and can end 1e-5–1e-3 away
 from the exact solution when a constraint is active with a zero or tiny multiplier.
-:func:`polish` takes any solver's answer ``x``, guesses the active set from it, solves the
-equality-constrained QP on that set exactly (a linear KKT system), corrects the guess by a few
-primal–dual active-set steps, and returns the result **only** when it verifies as a KKT point:
+:func:`polish` takes any solver's answer ``x``, guesses the active set from it (normalized
+slack ≤ ``active_tol``), solves the equality-constrained QP on that set exactly (the Schur
+complement ``G_W P_FF⁻¹ G_Wᵀ`` of the free variables, the active bounds fixed), corrects the
+guess by primal–dual active-set steps (violated constraints added, wrong-signed multipliers
+dropped; a working set whose equalities cannot hold releases bounds or rows), retries with a
+guess 100 times wider and then one constraint at a time, and returns the result **only** when it
+verifies as a KKT point:
 
 1. primal feasibility: ``G x - h ≤ ε_p (1 + |h|)`` row by row and
    ``lb - ε_p (1 + |lb|) ≤ x ≤ ub + ε_p (1 + |ub|)`` (``ε_p = feas_tol``, default 1e-9, the
    filter's daqp primal tolerance);
 2. dual feasibility and complementarity: multipliers ``λ ≥ 0`` (rows), ``μ ≥ 0`` (bounds) that
-   are zero off the constraints the point meets with equality (they are taken from the exact
-   equality solve and clipped at 0, so this holds by construction);
+   are zero off the constraints the point meets with equality (to ``ε_p``; bounds exactly):
+   taken from the equality solve and clipped at 0, or, when the tight rows are linearly
+   dependent and those have a wrong sign, from non-negative least squares for the same point;
 3. stationarity: ``|Px + q + Gᵀλ + μ_u - μ_l|_j ≤ ε_d (1 + |q_j| + |(Px)_j|)`` for every
    component ``j`` (``ε_d = stat_tol``, default 1e-9).
 
@@ -212,7 +217,8 @@ def _polish(
                 else:
                     at_u[int(np.argmax(vu))] = True
                 continue
-            unmet = Gw @ xk - h[w] > tol_h[w]
+            gap = Gw @ xk - h[w]
+            unmet = gap > tol_h[w]
             if unmet.any():
                 # the working rows cannot all hold with the fixed variables where they are
                 # (inconsistent equalities): release the bounds of the variables in those rows,
@@ -223,7 +229,13 @@ def _polish(
                     at_l &= ~release
                     at_u &= ~release
                 else:
-                    work[w[int(np.argmin((Gw @ xk - h[w]) / tol_h[w]))]] = False
+                    work[w[int(np.argmin(gap / tol_h[w]))]] = False
+                continue
+            loose = gap < -tol_h[w]
+            if loose.any():
+                # a least-squares solve left working rows with slack: they carry no multiplier
+                # (complementarity), so they leave the working set
+                work[w[loose]] = False
                 continue
 
             # dual: multipliers clipped at zero, then stationarity component by component
