@@ -1183,9 +1183,12 @@ class SafetyFilter:
                 hard_ok = False
                 x, fallback = self._fallback(problem, status)
         if problem._check is not None and fallback is None and (hard_ok or certified_ok):
+            x0 = x
             x, theta = self._verified(problem, x)
             if theta < 1.0:
                 self.counts["backtrack"] += 1
+            if status == "nominal" and x is not x0:  # the later status fix, on both sides
+                status = "optimal"
         counted = status if status in self.counts else "infeasible"
         if fallback is None and status != "relaxed":
             self.counts[counted] += 1

@@ -35,12 +35,31 @@ import numpy as np
 
 from formation.errors import FormationError
 
-__all__ = ["ExactCheck", "approach_distance", "backup_input", "backup_rows", "stopping_distance"]
+__all__ = [
+    "ExactCheck",
+    "approach_distance",
+    "backup_input",
+    "backup_rows",
+    "check_delta",
+    "stopping_distance",
+]
 
 _TINY = 1e-12
 _CODES = {"collision": 0, "obstacle": 1, "arena": 4}  # formation.safety.problem.KINDS
 #: Tolerance δ [m] of the exact discrete check (clearance lost at most δ/γ, 0.33 mm at γ = 0.03).
 CHECK_DELTA = 1e-5
+#: Largest depth δ/γ [m] of the invariant set ``{h ≥ -δ/γ}``: below γ = 0.03 (Δt < 10 ms at the
+#: default collision gain) δ shrinks with γ, so a short sample time does not widen the set.
+CHECK_DEPTH = CHECK_DELTA / 0.03
+
+
+def check_delta(gamma: float, delta: float = CHECK_DELTA) -> float:
+    """The exact check's tolerance δ [m] at the discrete gain ``gamma``: ``min(δ, γ·CHECK_DEPTH)``.
+
+    The fixed point of ``h⁺ = (1 − γ)h − δ`` is ``−δ/γ``; with a fixed δ it grows as 1/Δt (a
+    2 ms sample time would allow 1.7 mm)."""
+    return min(delta, gamma * CHECK_DEPTH)
+
 
 #: Position gains of the supported integrators: ZOH ``p += vΔt + ½uΔt²`` and semi-implicit
 #: Euler ``p += (v + uΔt)Δt``.
@@ -448,11 +467,13 @@ class ExactCheck:
     """The exact discrete stopping-ball conditions at one sample, for repeated inputs ``U``.
 
     ``margin(U)`` is the smallest ``h(x⁺) - min(h, (1 - γ)h - δ)`` over the rows and the
-    integrators: ≥ 0 means every condition holds up to ``δ`` [m].  Then ``{h ≥ -δ/γ}`` is
-    invariant (the fixed point of ``h⁺ = (1 - γ)h - δ``), and the backup, with ``h⁺ ≥ h``, passes
-    at every state in it.  The QP rows ask for ``min(h, (1 - γ)h)``: the ``δ`` between the two
-    absorbs the small under-estimate of the linearized stopping distance near its linearization
-    point.
+    integrators: ≥ 0 means every condition holds up to ``δ`` [m] (:func:`check_delta`: at most
+    ``γ·CHECK_DEPTH``).  Then ``{h ≥ -δ/γ}`` (at most 0.33 mm deep) is invariant (the fixed
+    point of ``h⁺ = (1 - γ)h - δ``), and the backup, with ``h⁺ ≥ h``, passes at every state in
+    it — except the zero-order hold's last, partial braking step, which can lose up to
+    ``0.084 βΔt²`` per robot once (docs/safety.md, *Exact check and cutting planes*).  The QP
+    rows ask for ``min(h, (1 - γ)h)``: the ``δ`` between the two absorbs the small
+    under-estimate of the linearized stopping distance near its linearization point.
     """
 
     def __init__(
@@ -514,7 +535,7 @@ class ExactCheck:
                 - (wn * P[:, wi]).sum(0)
                 - np.maximum((wn * V[:, wi]).sum(axis=0), 0.0) * k0[wi]
             )
-        self.target = np.minimum(h0, (1.0 - g) * h0 - delta)
+        self.target = np.minimum(h0, (1.0 - g) * h0 - check_delta(g, delta))
         #: the obstacle and the wall barrier values (the same expressions as backup_rows'), and
         #: the robots' stopping distances: what :func:`backup_rows` can reuse
         self.h_rest = (h0[npair : npair + nobs], h0[npair + nobs :], self.s0)

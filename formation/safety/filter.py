@@ -17,6 +17,7 @@ import numpy as np
 
 from formation.errors import (
     ConfigError,
+    FormationError,
     InfeasibleSafetyQP,
     RangeError,
     RobotIdError,
@@ -105,6 +106,7 @@ INTEGRATORS = ("any", "zoh", "euler")
 HARD_KINDS = ("collision", "obstacle", "arena")
 _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
 _SQRT2 = float(np.sqrt(2.0))
+_COINCIDENT_M = 1e-9  # [m] a robot this close to an obstacle's centre has no barrier direction
 _SQP_STEPS = 2
 _BISECT_STEPS = 6  # a multiple of 3 (see SafetyFilter._bisect)
 _EIGHTHS = np.arange(1, 8) / 8.0
@@ -578,6 +580,9 @@ class SafetyFilter:
         """
         if self.d_min is None:
             return 0.0
+        V = as_array("V", V, (2, None))
+        if V.shape[1]:
+            self._setup(V.shape[1])  # braking and box bounds (per robot) before the first call
         speed = float(np.sqrt((V * V).sum(axis=0)).max()) if V.size else 0.0
         beta = float(np.min(self._brake))
         amax = float(np.max(self._alpha))
@@ -674,6 +679,15 @@ class SafetyFilter:
             self._check_margins(obs)
             if isinstance(obstacles, ObstacleSet):  # read-only radii: checked once
                 self._checked_radii = obs.radii
+        if obs.size:
+            d2 = ((P[:, :, None] - obs.centers[:, None, :]) ** 2).sum(axis=0)
+            if d2.min() < _COINCIDENT_M**2:
+                r, k = divmod(int(np.argmin(d2)), obs.size)
+                raise FormationError(
+                    f"SafetyFilter: obstacle barrier: robot {r} and obstacle {k} are at the same "
+                    f"position (distance {np.sqrt(d2[r, k]):.3g} m); the CBF needs a nonzero "
+                    "distance"
+                )
         self._setup(N)
         return P, V, Uf, obs
 
@@ -919,7 +933,7 @@ class SafetyFilter:
             barrier=hb,
             scale=scale,
             rows=rows_info,
-            candidate=reach > rhs,
+            candidate=self._finite_rows(reach > rhs, rhs, hb, kind, robots),
             _a=a,
             _b=b,
             _ca=ca,
@@ -933,6 +947,21 @@ class SafetyFilter:
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
+
+    @staticmethod
+    def _finite_rows(candidate, rhs, hb, kind, robots) -> np.ndarray:
+        """``candidate``, after checking that no row's bound or barrier value is NaN and no bound
+        is infinite: such a row compares False everywhere and would silently drop out of the
+        QP.  With finite, validated inputs and no coincident bodies that is a defect, so it
+        raises :class:`~formation.errors.FormationError` naming the row."""
+        if np.isfinite(rhs).all() and not np.isnan(hb).any():
+            return candidate
+        k = int(np.flatnonzero(~np.isfinite(rhs) | np.isnan(hb))[0])
+        raise FormationError(
+            f"SafetyFilter: {KINDS[int(kind[k])]} row {k} (robots {robots[k].tolist()}) has the "
+            f"barrier value h = {hb[k]} and the bound {rhs[k]}; a non-finite row is a defect of "
+            "the filter (please report the state)"
+        )
 
     def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
         """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
@@ -1246,9 +1275,14 @@ class SafetyFilter:
                 hard_ok = False
                 x, fallback = self._fallback(problem, status)
         if problem._check is not None and fallback is None and (hard_ok or certified_ok):
+            x0 = x
             x, theta = self._verified(problem, x)
             if theta < 1.0:
                 self.counts["backtrack"] += 1
+            if status == "nominal" and x is not x0:
+                # the nominal input passed the linear rows but not the exact check: the answer
+                # is the cutting-plane QP's or the interpolation's, not the nominal input
+                status = "optimal"
         counted = status if status in self.counts else "infeasible"
         if fallback is None and status != "relaxed":
             self.counts[counted] += 1

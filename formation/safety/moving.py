@@ -35,6 +35,7 @@ from formation.safety.backup import (
     CHECK_DELTA,
     _append,
     backup_input,
+    check_delta,
     pair_distances,
     rows_part,
     stopping_distance,
@@ -317,6 +318,7 @@ class FrameCheck:
         self.h_pair = np.hypot(*(P[:, i] - P[:, j])) - d_min - np.minimum(s[i] + s[j], b2)
         xh, d_o = _unit(P - center[:, None])
         self.h_obs = d_o - D - _approach(xh, W, sig, 0.0, self.bp, dt, self.floor, a_o)[0]
+        delta = check_delta(g, delta)
         self._tp = np.minimum(self.h_pair, (1.0 - g) * self.h_pair - delta)
         self._to = np.minimum(self.h_obs, (1.0 - g) * self.h_obs - delta)
         self.target = np.concatenate([self._tp, self._to])
