@@ -1,6 +1,7 @@
 """The paper's figure panels, drawn from a saved :class:`~analysis.runlog.RunLog` only.
 
-Panels (each saved as PNG and PDF, style of :mod:`analysis.style`):
+Panels (each saved as PNG, and as PDF on request; style of :mod:`analysis.style`; fixed
+layouts, no layout engine):
 
 - ``top_view``: the sheet (a blue mesh in Fig. 1; coloured by edge stretch, length over rest
   length, on the Robotarium), the robots' paths, start (○) and current (●) positions, the target
@@ -45,6 +46,8 @@ from formation.errors import ConfigError
 
 __all__ = [
     "ARENA",
+    "DEFAULT_FORMATS",
+    "FORMATS",
     "animation",
     "coupled_overlay_figure",
     "errors_figure",
@@ -93,7 +96,7 @@ def _styled(func):
     return wrapper
 
 
-def _figure(w: float, h: float, layout: str | None = "constrained") -> Figure:
+def _figure(w: float, h: float, layout: str | None = None) -> Figure:
     # whole pixels at the PNG resolution, so that the file is exactly figsize x DPI
     w, h = (round(v * style.DPI) / style.DPI for v in (w, h))
     fig = Figure(figsize=(w, h), layout=layout)
@@ -101,20 +104,60 @@ def _figure(w: float, h: float, layout: str | None = "constrained") -> Figure:
     return fig
 
 
-def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
+def _margins(
+    fig: Figure,
+    *,
+    left: float,
+    right: float,
+    top: float,
+    bottom: float,
+    nrows: int = 1,
+    ncols: int = 1,
+    wgap: float | None = None,
+    hgap: float | None = None,
+) -> dict[str, float]:
+    """Gridspec keywords of an ``nrows`` × ``ncols`` grid whose margins and gaps are given in
+    inches: a fixed layout (the text sizes are fixed, so are the margins they need), instead of
+    a layout engine that measures every text of the figure at every save.
+
+    ``wgap``/``hgap`` [in] between cells (None: the gridspec's own ``wspace``/``hspace``).
+    """
+    W, H = fig.get_size_inches()
+    out = {"left": left / W, "right": 1.0 - right / W, "top": 1.0 - top / H, "bottom": bottom / H}
+    if wgap is not None:
+        cell_w = (W - left - right - (ncols - 1) * wgap) / ncols  # the mean cell width
+        out["wspace"] = wgap / cell_w
+    if hgap is not None:
+        cell_h = (H - top - bottom - (nrows - 1) * hgap) / nrows
+        out["hspace"] = hgap / cell_h
+    return out
+
+
+#: Fixed margins [in] of the time-axis panels: y tick labels and label on the left, the
+#: two-line caption on top, x tick labels and label at the bottom.
+_LEFT, _RIGHT, _TOP, _BOTTOM = 0.64, 0.1, 0.44, 0.42
+
+
+def save(
+    fig: Figure, directory: str | Path, name: str, formats: Sequence[str] = ("png", "pdf")
+) -> list[Path]:
     """Save ``fig`` as ``name.png`` (:data:`analysis.style.DPI`) and ``name.pdf`` (TrueType
-    fonts embedded) in ``directory`` atomically; return both.
+    fonts embedded) in ``directory`` atomically; return the files written.
 
     Each file is rendered into a temporary beside it and moved into place, so an interrupted
     save leaves the previous file (or none), never a truncated one.
 
-    The layout engine (constrained layout) runs once, at the PNG's resolution, and is then
-    held for both files: ``savefig`` would otherwise run it twice per file (a layout draw, then
-    again in the real draw). The PNG is the same, pixel for pixel; the engine is put back after.
+    ``formats``: the files to write, of ``"png"`` and ``"pdf"`` (the panels of a run are PNG
+    only unless asked, see :func:`make_figures`). The figures of this module have fixed
+    layouts; for a figure with a layout engine (constrained layout), the engine runs once, at
+    the PNG's resolution, and is then held for every file: ``savefig`` would otherwise run it
+    twice per file (a layout draw, then again in the real draw). The PNG is the same, pixel for
+    pixel; the engine is put back after.
     """
+    formats = _formats(formats)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    paths = [directory / f"{name}.png", directory / f"{name}.pdf"]
+    paths = [directory / f"{name}.{ext}" for ext in formats]
     with style.rc():
         engine = fig.get_layout_engine()
         dpi = fig.get_dpi()
@@ -123,13 +166,36 @@ def save(fig: Figure, directory: str | Path, name: str) -> list[Path]:
                 fig.set_dpi(style.DPI)
                 fig.draw_without_rendering()  # the layout, with text measured at the PNG's DPI
                 fig.set_layout_engine("none")  # keeps the positions just computed
-            atomic_write(paths[0], lambda fh: fig.savefig(fh, format="png", dpi=style.DPI))
-            atomic_write(paths[1], lambda fh: fig.savefig(fh, format="pdf"))
+            for path, ext in zip(paths, formats):
+                if ext == "png":
+                    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=style.DPI))
+                else:
+                    atomic_write(path, lambda fh: fig.savefig(fh, format="pdf"))
         finally:
             fig.set_dpi(dpi)
             if fig.get_layout_engine() is not engine:
                 fig.set_layout_engine(engine)
     return paths
+
+
+#: The file formats :func:`save` writes.
+FORMATS = ("png", "pdf")
+#: What :func:`make_figures` writes unless asked for more (PDF embeds the fonts: slow).
+DEFAULT_FORMATS = ("png",)
+
+
+def _formats(formats: Sequence[str]) -> tuple[str, ...]:
+    """``formats`` checked: a non-empty sequence of :data:`FORMATS`, each once, in order."""
+    if isinstance(formats, str):
+        formats = (formats,)
+    out = tuple(formats)
+    bad = [f for f in out if f not in FORMATS]
+    if not out or bad or len(set(out)) != len(out):
+        raise ConfigError(
+            f"figure formats must be a non-empty list of distinct names out of {list(FORMATS)}, "
+            f"got {list(out)!r}"
+        )
+    return out
 
 
 def _nearest(times: np.ndarray, t: float) -> int:
@@ -298,12 +364,22 @@ def top_view_figure(log: RunLog, times: Sequence[float] | None = None) -> Figure
     nrows = math.ceil(n / ncols)
     x0, x1, y0, y1 = _view_limits(log)
     aspect = (y1 - y0) / (x1 - x0)
-    width = style.COL2
-    panel_w = (width - 0.6) / ncols
     stretch = _robotarium(log) and "mesh_rest_nodes" in log
-    # fixed overhead [in]: panel titles and x labels per row; caption, legend (+ colour bar)
-    fig = _figure(width, nrows * (panel_w * aspect + 0.35) + 0.85 + 0.5 * stretch)
-    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True).ravel()
+    # fixed layout [in]: y labels left; caption (2 lines) and panel title on top; a panel
+    # title between rows; x labels, the colour bar and the legend below
+    width, left, right, wgap, hgap = style.COL2, 0.6, 0.12, 0.12, 0.3
+    top, below, bar, legend = 0.68, 0.42, 0.48 * stretch, 0.34
+    panel_w = (width - left - right - (ncols - 1) * wgap) / ncols
+    panel_h = panel_w * aspect  # the cell has the data's aspect: the equal-aspect box fills it
+    bottom = below + bar + legend
+    fig = _figure(width, top + nrows * panel_h + (nrows - 1) * hgap + bottom)
+    grid = _margins(
+        fig, left=left, right=right, top=top, bottom=bottom, nrows=nrows, ncols=ncols,
+        wgap=wgap, hgap=hgap,
+    )  # fmt: skip
+    axes = fig.subplots(
+        nrows, ncols, squeeze=False, sharex=True, sharey=True, gridspec_kw=grid
+    ).ravel()
     norm = Normalize(*STRETCH_RANGE) if stretch else None
     mesh = None
     for ax, t in zip(axes, times):
@@ -317,14 +393,19 @@ def top_view_figure(log: RunLog, times: Sequence[float] | None = None) -> Figure
         axes[r * ncols].set_ylabel("y [m]")
     for ax in axes[(nrows - 1) * ncols :]:
         ax.set_xlabel("x [m]")
+    H = fig.get_size_inches()[1]
     if mesh is not None:
-        cb = fig.colorbar(
-            mesh, ax=list(axes[:n]), orientation="horizontal", location="bottom", shrink=0.5,
-            aspect=40, pad=0.01, extend="both",
-        )  # fmt: skip
+        span = grid["right"] - grid["left"]
+        cax = fig.add_axes(
+            (grid["left"] + 0.25 * span, (legend + bar - 0.16) / H, 0.5 * span, 0.09 / H)
+        )
+        cb = fig.colorbar(mesh, cax=cax, orientation="horizontal", extend="both")
         cb.set_label("sheet edge length / rest length")
     h, labels = _scene_legend(log, mesh is not None)
-    fig.legend(h, labels, loc="outside lower center", ncol=min(len(h), 8), handlelength=1.6)
+    fig.legend(
+        h, labels, loc="lower center", bbox_to_anchor=(0.5, 0.04 / H), ncol=min(len(h), 8),
+        handlelength=1.6, borderaxespad=0.0,
+    )  # fmt: skip
     fig.suptitle(style.caption(log, "top view"))
     return fig
 
@@ -350,11 +431,24 @@ def _magnitude(log: RunLog, name: str) -> np.ndarray:
     return np.linalg.norm(x, axis=1) if x.ndim == 2 else np.abs(x)
 
 
+def _time_margins(
+    fig: Figure, t_b: float | None, *, right: float, nrows: int = 1, hgap: float | None = None
+) -> dict[str, float]:
+    """The fixed margins of a :func:`_time_grid` (``right`` [in]; 0.3 in between the two parts
+    of a broken axis, room for both parts' tick labels at the break)."""
+    ncols, wgap = (2, 0.3) if t_b is not None else (1, None)
+    return _margins(
+        fig, left=_LEFT, right=right, top=_TOP, bottom=_BOTTOM, nrows=nrows, ncols=ncols,
+        wgap=wgap, hgap=hgap,
+    )  # fmt: skip
+
+
 def _time_grid(fig: Figure, nrows: int, t_b: float | None, **kwargs):
     """A gridspec of ``nrows`` time-axis rows: one column, or two (3 : 1) for a broken axis."""
     if t_b is None:
         return fig.add_gridspec(nrows, 1, **kwargs)
-    return fig.add_gridspec(nrows, 2, width_ratios=[3, 1], wspace=0.03, **kwargs)
+    kwargs.setdefault("wspace", 0.03)
+    return fig.add_gridspec(nrows, 2, width_ratios=[3, 1], **kwargs)
 
 
 class _TimeAxes:
@@ -422,7 +516,8 @@ def errors_figure(log: RunLog) -> Figure:
     if scenario in COMMANDED:
         cmd = COMMANDED[scenario]
         fig = _figure(style.COL2, 2.7)
-        ax_c, ax_d = fig.subplots(1, 2)
+        grid = _margins(fig, left=0.62, right=_RIGHT, top=0.64, bottom=_BOTTOM, ncols=2, wgap=0.8)
+        ax_c, ax_d = fig.subplots(1, 2, gridspec_kw=grid)
         name, unit = _LABEL[cmd]
         y = _magnitude(log, cmd) if cmd == "e_g" else log[cmd]
         ax_c.plot(t, y, color="k", lw=1.3, label=f"{name} (commanded)")
@@ -451,7 +546,8 @@ def errors_figure(log: RunLog) -> Figure:
         return fig
     fig = _figure(style.COL2, 5.2)
     t_b = time_break(log)
-    gs = _time_grid(fig, 4, t_b)
+    m = _time_margins(fig, t_b, right=_RIGHT, nrows=4, hgap=0.2)
+    gs = _time_grid(fig, 4, t_b, **m)
     series = (
         (log["gamma"], r"$\gamma$ [m$^2$]"),
         (_magnitude(log, "e_g"), r"$\|e_g\|$ [m]"),
@@ -475,7 +571,8 @@ def velocities_figure(log: RunLog) -> Figure:
     t, dxu = log["t"], log["dxu"]
     fig = _figure(style.COL2, 3.6)
     t_b = time_break(log)
-    gs = _time_grid(fig, 2, t_b)
+    m = _time_margins(fig, t_b, right=1.0, nrows=2, hgap=0.16)
+    gs = _time_grid(fig, 2, t_b, **m)
     tv = _TimeAxes(fig, gs, 0, t, t_b)
     tw = _TimeAxes(fig, gs, 1, t, t_b, sharex=tv)
     lines = []
@@ -484,7 +581,10 @@ def velocities_figure(log: RunLog) -> Figure:
         tw.plot(t, dxu[:, 1, i], lw=0.9, color=style.colour(i))
     tv.finish("v [m/s]", xlabel=False)
     tw.finish(r"$\omega$ [rad/s]", xlabel=True)
-    fig.legend(lines, [f"robot {i}" for i in range(len(lines))], loc="outside right center", ncol=1)
+    fig.legend(
+        lines, [f"robot {i}" for i in range(len(lines))], loc="center right",
+        bbox_to_anchor=(1.0, 0.5), ncol=1, borderaxespad=0.4,
+    )  # fmt: skip
     fig.suptitle(style.caption(log, "unicycle velocities"))
     return fig
 
@@ -507,7 +607,8 @@ def obstacle_distance_figure(log: RunLog) -> Figure:
     r = obstacle_threshold(log)
     fig = _figure(style.COL2, 2.6)
     t_b = time_break(log)
-    ta = _TimeAxes(fig, _time_grid(fig, 1, t_b), 0, log["t"], t_b)
+    m = _time_margins(fig, t_b, right=_RIGHT)
+    ta = _TimeAxes(fig, _time_grid(fig, 1, t_b, **m), 0, log["t"], t_b)
     ta.plot(t, d, lw=1.2, color=_OI["blue"], label="min node–obstacle distance")
     ta.axhline(r, color=_OI["vermillion"], ls="--", lw=1.2, label=f"obstacle radius {r:.2f} m")
     k = int(np.argmin(d))
@@ -517,14 +618,20 @@ def obstacle_distance_figure(log: RunLog) -> Figure:
         ax.axhspan(lo - 0.5 * span, r, color=_OI["vermillion"], alpha=0.08, lw=0)
         ax.plot(t[k], d[k], "v", color="k", ms=5, zorder=5)
     ta.axes[0].set_ylim(lo - 0.12 * span, hi + 0.08 * span)
-    ta.axes[0].annotate(
+    ta.finish("distance [m]", xlabel=True)
+    # the label goes on the part of a broken axis that holds the minimum, on the side of it
+    # that stays inside the figure
+    ax = ta.axes[1] if t_b is not None and t[k] > t_b else ta.axes[0]
+    x0, x1 = ax.get_xlim()
+    right = (t[k] - x0) > 0.55 * (x1 - x0)
+    ax.annotate(
         f"min {d[k]:.3f} m at t = {t[k]:.1f} s",
         (t[k], d[k]),
-        xytext=(8, 10),
+        xytext=(-8 if right else 8, 10),
         textcoords="offset points",
+        ha="right" if right else "left",
         fontsize=7,
     )
-    ta.finish("distance [m]", xlabel=True)
     ta.axes[0].legend(loc="upper left")
     fig.suptitle(style.caption(log, "sheet–obstacle distance"))
     return fig
@@ -552,7 +659,8 @@ def coupled_overlay_figure(uncoupled: RunLog, coupled: RunLog, variable: str = "
     mu, mc = float(np.max(du)), float(np.max(dc))
     ratio = mc / mu if mu > 0 else math.inf
     fig = _figure(style.COL2, 2.9)
-    ax_l, ax_r = fig.subplots(1, 2)
+    grid = _margins(fig, left=0.62, right=_RIGHT, top=0.56, bottom=_BOTTOM, ncols=2, wgap=0.8)
+    ax_l, ax_r = fig.subplots(1, 2, gridspec_kw=grid)
     specs = (
         (uncoupled, du, "uncoupled (with $U_u$)", style.colour(0), "-"),
         (coupled, dc, "coupled (no $U_u$)", style.colour(3), "--"),
@@ -769,16 +877,25 @@ def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
     return path
 
 
-def make_figures(log: RunLog, directory: str | Path, *, gif: bool = False) -> list[Path]:
-    """Every panel that applies to ``log`` (PNG + PDF), and the GIF (+ MP4) for Robotarium runs."""
+def make_figures(
+    log: RunLog,
+    directory: str | Path,
+    *,
+    gif: bool = False,
+    formats: Sequence[str] = DEFAULT_FORMATS,
+) -> list[Path]:
+    """Every panel that applies to ``log`` in ``formats`` (default PNG only; ``("png", "pdf")``
+    adds the PDFs, with TrueType fonts embedded), and the GIF (+ MP4) for Robotarium runs with
+    ``gif``; return the files written."""
+    formats = _formats(formats)
     out: list[Path] = []
     with style.rc():
-        out += save(top_view_figure(log), directory, "top_view")
-        out += save(errors_figure(log), directory, "errors")
+        out += save(top_view_figure(log), directory, "top_view", formats)
+        out += save(errors_figure(log), directory, "errors", formats)
         if "dxu" in log:
-            out += save(velocities_figure(log), directory, "velocities")
+            out += save(velocities_figure(log), directory, "velocities", formats)
         if "sheet_obstacle_distance" in log:
-            out += save(obstacle_distance_figure(log), directory, "obstacle_distance")
+            out += save(obstacle_distance_figure(log), directory, "obstacle_distance", formats)
     if gif and _robotarium(log):
         out += animation(log, Path(directory) / "animation.gif")
     return out

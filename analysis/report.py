@@ -9,7 +9,7 @@ The claim ids (:data:`CLAIM_IDS`) are those listed in docs/experiments.md.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -443,11 +443,12 @@ def _cell(x: Any) -> str:
     return str(x).replace("|", "\\|").replace("\n", " ")
 
 
-def coupled_overlays(out: str | Path) -> list[Path]:
-    """Render ``<id>/coupled_vs_uncoupled.{png,pdf}`` (e_s of the uncoupled and the coupled
-    law, :func:`analysis.figures.coupled_overlay_figure`) for every Fig. 1 id whose two saved
-    run logs exist under ``out/<id>`` and ``out/coupled/<id>``; return the files written.
-    Only the rotation case moves e_s; the other scenarios are drawn only for it."""
+def coupled_overlays(out: str | Path, formats: Sequence[str] = ("png",)) -> list[Path]:
+    """Render ``<id>/coupled_vs_uncoupled.png`` (and ``.pdf`` when ``formats`` names it; e_s of
+    the uncoupled and the coupled law, :func:`analysis.figures.coupled_overlay_figure`) for
+    every Fig. 1 id whose two saved run logs exist under ``out/<id>`` and ``out/coupled/<id>``;
+    return the files written. Only the rotation case moves e_s; the other scenarios are drawn
+    only for it."""
     from analysis.figures import coupled_overlay_figure, save
     from analysis.runlog import RunLog
 
@@ -457,7 +458,7 @@ def coupled_overlays(out: str | Path) -> list[Path]:
     a, b = out / eid, out / "coupled" / eid
     if (a / "run.json").is_file() and (b / "run.json").is_file():
         fig = coupled_overlay_figure(RunLog.load(a), RunLog.load(b), "e_s")
-        paths += save(fig, a, "coupled_vs_uncoupled")
+        paths += save(fig, a, "coupled_vs_uncoupled", formats)
     return paths
 
 
@@ -501,19 +502,21 @@ def build_report(
     wall_s: float | None = None,
     jobs: int | None = None,
     out: str | Path | None = None,
+    formats: Sequence[str] = ("png",),
 ) -> str:
     """The Markdown text of ``report.md``.
 
     One section per paper figure: links to its figures, then one table with a row per claim
     (:func:`claims`): the paper's statement, the tolerance, the measured value and ✓/✗. With
     ``out`` (the reproduce folder) the coupled-vs-uncoupled overlay is rendered first from the
-    saved run logs (:func:`coupled_overlays`) and only existing figures are linked.
+    saved run logs (:func:`coupled_overlays`, in ``formats``) and only existing figures are
+    linked.
     """
     coupled = coupled or {}
     out_dir = Path(out) if out is not None else None
     start_stretch: dict[str, float] = {}
     if out_dir is not None:
-        coupled_overlays(out_dir)
+        coupled_overlays(out_dir, formats)
         start_stretch = _start_stretch(out_dir, results)
     lines = ["# Reproduction report", ""]
     lines.append(

@@ -32,9 +32,10 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
     Keys: ``target`` (id or YAML path), ``overrides`` (list), ``seed`` (int or None), ``out``
     (``None``: nothing saved; else a new folder, e.g. inside a :class:`RunFolder` stage, written
-    by :func:`~experiments.runfolder.write_run`), ``figures`` (bool), ``gif`` (bool), ``label``
-    (str), ``show`` (bool). A run that raised is not an exception here: its document has verdict
-    ``"failed"`` and a ``failure`` section (and its partial log is saved in ``out``).
+    by :func:`~experiments.runfolder.write_run`), ``figures`` (bool), ``gif`` (bool), ``pdf``
+    (bool: PDF files beside the PNGs), ``label`` (str), ``show`` (bool). A run that raised is
+    not an exception here: its document has verdict ``"failed"`` and a ``failure`` section (and
+    its partial log is saved in ``out``).
     """
     from experiments.runfolder import run_document, write_run
     from experiments.runner import RunFailedError, run_experiment
@@ -51,7 +52,13 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         result = exc.result
     out = job.get("out")
     if out is not None:
-        doc = write_run(result, out, figures=job.get("figures", True), gif=job.get("gif", False))
+        doc = write_run(
+            result,
+            out,
+            figures=job.get("figures", True),
+            gif=job.get("gif", False),
+            pdf=job.get("pdf", False),
+        )
     else:
         doc = run_document(result.log, result.failure)
     doc["timing"]["job_wall_s"] = time.perf_counter() - t0
@@ -210,6 +217,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 overrides=overrides,
                 overwrite=bool(getattr(args, "overwrite", False)),
                 show=bool(args.show),
+                pdf=bool(getattr(args, "pdf", False)),
                 progress=step_done,
             )
     except BaseException:
@@ -240,9 +248,20 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def reproduce_jobs(
-    out: Path, *, gif: bool = True, coupled: bool = True, figures: bool = True
+    out: Path,
+    *,
+    gif: bool = True,
+    coupled: bool = True,
+    figures: bool = True,
+    pdf: bool = False,
+    coupled_figures: bool = False,
 ) -> list[dict[str, Any]]:
-    """The jobs of ``harness reproduce`` (longest first, so parallel processes finish together)."""
+    """The jobs of ``harness reproduce`` (longest first, so parallel processes finish together).
+
+    ``pdf`` adds the PDF files of every figure. The coupled-controller comparison runs write
+    their run logs and metrics; their own panels only with ``coupled_figures`` (the report
+    draws the coupled-vs-uncoupled overlay from the two saved logs either way).
+    """
     from experiments.registry import EXPERIMENTS
 
     jobs = []
@@ -255,6 +274,7 @@ def reproduce_jobs(
                 "out": str(out / exp.id),
                 "figures": figures,
                 "gif": gif,
+                "pdf": pdf,
                 "label": exp.id,
             }
         )
@@ -266,8 +286,9 @@ def reproduce_jobs(
                         "target": exp.id,
                         "overrides": ["coupled=true"],
                         "out": str(out / "coupled" / exp.id),
-                        "figures": figures,
+                        "figures": figures and coupled_figures,
                         "gif": False,
+                        "pdf": pdf,
                         "label": f"{exp.id} (coupled)",
                     }
                 )
@@ -300,7 +321,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     with RunFolder(out, overwrite=overwrite) as folder:
         stage = folder.path
         assert stage is not None
-        jobs = reproduce_jobs(stage, gif=not args.no_gif, coupled=not args.no_coupled)
+        pdf = bool(getattr(args, "pdf", False))
+        jobs = reproduce_jobs(
+            stage,
+            gif=not args.no_gif,
+            coupled=not args.no_coupled,
+            pdf=pdf,
+            coupled_figures=bool(getattr(args, "coupled_figures", False)),
+        )
         t0 = time.perf_counter()
         with progress_bar(len(jobs), "reproduce", unit="run", quiet=_quiet(args)) as bar:
             results = run_jobs(jobs, n_procs_arg, _lines(args, bar), bar=bar)
@@ -308,7 +336,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
         coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
         n_procs = max(1, min(n_procs_arg or os.cpu_count() or 1, len(jobs)))
-        text = build_report(primary, coupled, wall_s=wall, jobs=n_procs, out=stage)
+        formats = ("png", "pdf") if pdf else ("png",)
+        text = build_report(primary, coupled, wall_s=wall, jobs=n_procs, out=stage, formats=formats)
         write_text(stage / "report.md", text)
         summary = {eid: doc["metrics"] for eid, doc in primary.items()}
         write_text(stage / "metrics.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")

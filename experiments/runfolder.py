@@ -446,12 +446,13 @@ def write_run(
     *,
     figures: bool = True,
     gif: bool = False,
+    pdf: bool = False,
 ) -> dict[str, Any]:
     """Write a :class:`~experiments.runner.RunResult` into ``folder`` (a stage); return its doc.
 
-    ``run.npz`` + ``run.json``, the figures, ``error.txt`` (the traceback) for a failed run, and
-    ``metrics.json`` last. Figures of a failed run are best effort: if drawing the partial log
-    fails, the document's ``figures_error`` says why.
+    ``run.npz`` + ``run.json``, the figures (PNG; PDF too with ``pdf``), ``error.txt`` (the
+    traceback) for a failed run, and ``metrics.json`` last. Figures of a failed run are best
+    effort: if drawing the partial log fails, the document's ``figures_error`` says why.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -464,7 +465,7 @@ def write_run(
         from analysis.figures import make_figures
 
         try:
-            make_figures(result.log, folder, gif=gif)
+            make_figures(result.log, folder, gif=gif, formats=("png", "pdf") if pdf else ("png",))
         except Exception as exc:
             if failure is None:
                 raise
@@ -496,6 +497,7 @@ def run_to_folder(
     overwrite: bool = False,
     figures: bool = True,
     gif: bool = False,
+    pdf: bool = False,
     show: bool = False,
     solver: Any = None,
     progress: Callable[[int], object] | None = None,
@@ -508,7 +510,7 @@ def run_to_folder(
     otherwise beside it in ``<out>.failed-<UTC time>`` so the earlier results stay intact. The
     returned document is ``metrics.json``'s plus ``"out"``, the folder it was written to.
     ``noise``/``physics``/``coupled`` are the ``--noise``/``--physics``/``--coupled`` overrides;
-    ``progress(k)`` is called after each step.
+    ``pdf`` adds PDF files of the figures (``--pdf``); ``progress(k)`` is called after each step.
 
     Raises
     ------
@@ -528,7 +530,7 @@ def run_to_folder(
         except RunFailedError as exc:
             result = exc.result
         assert folder.path is not None
-        doc = write_run(result, folder.path, figures=figures, gif=gif)
+        doc = write_run(result, folder.path, figures=figures, gif=gif, pdf=pdf)
         if result.failure is not None and folder.had_files:
             aside = folder.target.with_name(f"{folder.target.name}.failed-{utc_stamp()}")
             n = 2

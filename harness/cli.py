@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="output folder (default: a new runs/<id>/<UTC time>-seed<k>)"
     )
     _add_output_options(p)
+    _add_pdf_option(p)
     p.add_argument("--seed", type=int, default=None, help="random seed (overrides the config)")
     p.add_argument(
         "--set",
@@ -87,9 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="run every paper experiment, write figures and report.md")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     _add_output_options(p)
+    _add_pdf_option(p)
     p.add_argument("--no-gif", action="store_true", help="skip the animations")
     p.add_argument(
         "--no-coupled", action="store_true", help="skip the coupled-controller comparison runs"
+    )
+    p.add_argument(
+        "--coupled-figures", action="store_true", help="also draw the comparison runs' panels"
     )
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
 
@@ -186,6 +191,12 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
         "--overwrite", action="store_true", help="replace a non-empty --out folder (whole)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_pdf_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--pdf", action="store_true", help="also write every figure as PDF (fonts embedded)"
+    )
 
 
 def _check_show(args: argparse.Namespace) -> None:

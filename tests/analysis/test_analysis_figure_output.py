@@ -90,6 +90,7 @@ def test_save_writes_the_png_of_a_plain_savefig(tmp_path, make):
 
 
 def test_save_runs_the_layout_once(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
     from matplotlib.layout_engine import ConstrainedLayoutEngine
 
     calls = []
@@ -100,8 +101,70 @@ def test_save_runs_the_layout_once(tmp_path, monkeypatch):
         return execute(self, fig)
 
     monkeypatch.setattr(ConstrainedLayoutEngine, "execute", counted)
-    save(errors_figure(_log()), tmp_path, "errors")
+    fig = Figure(figsize=(3, 2), layout="constrained")  # e.g. a sweep plot
+    fig.subplots(1, 2)[0].plot([0, 1], [1, 0])
+    save(fig, tmp_path, "errors")
     assert len(calls) == 1  # a plain savefig of PNG + PDF runs it 4 times
+    calls.clear()
+    save(errors_figure(_log()), tmp_path, "errors")
+    assert calls == []  # the panels have fixed layouts: no engine at all
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        pytest.param(top_view_figure, marks=pytest.mark.slow),
+        pytest.param(errors_figure, marks=pytest.mark.slow),
+        velocities_figure,
+        obstacle_distance_figure,
+    ],
+)
+def test_fixed_layouts_keep_every_text_inside_the_figure_and_off_other_axes(make):
+    """Every visible text (titles, labels, tick labels, legend entries, the annotation) lies
+    inside the figure, and no tick label or axis label overlaps the data area of another
+    axes: what the constrained layout used to guarantee, checked on the drawn figure."""
+    log = _log()
+    fig = make(log)
+    with style.rc():
+        fig.set_dpi(style.DPI)
+        fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    box = fig.bbox
+
+    def inside(e, what):
+        assert e.x0 >= box.x0 - 1 and e.x1 <= box.x1 + 1, what
+        assert e.y0 >= box.y0 - 1 and e.y1 <= box.y1 + 1, what
+
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    for ax in axes:  # the axes with every tick label, label and title it draws
+        inside(ax.get_tightbbox(renderer), ax)
+    for t in [*fig.texts, *fig.legends, fig._suptitle]:
+        if t is not None and t.get_visible():
+            inside(t.get_window_extent(renderer), t)
+
+    def drawn_ticklabels(ax):
+        out = []
+        for axis, lim in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            lo, hi = sorted(lim)
+            eps = 1e-9 * (hi - lo)
+            for loc, lab in zip(axis.get_ticklocs(), axis.get_ticklabels()):
+                if lo - eps <= loc <= hi + eps and lab.get_visible() and axis.get_visible():
+                    out.append(lab)
+        return out
+
+    for ax in axes:
+        labels = [ax.xaxis.label, ax.yaxis.label, ax.title, *drawn_ticklabels(ax)]
+        for t in labels:
+            if not t.get_text().strip() or not t.get_visible():
+                continue
+            e = t.get_window_extent(renderer)
+            for other in axes:
+                if other is ax:
+                    continue
+                o = other.get_window_extent(renderer)
+                overlap_w = min(e.x1, o.x1) - max(e.x0, o.x0)
+                overlap_h = min(e.y1, o.y1) - max(e.y0, o.y0)
+                assert overlap_w <= 1 or overlap_h <= 1, (t.get_text(), ax, other)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("imageio_ffmpeg") is None, reason="no ffmpeg")
@@ -145,3 +208,32 @@ def test_paletted_frames_map_every_pixel_through_the_5_bit_lookup_table():
     (frame,) = _paletted([red])
     r, g, b = frame.getpalette()[3 * int(np.asarray(frame)[0, 0]) :][:3]
     assert (r, g, b) == (255, 0, 0)
+
+
+@pytest.mark.parametrize(("t_min", "part"), [(2.0, 0), (9.5, 0), (18.0, 1)])
+def test_distance_minimum_is_labelled_where_it_lies_on_a_broken_axis(t_min, part):
+    """The minimum's marker and label are on the part of the broken time axis that holds it,
+    the label inside the figure (a minimum after the break, or at the right edge of a part,
+    used to be labelled outside, or not at all)."""
+    log = _log(T=200)  # 19.9 s: errors ~exp(-t), so the axis breaks at 10 s
+    t = log["t_sheet_metric"]
+    d = 0.3 + 0.2 * np.abs(t - t_min) / t[-1]
+    log.signals["sheet_obstacle_distance"] = d
+    fig = obstacle_distance_figure(log)
+    with style.rc():
+        fig.set_dpi(style.DPI)
+        fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    parts = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(parts) == 2
+    notes = [
+        (i, a) for i, ax in enumerate(parts) for a in ax.texts if a.get_text().startswith("min")
+    ]
+    assert len(notes) == 1
+    i, note = notes[0]
+    k = int(np.argmin(d))
+    assert i == part and note.get_text() == f"min {d[k]:.3f} m at t = {t[k]:.1f} s"
+    e = note.get_window_extent(renderer)
+    assert 0 <= e.x0 and e.x1 <= fig.bbox.x1 and 0 <= e.y0 and e.y1 <= fig.bbox.y1
+    lo, hi = parts[i].get_xlim()
+    assert lo <= t[k] <= hi

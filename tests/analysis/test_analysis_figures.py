@@ -86,7 +86,7 @@ def _legend_texts(fig):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["double_integrator", "robotarium"])
 def test_panels_written_as_png_and_pdf(tmp_path, kind):
-    paths = make_figures(_log(kind), tmp_path, gif=True)
+    paths = make_figures(_log(kind), tmp_path, gif=True, formats=("png", "pdf"))
     names = {p.name for p in paths}
     expected = {"top_view", "errors"}
     if kind == "robotarium":
@@ -109,7 +109,24 @@ def test_panels_written_as_png_and_pdf(tmp_path, kind):
 def test_figures_need_only_the_saved_log(tmp_path):
     _log("robotarium").save(tmp_path / "run")
     paths = make_figures(RunLog.load(tmp_path / "run"), tmp_path / "figs")
-    assert len(paths) == 8
+    assert len(paths) == 4  # PNG only by default
+
+
+def test_figures_are_png_only_unless_pdf_is_asked(tmp_path):
+    log = _log("robotarium")
+    paths = make_figures(log, tmp_path / "png")
+    assert sorted(p.name for p in (tmp_path / "png").iterdir()) == sorted(p.name for p in paths)
+    assert {p.suffix for p in paths} == {".png"} and len(paths) == 4
+    both = make_figures(log, tmp_path / "both", formats=["pdf", "png"])
+    assert sorted(p.name for p in both) == sorted(
+        f"{n}.{e}"
+        for n in ("top_view", "errors", "velocities", "obstacle_distance")
+        for e in ("png", "pdf")
+    )
+    for bad in ((), ("png", "png"), ("svg",), ("PNG",)):
+        with pytest.raises(ConfigError, match="figure formats"):
+            make_figures(log, tmp_path / "bad", formats=bad)
+    assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.parametrize(

@@ -43,6 +43,7 @@ def test_run_writes_log_metrics_and_figures(tmp_path, capsys):
             "--set",
             "duration_s=0.5",
             "--coupled",
+            "--pdf",
         ]
     )
     assert code == 0
@@ -162,8 +163,25 @@ def test_reproduce_writes_report(tmp_path, monkeypatch, capsys):
     assert "## Coupled vs uncoupled (Fig. 1)" in report
     assert (tmp_path / "coupled" / "fig1-rotation-v1" / "metrics.json").is_file()
     assert (tmp_path / "fig3-obstacles-v1" / "obstacle_distance.png").is_file()
+    # PNG only without --pdf; the comparison run keeps its log and metrics, not its panels
+    assert not list(tmp_path.rglob("*.pdf"))
+    assert not list((tmp_path / "coupled").rglob("*.png"))
     err = capsys.readouterr().err
     assert "[3/3]" in err
+
+
+def test_reproduce_jobs_pdf_and_coupled_figures_only_on_request(tmp_path):
+    jobs = commands.reproduce_jobs(tmp_path)
+    primary = [j for j in jobs if "coupled=true" not in j["overrides"]]
+    coupled = [j for j in jobs if "coupled=true" in j["overrides"]]
+    assert primary and coupled
+    assert primary[0]["target"] == "fig3-obstacles-v1"  # the longest run starts first
+    assert all(j["figures"] and not j["pdf"] for j in primary)
+    assert all(not j["figures"] and not j["gif"] and not j["pdf"] for j in coupled)
+    asked = commands.reproduce_jobs(tmp_path, pdf=True, coupled_figures=True)
+    assert all(j["figures"] and j["pdf"] for j in asked)
+    none = commands.reproduce_jobs(tmp_path, figures=False, coupled_figures=True)
+    assert not any(j["figures"] for j in none)
 
 
 def _formation_errors_by_hand(P, P_d, g_d, s_d, theta_d):
