@@ -257,42 +257,87 @@ class RunLog:
 
 
 class Recorder:
-    """Collects per-step dicts of arrays and stacks them into :class:`RunLog` signals.
+    """Collects per-step samples (dicts of arrays) into preallocated columns, one per key, and
+    hands them to a :class:`RunLog` as signals.
 
-    ``append(t, data)`` stores copies; ``into(log, time=name)`` stacks each key into one signal
-    with time base ``time`` (the recorder's own times are written as that signal).
+    ``append(t, data)`` copies each value into row ``len(self)`` of its column (allocated at the
+    first sample from its shape and dtype, grown by doubling; ``capacity`` presizes it when the
+    number of samples is known). ``into(log, time=name)`` adds each column as one signal with
+    time base ``time`` (the recorder's own times are written as that signal).
+
+    Parameters
+    ----------
+    capacity
+        Expected number of samples (a hint: more samples grow the columns).
     """
 
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self._data: dict[str, list[Any]] = {}
+    def __init__(self, capacity: int = 64) -> None:
+        self._cap = max(1, int(capacity))
+        self._n = 0
+        self._t = np.empty(self._cap)
+        self._keys: dict[str, None] = {}  # the sample's keys, in first-sample order
+        self._cols: dict[str, np.ndarray] = {}
 
     def __len__(self) -> int:
-        return len(self.t)
+        return self._n
+
+    @property
+    def t(self) -> np.ndarray:
+        """The sample times [s] recorded so far (a copy)."""
+        return self._t[: self._n].copy()
+
+    def _grow(self) -> None:
+        cap = 2 * self._cap
+        self._t = np.concatenate([self._t, np.empty(cap - self._cap)])
+        for key, col in self._cols.items():
+            new = np.empty((cap, *col.shape[1:]), dtype=col.dtype)
+            new[: self._n] = col[: self._n]
+            self._cols[key] = new
+        self._cap = cap
 
     def append(self, t: float, data: Mapping[str, Any]) -> None:
-        """Store copies of ``data``'s arrays as the sample at time ``t`` [s].
+        """Store a copy of ``data``'s values as the sample at time ``t`` [s].
 
-        All or nothing: a sample with a missing or extra key raises before anything is stored,
-        so the columns always have one length (a run that fails mid-step keeps a consistent
-        partial log).
+        All or nothing: a sample with a missing or extra key, or a value whose shape differs
+        from the key's earlier samples, raises :class:`ShapeError` before the sample counts, so
+        the columns always have one length (a run that fails mid-step keeps a consistent
+        partial log). A value of a wider dtype than the earlier ones widens its column (as
+        stacking them would).
         """
-        n = len(self.t)
-        if n and set(data) != set(self._data):
-            missing = sorted(set(self._data) - set(data))
-            extra = sorted(set(data) - set(self._data))
+        n = self._n
+        if n == 0:
+            self._keys = dict.fromkeys(data)
+            self._cols = {}
+            for key, value in data.items():
+                v = np.asarray(value)
+                self._cols[key] = np.empty((self._cap, *v.shape), dtype=v.dtype)
+        elif data.keys() != self._keys.keys():
+            missing = sorted(set(self._keys) - set(data))
+            extra = sorted(set(data) - set(self._keys))
             if extra:
                 raise ShapeError(f"recorder: signal {extra[0]!r} missing at some earlier sample")
             raise ShapeError(f"recorder: signal {missing[0]!r} missing at t = {t}")
-        row = {key: np.array(value, copy=True) for key, value in data.items()}
-        for key, value in row.items():
-            self._data.setdefault(key, []).append(value)
-        self.t.append(float(t))
+        if n == self._cap:
+            self._grow()
+        cols = self._cols
+        for key, value in data.items():
+            col = cols[key]
+            v = np.asarray(value)
+            if v.shape != col.shape[1:]:
+                raise ShapeError(
+                    f"recorder: signal {key!r} has shape {v.shape} at t = {t}, "
+                    f"its earlier samples {col.shape[1:]}"
+                )
+            if v.dtype != col.dtype and not np.can_cast(v.dtype, col.dtype):
+                col = cols[key] = col.astype(np.result_type(col.dtype, v.dtype))
+            col[n] = v  # row n is beyond the length until the whole sample is in
+        self._t[n] = float(t)
+        self._n = n + 1
 
     def into(self, log: RunLog, time: str = "t", units: Mapping[str, str] | None = None) -> None:
+        """Add the recorded times as signal ``time`` and each column as a signal on it."""
         units = units or {}
-        log.add(time, np.asarray(self.t, dtype=float), time=time, unit="s")
-        for key, column in self._data.items():
-            log.add(
-                key, np.stack(column) if column else np.zeros(0), time=time, unit=units.get(key, "")
-            )
+        n = self._n
+        log.add(time, self._t[:n].copy(), time=time, unit="s")
+        for key, col in self._cols.items():
+            log.add(key, col[:n].copy(), time=time, unit=units.get(key, ""))

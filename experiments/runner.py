@@ -99,9 +99,6 @@ class HarnessHooks:
         self.show = show
         self.solver = solver
         self.robotarium = None
-        self.steps = Recorder()
-        self.sheet_frames = Recorder()
-        self.sheet_metrics = Recorder()
         self.events: list[tuple[float, str, str]] = []
         self._log_every = config["log"]["every"]
         self._sheet_every = config["sheet"]["update_every"]
@@ -114,8 +111,18 @@ class HarnessHooks:
         self._snapshot_steps = {
             min(n_steps, round(float(s) / self._dt)) for s in config.get("snapshots_s", [])
         } | {0, n_steps}
+        # columns presized for the whole run (steps 0..n_steps); the sheet metrics for the
+        # sheet's own period (updates near obstacles grow them)
+        extra = len(self._snapshot_steps) + 1
+        self.steps = Recorder(capacity=n_steps // self._log_every + extra)
+        self.sheet_frames = Recorder(capacity=n_steps // self._frame_every + extra)
+        self.sheet_metrics = Recorder(capacity=n_steps // self._sheet_every + extra)
         self._obstacles = list(config.get("obstacles", []))
         self._obs_fn = [_obstacle_functions(ob) for ob in self._obstacles]
+        self._tracks = [
+            (np.asarray(ob["times_s"], dtype=float), np.asarray(ob["points"], float).reshape(-1, 2))
+            for ob in self._obstacles
+        ]
         self._radii = np.array([ob["radius_m"] for ob in self._obstacles], dtype=float)
         mesh = sheet.mesh
         self._edge_i = mesh.edges[:, 0]
@@ -159,8 +166,12 @@ class HarnessHooks:
     def _obstacle_centres(self, t: float) -> np.ndarray:
         """Obstacle centres ``(2, K)`` at ``t`` (computed once per step; static ones once)."""
         if self._centres_t != t and not (self._static_centres and self._centres_t is not None):
-            if self._obs_fn:
-                self._centres = np.stack([pos(t) for pos, _ in self._obs_fn], axis=1)
+            if self._tracks:  # the waypoint rule of _obstacle_functions, without the calls
+                c = np.empty((2, len(self._tracks)))
+                for j, (times, pts) in enumerate(self._tracks):
+                    c[0, j] = np.interp(t, times, pts[:, 0])
+                    c[1, j] = np.interp(t, times, pts[:, 1])
+                self._centres = c
             self._centres_t = t
         return self._centres
 

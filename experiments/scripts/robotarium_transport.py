@@ -25,7 +25,7 @@ import numpy as np
 
 import harness.robotarium as robotarium
 from formation import FormationController, Gains
-from formation.safety import Obstacle, SafetyFilter
+from formation.safety import ObstacleSet, SafetyFilter
 from harness.utilities.barrier_certificates import create_unicycle_barrier_certificate_with_boundary
 from harness.utilities.transformations import create_si_to_uni_mapping
 
@@ -39,20 +39,34 @@ def obstacle_states(obstacles: list, t: float) -> tuple[np.ndarray, np.ndarray, 
     centre moves linearly between consecutive waypoints, the velocity is the current segment's
     slope (right-continuous at waypoint times), and both are held outside ``[t_0, t_last]``.
     """
-    m = len(obstacles)
+    tracks = _tracks(obstacles)
+    centers, velocities = _track_states(tracks, t)
+    return centers, velocities, np.array([float(ob["radius_m"]) for ob in obstacles])
+
+
+def _tracks(obstacles: list) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(times (K,) [s], points (K, 2) [m])`` of each obstacle's waypoints, as arrays."""
+    return [
+        (
+            np.asarray(ob["times_s"], dtype=float),
+            np.asarray(ob["points"], dtype=float).reshape(-1, 2),
+        )
+        for ob in obstacles
+    ]
+
+
+def _track_states(tracks: list, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and velocities (2, M) at ``t`` of the waypoint tracks (see obstacle_states)."""
+    m = len(tracks)
     centers = np.zeros((2, m))
     velocities = np.zeros((2, m))
-    radii = np.zeros(m)
-    for j, ob in enumerate(obstacles):
-        times = np.asarray(ob["times_s"], dtype=float)
-        pts = np.asarray(ob["points"], dtype=float).reshape(-1, 2)
-        radii[j] = float(ob["radius_m"])
+    for j, (times, pts) in enumerate(tracks):
         centers[0, j] = np.interp(t, times, pts[:, 0])
         centers[1, j] = np.interp(t, times, pts[:, 1])
         k = int(np.searchsorted(times, t, side="right")) - 1
         if 0 <= k < len(times) - 1:
             velocities[:, j] = (pts[k + 1] - pts[k]) / (times[k + 1] - times[k])
-    return centers, velocities, radii
+    return centers, velocities
 
 
 def _saturate(v: np.ndarray, v_max: float) -> np.ndarray:
@@ -120,8 +134,14 @@ def main(config: dict, hooks=None) -> dict:
     v_si = np.zeros((2, n))
     infeasible = 0
     relaxed = 0
-    # declared acceleration bounds [m/s²] of the obstacles (waypoint paths: 0 on each segment)
-    accels = [float(ob.get("accel_max_mps2", 0.0)) for ob in obstacles]
+    # The obstacles as one ObstacleSet, validated once: radii and declared acceleration bounds
+    # [m/s²] (waypoint paths: 0 on each segment) are fixed, and each step moves the centres.
+    tracks = _tracks(obstacles)
+    obstacle_set = None
+    if safety is not None and obstacles:
+        centers, velocities, radii = obstacle_states(obstacles, 0.0)
+        accels = [float(ob.get("accel_max_mps2", 0.0)) for ob in obstacles]
+        obstacle_set = ObstacleSet(centers, velocities, radii, np.array(accels))
     errors = None
     for k in range(n_steps + 1):
         t = k * dt
@@ -131,11 +151,9 @@ def main(config: dict, hooks=None) -> dict:
         u_nom = controller(P, v_si)
         result = None
         if safety is not None:
-            centers, velocities, radii = obstacle_states(obstacles, t)
-            obs = [
-                Obstacle(centers[:, j], velocities[:, j], radii[j], accels[j])
-                for j in range(len(radii))
-            ]
+            obs = ()
+            if obstacle_set is not None:
+                obs = obstacle_set.moved(*_track_states(tracks, t))
             result = safety(P, v_si, u_nom, obstacles=obs)
             u = result.u
             if result.fallback is not None:  # the QP failed and the named fallback acted

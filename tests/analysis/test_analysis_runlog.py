@@ -167,3 +167,52 @@ def test_roundtrip_property(tmp_path_factory, arrays):
     for i, arr in enumerate(arrays):
         assert back[f"s{i}"].dtype == arr.dtype
         np.testing.assert_array_equal(back[f"s{i}"], arr)
+
+
+def test_recorder_grows_past_its_capacity_and_keeps_every_sample():
+    rec = Recorder(capacity=2)
+    rows = [{"a": np.full((2, 3), float(k)), "k": k} for k in range(9)]
+    for k, row in enumerate(rows):
+        rec.append(0.5 * k, row)
+    assert len(rec) == 9
+    log = RunLog("r", {}, 0)
+    rec.into(log, "t")
+    np.testing.assert_array_equal(log["t"], 0.5 * np.arange(9))
+    np.testing.assert_array_equal(log["a"], np.stack([r["a"] for r in rows]))
+    np.testing.assert_array_equal(log["k"], np.arange(9))
+    assert log["a"].shape == (9, 2, 3) and log["k"].dtype == np.asarray(0).dtype
+
+
+def test_recorder_widens_a_column_as_stacking_would():
+    rec = Recorder()
+    values = [0, 1, 2.5, True]  # an int first, then a float: the column becomes float
+    for k, v in enumerate(values):
+        rec.append(float(k), {"x": v, "s": np.array(["ab", "abcd"][k % 2])})
+    log = RunLog("r", {}, 0)
+    rec.into(log)
+    want = np.stack([np.asarray(v) for v in values])
+    assert log["x"].dtype == want.dtype == np.float64
+    np.testing.assert_array_equal(log["x"], want)
+    assert log["s"].tolist() == ["ab", "abcd", "ab", "abcd"]
+
+
+def test_recorder_rejects_a_sample_of_another_shape_without_counting_it():
+    rec = Recorder(capacity=1)
+    rec.append(0.0, {"a": np.zeros(2), "b": 1.0})
+    with pytest.raises(ShapeError, match=r"signal 'a' has shape \(3,\) at t = 0.1"):
+        rec.append(0.1, {"b": 7.0, "a": np.zeros(3)})  # b is written before a fails
+    with pytest.raises(ShapeError, match="signal 'c' missing at some earlier sample"):
+        rec.append(0.1, {"a": np.zeros(2), "b": 1.0, "c": 0})
+    assert len(rec) == 1
+    rec.append(0.2, {"a": np.ones(2), "b": 2.0})
+    log = RunLog("r", {}, 0)
+    rec.into(log)
+    np.testing.assert_array_equal(log["t"], [0.0, 0.2])
+    np.testing.assert_array_equal(log["b"], [1.0, 2.0])
+    np.testing.assert_array_equal(log["a"], [[0.0, 0.0], [1.0, 1.0]])
+
+
+def test_empty_recorder_writes_only_its_time_base():
+    log = RunLog("r", {}, 0)
+    Recorder().into(log, "t_x")
+    assert log.names() == ["t_x"] and log["t_x"].shape == (0,)
