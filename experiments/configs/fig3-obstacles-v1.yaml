@@ -41,14 +41,19 @@ sheet:
   height_m: 0.56
   nx: 10          # 5 cm x 4 cm spacing
   ny: 15
-  # The sheet is updated every 3 steps (0.1 s; the figures need it every 30) and at every
-  # control step while its last node-to-obstacle-centre distance is below 0.30 m, so the paper's
-  # Fig. 3 metric (min node-to-obstacle distance, 0.183 m) is measured at the full 0.033 s rate
-  # wherever it can be decided. Between two updates 3 steps apart a node moves <= 14.5 mm
-  # (the largest logged sheet_motion_m) and an obstacle <= 3 mm, so a skipped step is >= 0.28 m
-  # from every centre. Measured: the same min distance and max stretch to 1e-7 as updating at
-  # every step, with half the updates (2467 instead of 5001).
-  update_every: 3
+  # The sheet is a visual/metric layer (never fed back), updated only as often as the figures
+  # and metrics need: every 10 steps (0.33 s; the figures take a frame every 30 steps, so every
+  # frame is an update) and at every control step while its last node-to-obstacle-centre
+  # distance is below 0.30 m, so the paper's Fig. 3 metric (min node-to-obstacle distance,
+  # 0.188 m) is measured at the full 0.033 s rate wherever it can be decided. Between two
+  # updates 10 steps apart a node moves <= 16.4 mm (the largest logged sheet_motion_m) and an
+  # obstacle <= 10 mm (0.03 m/s), so a skipped step is >= 0.27 m from every centre.
+  # Measured (the same run's grasp points replayed through the sheet): min distance and max
+  # stretch equal to 1e-14 to updating at every step (and to the previous update_every: 3),
+  # with 1552 updates instead of 5001 (2449 with update_every: 3). The max stretch (1.2018 at
+  # t = 49.9 s) falls inside the full-rate zone; with full_rate_within_m: 0.25 it would be
+  # 6.7e-4 lower.
+  update_every: 10
   full_rate_within_m: 0.30
   log_every: 30
   settle_s: 0.0
