@@ -167,8 +167,8 @@ def save(
                 fig.draw_without_rendering()  # the layout, with text measured at the PNG's DPI
                 fig.set_layout_engine("none")  # keeps the positions just computed
             for path, ext in zip(paths, formats):
-                if ext == "png":
-                    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=style.DPI))
+                if ext == "png":  # zlib level 3: the same pixels, ~5 % larger, ~2x faster
+                    atomic_write(path, lambda fh: fig.savefig(fh, format="png", **_PNG))
                 else:
                     atomic_write(path, lambda fh: fig.savefig(fh, format="pdf"))
         finally:
@@ -178,6 +178,9 @@ def save(
     return paths
 
 
+#: savefig options of the PNG files (zlib level 3 instead of 6: the encoder was ~15 % of a
+#: panel's save; lossless either way).
+_PNG = {"dpi": style.DPI, "pil_kwargs": {"compress_level": 3}}
 #: The file formats :func:`save` writes.
 FORMATS = ("png", "pdf")
 #: What :func:`make_figures` writes unless asked for more (PDF embeds the fonts: slow).
