@@ -247,6 +247,14 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cost_rank(eid: str) -> int:
+    """Sort key, longest run first: Fig. 3 (CBF QP every step), Fig. 2 (165 s, ARAP), the rest."""
+    for rank, prefix in enumerate(("fig3", "fig2")):
+        if eid.startswith(prefix):
+            return rank
+    return 2
+
+
 def reproduce_jobs(
     out: Path,
     *,
@@ -265,7 +273,7 @@ def reproduce_jobs(
     from experiments.registry import EXPERIMENTS
 
     jobs = []
-    order = sorted(EXPERIMENTS.values(), key=lambda e: not e.id.startswith(("fig3", "fig2")))
+    order = sorted(EXPERIMENTS.values(), key=lambda e: _cost_rank(e.id))
     for exp in order:
         jobs.append(
             {
@@ -361,7 +369,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
     ids = list(args.only) if args.only else list(EXPERIMENTS)
     for eid in ids:
         get(eid)
-    ids.sort(key=lambda e: not e.startswith(("fig3", "fig2")))  # longest first: better packing
+    ids.sort(key=_cost_rank)  # longest first: better packing
     jobs = [{"target": eid, "overrides": [], "out": None, "label": eid} for eid in ids]
     n_procs = _jobs(args)
     with progress_bar(len(jobs), "regress", unit="run", quiet=_quiet(args)) as bar:
