@@ -867,9 +867,14 @@ def run_sweep(
 
         def on_done(task: Mapping[str, Any], result: dict[str, Any]) -> None:
             nonlocal n_failed
-            if result["files"]:
-                _install(result["files"], runs / task["key"])
-            rows[task["index"]] = result["row"]
+            from experiments.runfolder import _signals_held
+
+            # a Ctrl-C between publishing the run folder and recording its row would leave a
+            # folder the table does not list: the signal waits until both are done
+            with _signals_held():
+                if result["files"]:
+                    _install(result["files"], runs / task["key"])
+                rows[task["index"]] = result["row"]
             n_failed += result["row"]["verdict"] == "failed"
             bar.set_postfix(failed=n_failed, refresh=False)
             bar.update(1)

@@ -67,11 +67,12 @@ def test_non_empty_out_is_refused_unless_overwrite(tmp_path, capsys):
 def test_umask_applies_to_every_output_file(tmp_path):
     old = os.umask(0o077)
     try:
-        assert main(["run", "fig1-scale-v1", "--out", str(tmp_path / "a"), *SHORT]) == 0
+        # --pdf: the PDFs are output files too
+        assert main(["run", "fig1-scale-v1", "--out", str(tmp_path / "a"), "--pdf", *SHORT]) == 0
     finally:
         os.umask(0o022)
     try:
-        assert main(["run", "fig1-scale-v1", "--out", str(tmp_path / "b"), *SHORT]) == 0
+        assert main(["run", "fig1-scale-v1", "--out", str(tmp_path / "b"), "--pdf", *SHORT]) == 0
     finally:
         os.umask(old)
     for name, want_file, want_dir in (("a", 0o600, 0o700), ("b", 0o644, 0o755)):

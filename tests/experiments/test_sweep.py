@@ -488,3 +488,29 @@ def test_cli_names_a_missing_sweep_file_and_a_sweep_that_varies_nothing(tmp_path
     assert main(["sweep", "fig2-transport-v1", "--out", str(tmp_path / "o")]) == 2
     assert "nothing varies; give --grid, --zip, --random or --seeds" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_right_after_a_run_folder_is_installed_keeps_its_row(tmp_path, monkeypatch):
+    """Deterministic form of the SIGINT race: the signal arrives just after a run's folder is
+    installed under runs/; the interrupted sweep's table still lists every installed run."""
+    real = sw._install
+    calls = {"n": 0}
+
+    def install_then_sigint(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+    monkeypatch.setattr(sw, "_install", install_then_sigint)
+    spec = sw.make_spec(
+        "fig2-transport-v1", base=["duration_s=0.3"], grid={"gains.k1g": [0.02, 0.05, 0.1]},
+        seeds="0:1", name="c",
+    )  # fmt: skip
+    with pytest.raises(KeyboardInterrupt):
+        sw.run_sweep(spec, tmp_path, jobs=1, progress=False)
+    runs = sorted(p.name for p in (tmp_path / "runs").iterdir() if not p.name.startswith("."))
+    assert len(runs) == 2
+    assert sorted(r["key"] for r in table(tmp_path)) == runs
