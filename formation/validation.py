@@ -51,6 +51,8 @@ def as_array(
     if type(value) is np.ndarray and value.dtype == dtype:
         arr = value  # what np.asarray would return, without its call
     else:
+        if np.iscomplexobj(value):
+            raise ShapeError(f"{name} must be real, got a complex array ({_describe(value)})")
         try:
             arr = np.asarray(value, dtype=dtype)
         except (TypeError, ValueError) as exc:

@@ -54,6 +54,12 @@ class ArenaBarrier:
             )
         self.offsets = np.array([-x0, x1, -y0, y1])
         self.margin = check_scalar("ArenaBarrier margin", margin, low=0.0)
+        if min(x1 - x0, y1 - y0) <= 2.0 * self.margin:
+            raise RangeError(
+                f"ArenaBarrier bounds {(float(x0), float(x1), float(y0), float(y1))} leave no "
+                f"room inside the margin {self.margin} m from every wall: the arena must be "
+                f"wider and taller than 2 × margin = {2.0 * self.margin} m"
+            )
         self.gain = check_scalar("ArenaBarrier gain", gain, low=0.0, low_open=True)
 
     def _terms(self, P, V, alpha):

@@ -352,6 +352,14 @@ class SafetyFilter:
             if cfg["arena_margin"] is None
             else check_scalar("arena_margin", cfg["arena_margin"], low=0.0)
         )
+        if self.arena is not None:
+            x0, x1, y0, y1 = self.arena
+            if min(x1 - x0, y1 - y0) <= 2.0 * self.arena_margin:
+                raise RangeError(
+                    f"arena = {self.arena} leaves no room inside arena_margin = "
+                    f"{self.arena_margin} m from every wall: expected an arena wider and taller "
+                    f"than 2 × arena_margin = {2.0 * self.arena_margin} m"
+                )
         self.collision_gain = check_scalar(
             "collision_gain", cfg["collision_gain"], low=0.0, low_open=True
         )

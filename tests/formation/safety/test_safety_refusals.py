@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation.errors import FormationError, HarnessError, RangeError
+from formation.errors import FormationError, HarnessError, RangeError, ShapeError
 from formation.safety import (
     Obstacle,
     ObstacleMarginError,
     SafetyFilter,
     SensingRadiusError,
 )
+from formation.safety.arena import ArenaBarrier
 
 
 def _crowd(n=20, speed=0.5):
@@ -143,3 +144,35 @@ def test_safety_obstacle_tuple_with_accel_and_static_flag():
 def test_safety_new_option_values_refused(options, match):
     with pytest.raises(RangeError, match=match):
         SafetyFilter(**options)
+
+
+def test_safety_arena_without_room_inside_its_margin_is_refused():
+    with pytest.raises(RangeError, match=r"arena = \(0.0, 0.05, 0.0, 0.05\) leaves no room"):
+        SafetyFilter(d_min=0.15, accel_max=1.0, arena=(0, 0.05, 0, 0.05))
+    with pytest.raises(RangeError, match=r"leave no room inside the margin 0.1 m"):
+        ArenaBarrier((0, 1.0, 0, 0.2), margin=0.1)
+    SafetyFilter(d_min=0.15, accel_max=1.0, arena=(0, 0.2, 0, 0.2))  # 0.09 m of room: accepted
+
+
+def test_safety_complex_positions_are_refused():
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    P = np.array([[0.0, 1.0], [0.0, 0.0]]) + 1e-3j
+    with pytest.raises(ShapeError, match=r"P must be real, got a complex array"):
+        f.filter(P, np.zeros((2, 2)), np.zeros((2, 2)))
+
+
+def test_safety_robot_at_an_obstacle_centre_is_named():
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    P = np.array([[0.0, 1.0], [0.0, 0.0]])
+    Z = np.zeros((2, 2))
+    with pytest.raises(FormationError, match=r"robot 1 and obstacle 0 are at the same position"):
+        f.filter(P, Z, Z, [Obstacle((1.0, 0.0), (0.0, 0.0), 0.1)])
+
+
+def test_safety_required_sensing_radius_before_the_first_call():
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    V = np.zeros((2, 20))
+    V[0, 0] = 0.5
+    fresh = f.required_sensing_radius(V)
+    f.filter(np.stack([np.arange(20.0), np.zeros(20)]), V, np.zeros((2, 20)))
+    assert fresh == f.required_sensing_radius(V) > 0.15
