@@ -91,7 +91,8 @@ class Outcome:
     relaxed: int = 0
     backtracks: int = 0
     final_goal_error: float = np.inf
-    deadlock: bool = False
+    deadlock: bool = False  # stalled over the last 2 s of the run (not at the goals)
+    stalled_s: float = 0.0  # time spent stalled over the run, resolved stalls included
     median_call_s: float = 0.0
     counts: dict = field(default_factory=dict)
 
@@ -176,12 +177,14 @@ def run(
             wall = np.minimum.reduce([P[0] - x0, x1 - P[0], P[1] - y0, y1 - P[1]])
             out.min_wall_clearance = min(out.min_wall_clearance, float(wall.min()) - R_ROBOT)
         err = float(np.hypot(*(P - goals)).max())
-        # deadlock: far from the goals and no progress over 2 s (the largest goal error fell by
-        # less than 1 mm); robots may still jitter in place (the recovery rows keep them moving)
+        # stall: far from the goals and no progress over 2 s (the largest goal error fell by
+        # less than 1 mm); robots may still jitter in place (the recovery rows keep them moving).
+        # A deadlock is a stall at the end of the run; earlier stalls that resolved are counted.
         errs.append(err)
         window = round(2.0 / DT)
-        if len(errs) > window and err > 0.05 and errs[-1 - window] - err < 1e-3:
-            out.deadlock = True
+        stalled = len(errs) > window and err > 0.05 and errs[-1 - window] - err < 1e-3
+        out.stalled_s += DT if stalled else 0.0
+        out.deadlock = stalled
     out.final_goal_error = float(np.hypot(*(P - goals)).max())
     out.fallbacks = f.counts["brake"] + f.counts["keep_last"]
     out.relaxed = f.counts["relaxed"]

@@ -56,7 +56,7 @@ def _report(label, out):
         f"\n{label}: min pair {out.min_pair:.5f} m, obstacle {out.min_obstacle_clearance:+.5f} m,"
         f" wall {out.min_wall_clearance:+.5f} m, fallbacks {out.fallbacks}, relaxed {out.relaxed},"
         f" backtracks {out.backtracks}, streak {out.max_streak_s} s, goal error"
-        f" {out.final_goal_error:.3f} m, deadlock {out.deadlock},"
+        f" {out.final_goal_error:.3f} m, deadlock {out.deadlock} (stalled {out.stalled_s:.1f} s),"
         f" median call {1e3 * out.median_call_s:.2f} ms"
     )
 
