@@ -42,6 +42,7 @@ def _step(P, V, U, dt, integrator):
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="moving.py _approach: with declared accel_max = 0 the speed floor is 0, so a robot at "
     "rest in the obstacle's frame gets k = s̄(0)/0 = NaN; the NaN obstacle row is dropped "
     "(candidate = reach > NaN is False) and FrameCheck.margin ignores it (Python min with NaN): "
@@ -72,6 +73,7 @@ def test_fuzz_frame_rest_constant_velocity_obstacle(integrator):
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="filter.required_sensing_radius: R_min = d_min + 2 s(σ_max) + 2(σ_max Δt + α Δt²) "
     "leaves out the growth of the stopping balls within the step (speed σ_max + √2αΔt after "
     "it): an unsensed pair at R_min + 0.1 mm, head-on at 1 m/s, enters with h = −0.020 m "
@@ -97,6 +99,40 @@ def test_fuzz_sensing_radius_pair_enters_in_violation():
     for _ in range(150):
         u = f.filter(P, V, U).u
         P, V = _step(P, V, u, dt, "zoh")
+        worst = min(worst, float(np.hypot(*(P[:, 0] - P[:, 1]))))
+    assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="filter.required_sensing_radius at rest is d_min + 2αΔt², but in one step two robots "
+    "can close 2√2αΔt² (Euler, box diagonal) and gain stopping balls s(√2αΔt) = 2αΔt² each: an "
+    "unsensed pair at rest just outside the radius enters with h ≈ −4.8αΔt² and ends 4.0 mm "
+    "inside d_min (defaults, α = 1, Δt = 0.033 s, Euler)",
+)
+@pytest.mark.parametrize(("accel", "dt", "integrator"), [(1.0, 0.033, "euler"), (2.0, 0.05, "zoh")])
+def test_fuzz_sensing_radius_pair_at_rest_defaults(accel, dt, integrator):
+    """N = 20 with the defaults (only d_min, accel_max and sample_time given): two robots at rest
+    on a diagonal 1e-7 m outside the automatic sensing radius, driven at each other along the box
+    diagonal; 18 more at rest far away.  Measured: −4.0 mm (α = 1, Δt = 0.033, Euler — the
+    Robotarium's step and update) and −18.4 mm (α = 2, Δt = 0.05, ZOH)."""
+    n = 20
+    f = SafetyFilter(d_min=0.15, accel_max=accel, sample_time=dt)
+    f.barriers(n)
+    V = np.zeros((2, n))
+    R = f.required_sensing_radius(V)
+    e = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    P = np.zeros((2, n))
+    P[:, 0], P[:, 1] = -(R + 1e-7) / 2 * e, (R + 1e-7) / 2 * e
+    P[0, 2:] = np.arange(n - 2) * 0.5 - 4.0
+    P[1, 2:] = 5.0
+    U = np.zeros((2, n))
+    U[:, 0], U[:, 1] = accel, -accel
+    worst = np.inf
+    for _ in range(100):
+        u = f.filter(P, V, U).u
+        P, V = _step(P, V, u, dt, integrator)
         worst = min(worst, float(np.hypot(*(P[:, 0] - P[:, 1]))))
     assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
 
@@ -157,3 +193,73 @@ def test_fuzz_required_sensing_radius_before_first_call():
     V = np.array([[1.0, 0.0], [0.0, 0.0]])
     R = f.required_sensing_radius(V)
     assert R > 0.15
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="the last, partial braking step of the zero-order hold (σ < βΔt, u = −v/Δt) travels "
+    "σΔt/2 but the smoothed stopping ball s(σ) is smaller for σ ≈ 0.34βΔt (by 0.168·βΔt²/2 per "
+    "robot); the backup itself then fails the exact check (θ = 0) and the pair loses "
+    "0.168·βΔt² = 1.05 mm at β = 2.5 m/s², Δt = 0.05 s — within the docs' bound "
+    "d_min − δ/γ − 2λε, outside the 1 mm of the guarantee",
+)
+def test_fuzz_final_braking_step_large_beta_dt():
+    """Two robots head-on exactly on their pair barrier (h = 0), speed 0.34βΔt, β = accel_max
+    = brake_accel = 2.5 m/s², Δt = 0.05 s, ZOH, driven at each other: one step."""
+    beta, dt, d_min = 2.5, 0.05, 0.1
+    sig = 0.34 * beta * dt
+    eps = beta * dt
+    s = sig * sig / (2 * beta) + 0.5 * dt * (np.sqrt(sig * sig + eps * eps) - eps)
+    d = d_min + 2 * s
+    f = SafetyFilter(d_min=d_min, accel_max=beta, brake_accel=beta, sample_time=dt)
+    P = np.array([[-d / 2, d / 2], [0.0, 0.0]])
+    V = np.array([[sig, -sig], [0.0, 0.0]])
+    u = f.filter(P, V, np.array([[beta, -beta], [0.0, 0.0]])).u
+    P, V = _step(P, V, u, dt, "zoh")
+    assert float(np.hypot(*(P[:, 0] - P[:, 1]))) >= d_min - TOL
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="moving.frame_sensing_radius bounds one step's speed gain by (α + a_o)Δt + κ and the "
+    "motion by αΔt², but the box diagonal gives √2α (and Euler's position gain is 1): an "
+    "unsensed pair at rest in the frame just outside the radius ends 1.8 mm (α = 1, Δt = 0.033, "
+    "Euler) / 9.0 mm (α = 2, Δt = 0.05, ZOH) inside d_min",
+)
+@pytest.mark.parametrize(("accel", "dt", "integrator"), [(1.0, 0.033, "euler"), (2.0, 0.05, "zoh")])
+def test_fuzz_frame_sensing_radius_pair_at_rest(accel, dt, integrator):
+    """The previous case in the moving-obstacle frame: one obstacle 50 m away, at rest but
+    declaring a_o = 0.01 m/s² (so the frame form applies), N = 20, defaults; the pair starts at
+    rest in the frame (v = κ m̂), 1e-7 m outside ``frame_sensing_radius``."""
+    from formation.safety import moving
+
+    n, a_o, r_o = 20, 0.01, 0.1
+    D = r_o + 0.055 + 0.03
+    f = SafetyFilter(d_min=0.15, accel_max=accel, sample_time=dt)
+    c, v_o = np.array([0.0, -50.0]), np.zeros(2)
+    kappa = 2 * a_o * dt
+    P = np.zeros((2, n))
+    P[0, 2:] = np.arange(n - 2) * 0.5 - 4.0
+    P[1, 2:] = 5.0
+    e = np.array([1.0, 1.0]) / np.sqrt(2.0)
+
+    def at_rest(P):
+        dp = P - c[:, None]
+        return v_o[:, None] + kappa * dp / np.hypot(dp[0], dp[1])
+
+    for _ in range(3):  # the radius depends on the pair's own position through m̂
+        V = at_rest(P)
+        beta, alpha = np.full(n, accel / 2), np.full(n, accel)
+        R = moving.frame_sensing_radius(P, V, c, v_o, beta, alpha, a_o, dt, 0.15, D)
+        P[:, 0], P[:, 1] = -(R + 1e-7) / 2 * e, (R + 1e-7) / 2 * e
+    V = at_rest(P)
+    U = np.zeros((2, n))
+    U[:, 0], U[:, 1] = accel, -accel
+    worst = np.inf
+    for _ in range(100):
+        u = f.filter(P, V, U, [Obstacle(c, v_o, r_o, accel_max=a_o)]).u
+        P, V = _step(P, V, u, dt, integrator)
+        worst = min(worst, float(np.hypot(*(P[:, 0] - P[:, 1]))))
+    assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
