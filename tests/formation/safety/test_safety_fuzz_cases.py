@@ -263,3 +263,28 @@ def test_fuzz_frame_sensing_radius_pair_at_rest(accel, dt, integrator):
         P, V = _step(P, V, u, dt, integrator)
         worst = min(worst, float(np.hypot(*(P[:, 0] - P[:, 1]))))
     assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="the exact check's slack δ = 1e-5 m is fixed while γ = kΔt shrinks with the step: the "
+    "invariant set {h ≥ −δ/γ} reaches 1.67 mm at Δt = 2 ms (3.3 mm at 1 ms); a pair pushed "
+    "together ends 1.23 mm inside d_min after 3,000 steps",
+)
+@pytest.mark.slow
+def test_fuzz_small_sample_time_invariant_set_exceeds_tolerance():
+    """Δt = 2 ms (a 500 Hz controller), semi-implicit Euler, defaults: two robots pushed at each
+    other (nominal ±1 m/s² plus uniform noise of ±0.3 m/s², seed 0) for 3,000 steps."""
+    dt = 0.002
+    f = SafetyFilter(d_min=0.15, accel_max=1.0, sample_time=dt)
+    rng = np.random.default_rng(0)
+    P = np.array([[-0.1, 0.1], [0.0, 0.0]])
+    V = np.zeros((2, 2))
+    worst = np.inf
+    for _ in range(3000):
+        U = np.array([[1.0, -1.0], [0.0, 0.0]]) + rng.uniform(-0.3, 0.3, (2, 2))
+        u = f.filter(P, V, U).u
+        P, V = _step(P, V, u, dt, "euler")
+        worst = min(worst, float(np.hypot(*(P[:, 0] - P[:, 1]))))
+    assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
