@@ -336,6 +336,11 @@ def _velocities(rng, sc_partial, P, hfun, mode):
 def scene(seed: int, cls: str | None = None) -> Scene:
     """The random scene of ``seed`` (deterministic)."""
     rng = np.random.default_rng([seed, 10])
+    # "moving_contact": a moving scene with the robots started on the obstacle's margin and
+    # driven into it (the same draws as "moving", then the start and the plan overridden)
+    contact = cls == "moving_contact"
+    if contact:
+        cls = "moving"
     if cls is None:
         cls = "static" if rng.random() < 0.6 else "moving"
     if rng.random() < 0.15:  # large scenes (sensing radius from 20 robots on) are slow
@@ -390,6 +395,8 @@ def scene(seed: int, cls: str | None = None) -> Scene:
                 spec["v0"] = (spec["vmax"] * np.array([np.cos(th), np.sin(th)])).tolist()
             moving.append(spec)
     start = str(rng.choice(["random", "lattice", "contact", "edge"]))
+    if contact:
+        start = "contact"
     P = None
     for _ in range(30):
         P = _positions(rng, n, d_min, arena, static, start if start != "edge" else "random", moving)
@@ -436,6 +443,8 @@ def scene(seed: int, cls: str | None = None) -> Scene:
     while k < 100000:
         plan.append((k, str(rng.choice(NOMINAL_MODES))))
         k += int(rng.choice([50, 200, 600]))
+    if contact:
+        plan = [(0, "at_obstacle"), (150, "bang1"), (300, "at_obstacle"), (600, "wild")]
     return Scene(
         seed, cls, n, dt, d_min, accel_max, brake_accel, integrator, arena, static, moving,
         start, P, V, plan,
@@ -697,7 +706,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, help="replay one seed (verbose)")
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument(
-        "--classes", default="", help="force a class: static, moving, mixed, two_moving"
+        "--classes",
+        default="",
+        help="force a class: static, moving, moving_contact, mixed, two_moving",
     )
     ap.add_argument("--json", help="append one JSON line per scene to this file")
     ap.add_argument("--verbose", action="store_true")

@@ -288,3 +288,37 @@ def test_fuzz_small_sample_time_invariant_set_exceeds_tolerance():
         P, V = _step(P, V, u, dt, "euler")
         worst = min(worst, float(np.hypot(*(P[:, 0] - P[:, 1]))))
     assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
+
+
+#: Fuzz scenes (``tools/fuzz_safety.py --classes CLASS --seed S``) run here as a regression test:
+#: static obstacles (overlapping ones, off-centre arenas) with lattice, contact and on-the-barrier
+#: starts, both integrators; one moving obstacle pursuing the nearest robot / on a sinusoid.
+#: All passed 400 steps in the fuzz run; shortened here.
+REPRESENTATIVE = [
+    ("static", 2002, 250),  # N 5, lattice at d_min, arena, 2 obstacles, Euler, dt 0.015
+    ("static", 2009, 250),  # N 5, robots on obstacle/wall margins, ZOH, dt 0.048, brake_accel
+    ("static", 2011, 250),  # N 3, at speed on their barriers, 4 obstacles, Euler, dt 0.044
+    ("static", 2015, 250),  # N 5, lattice, 3 obstacles, no arena, ZOH, dt 0.041
+    ("moving", 2003, 100),  # N 2, pursuing obstacle a_o 0.36, contact start, ZOH, dt 0.010
+    ("moving", 2013, 100),  # N 2, sinusoid a_o 0.15, on the barrier, Euler, dt 0.018
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("cls", "seed", "steps"), REPRESENTATIVE)
+def test_fuzz_representative_scenes_hold(cls, seed, steps):
+    """Every guarantee checked by the fuzzer, from the true state at every step: pairs, static
+    and moving obstacle clearances, walls (−1 mm), the box, finite inputs, no exception, no
+    fallback or relaxation (certified scenes), and the start inside the safe set by the
+    fuzzer's own barrier formulas, which must equal the filter's worst hard h there."""
+    fz = _load_fuzz()
+    sc = fz.scene(seed, cls)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        r = fz.run_scene(sc, steps)
+    assert r.error is None, r.error
+    assert not r.violations, (r.violations[:3], sc.describe())
+    assert r.start_h >= -1e-7  # the fuzzer's starts: inside the safe set to 0.1 µm
+    assert abs(r.start_h - r.start_h_filter) <= 1e-9
+    assert r.max_u_ratio <= 1.0 + 1e-9
+    assert r.fallbacks == 0 and r.relaxed == 0
