@@ -700,6 +700,28 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
+def report(paths) -> int:
+    """Summary table of the scenes recorded in ``--json`` files (the last record per seed and
+    class wins)."""
+    names = set(Result.__dataclass_fields__)
+    seen = {}
+    for path in paths:
+        with open(path) as fh:
+            for line in fh:
+                rec = json.loads(line)
+                r = Result(**{k: v for k, v in rec.items() if k in names})
+                r.violations = [tuple(v) for v in r.violations]
+                seen[(r.cls, r.seed, rec.get("scene", "")[:40])] = r
+    results = sorted(seen.values(), key=lambda r: (r.cls, r.seed))
+    print(summary(results))
+    total = sum(r.time_s for r in results)
+    steps = sum(r.steps for r in results)
+    print(
+        f"\n{len(results)} scenes, {steps} steps, {total:.0f} s ({1e3 * total / steps:.1f} ms/step)"
+    )
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="0-19", help="e.g. 0-199 or 3,17,40-45")
@@ -712,7 +734,10 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--json", help="append one JSON line per scene to this file")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--report", nargs="+", help="print the summary of --json files and exit")
     args = ap.parse_args(argv)
+    if args.report:
+        return report(args.report)
     seeds = [args.seed] if args.seed is not None else _seeds(args.seeds)
     verbose = args.verbose or args.seed is not None
     results = []
