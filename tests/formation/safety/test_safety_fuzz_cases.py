@@ -107,8 +107,8 @@ def test_fuzz_sensing_radius_pair_enters_in_violation():
     strict=True,
     raises=AssertionError,
     reason="filter.required_sensing_radius at rest is d_min + 2αΔt², but in one step two robots "
-    "can close 2√2αΔt² (Euler, box diagonal) and gain stopping balls s(√2αΔt) = 2αΔt² each: an "
-    "unsensed pair at rest just outside the radius enters with h ≈ −4.8αΔt² and ends 4.0 mm "
+    "can close 2√2αΔt² (Euler, box diagonal) and gain stopping balls s(√2αΔt) = 2.5αΔt² each: "
+    "an unsensed pair at rest just outside the radius enters with h = −5.83αΔt² and ends 4.0 mm "
     "inside d_min (defaults, α = 1, Δt = 0.033 s, Euler)",
 )
 @pytest.mark.parametrize(("accel", "dt", "integrator"), [(1.0, 0.033, "euler"), (2.0, 0.05, "zoh")])
