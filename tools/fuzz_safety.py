@@ -734,6 +734,7 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--json", help="append one JSON line per scene to this file")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--max-n", type=int, help="skip the seeds whose scene has more robots")
     ap.add_argument("--report", nargs="+", help="print the summary of --json files and exit")
     args = ap.parse_args(argv)
     if args.report:
@@ -743,6 +744,8 @@ def main(argv=None) -> int:
     results = []
     for s in seeds:
         sc = scene(s, args.classes or None)
+        if args.max_n is not None and sc.n > args.max_n:
+            continue
         if verbose:
             print(sc.describe())
         r = run_scene(sc, args.steps, verbose=verbose)
