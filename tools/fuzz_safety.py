@@ -156,7 +156,7 @@ class Scene:
             f"arena={None if self.arena is None else tuple(round(x, 3) for x in self.arena)}",
             f"static={[(tuple(np.round(c, 3)), round(r, 3)) for c, r in self.static]}",
             f"moving={[{k: v for k, v in m.items() if k != 'state'} for m in self.moving]}",
-            f"nominal={self.nominal_plan}",
+            f"nominal={[m for m in self.nominal_plan if m[0] < 3000]}",
         ]
         return " ".join(parts)
 
