@@ -49,6 +49,7 @@ def _step(P, V, U, dt, integrator):
     "the nominal input drives the robot into the obstacle every 4th step, −2.4 mm after 250 "
     "steps, −48 mm after 600",
 )
+@pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["zoh", "euler"])
 def test_fuzz_frame_rest_constant_velocity_obstacle(integrator):
     """One robot at rest in the frame of an obstacle moving at constant velocity (0.2 m/s,
@@ -228,6 +229,7 @@ def test_fuzz_final_braking_step_large_beta_dt():
     "unsensed pair at rest in the frame just outside the radius ends 1.8 mm (α = 1, Δt = 0.033, "
     "Euler) / 9.0 mm (α = 2, Δt = 0.05, ZOH) inside d_min",
 )
+@pytest.mark.slow
 @pytest.mark.parametrize(("accel", "dt", "integrator"), [(1.0, 0.033, "euler"), (2.0, 0.05, "zoh")])
 def test_fuzz_frame_sensing_radius_pair_at_rest(accel, dt, integrator):
     """The previous case in the moving-obstacle frame: one obstacle 50 m away, at rest but
