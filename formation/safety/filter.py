@@ -17,6 +17,7 @@ import numpy as np
 
 from formation.errors import (
     ConfigError,
+    FormationError,
     InfeasibleSafetyQP,
     RangeError,
     RobotIdError,
@@ -104,6 +105,8 @@ INTEGRATORS = ("any", "zoh", "euler")
 #: Row kinds that are hard (never relaxed before the soft ones).
 HARD_KINDS = ("collision", "obstacle", "arena")
 _HARD_CODES = np.array([k in HARD_KINDS for k in KINDS])
+_SQRT2 = float(np.sqrt(2.0))
+_COINCIDENT_M = 1e-9  # [m] a robot this close to an obstacle's centre has no barrier direction
 _SQP_STEPS = 2
 _BISECT_STEPS = 6  # a multiple of 3 (see SafetyFilter._bisect)
 _EIGHTHS = np.arange(1, 8) / 8.0
@@ -118,6 +121,8 @@ _ADD_TOL = 1e-12
 _REACH_FROM = 20
 #: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
 _FULL_QP_SHARE = 0.5
+#: the state-independent fields of a row part (kind, a, b, scale, other, nu, rob_b)
+_STATIC_FIELDS = (0, 1, 2, 7, 8, 9, 10)
 
 
 @dataclass
@@ -347,6 +352,14 @@ class SafetyFilter:
             if cfg["arena_margin"] is None
             else check_scalar("arena_margin", cfg["arena_margin"], low=0.0)
         )
+        if self.arena is not None:
+            x0, x1, y0, y1 = self.arena
+            if min(x1 - x0, y1 - y0) <= 2.0 * self.arena_margin:
+                raise RangeError(
+                    f"arena = {self.arena} leaves no room inside arena_margin = "
+                    f"{self.arena_margin} m from every wall: expected an arena wider and taller "
+                    f"than 2 × arena_margin = {2.0 * self.arena_margin} m"
+                )
         self.collision_gain = check_scalar(
             "collision_gain", cfg["collision_gain"], low=0.0, low_open=True
         )
@@ -418,6 +431,8 @@ class SafetyFilter:
             0,
         )
         self._eyes: dict[int, np.ndarray] = {}
+        self._rows_cache: dict = {}
+        self._robb_cache: dict = {}
         self._checked_radii: np.ndarray | None = None
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
@@ -477,6 +492,7 @@ class SafetyFilter:
                 f"brake_accel must not exceed accel_max (robot {k}: {brake[k]} > {alpha[k]} m/s²)"
             )
         self._brake = brake
+        self._obs_brake = MOVING_OBSTACLE_SHARE * alpha
         self._lb = np.repeat(-alpha, 2)
         self._ub = np.repeat(alpha, 2)
         self._P = np.eye(2 * N)
@@ -560,22 +576,32 @@ class SafetyFilter:
         """Smallest sensing radius [m] at which no robot pair can enter the sensed set already
         in violation, at the current speeds ``V`` (2, N) (docs/safety.md, *Sensing radius*).
 
-        Backup form: ``D_min + 2 s(σ_max) + 2 (σ_max Δt + α_max Δt²)`` with
-        ``s(σ) = σ²/(2β_min) + σΔt/2``; continuous and sampled forms: the braking distance at the
-        largest closing speed ``2σ_max``, ``D_min + (2σ_max)²/(2·2β_min)``, plus the same
-        one-step motion.
+        One step of any input in the box can raise a speed to ``σ⁺ = σ_max + √2 α_max Δt``
+        (``‖u‖ ≤ √2 α`` for ``|u_x|, |u_y| ≤ α``) and close a pair by at most
+        ``2(σ_max Δt + √2 α_max Δt²)`` (semi-implicit Euler; the zero-order hold moves less).
+        Backup form: ``D_min + 2 s(σ⁺) + 2(σ_max Δt + √2 α_max Δt²)`` with ``s`` the stopping
+        distance of :func:`formation.safety.backup.stopping_distance` at ``β_min``; continuous
+        and sampled forms: the braking distance at the largest closing speed ``2σ⁺``,
+        ``D_min + (2σ⁺)²/(4β_min)``, plus the same one-step motion.  A pair farther apart than
+        this has ``h ≥ 0`` at the next step whatever the inputs, so a pair that enters the
+        sensed set does so inside the safe set.
         """
         if self.d_min is None:
             return 0.0
+        V = as_array("V", V, (2, None))
+        if V.shape[1]:
+            self._setup(V.shape[1])  # braking and box bounds (per robot) before the first call
         speed = float(np.sqrt((V * V).sum(axis=0)).max()) if V.size else 0.0
         beta = float(np.min(self._brake))
         amax = float(np.max(self._alpha))
         dt = self._dt
-        step = 2.0 * (speed * dt + amax * dt * dt)
+        gain = _SQRT2 * amax * dt  # the largest speed gain of one step [m/s]
+        step = 2.0 * (speed * dt + gain * dt)
+        fast = speed + gain
         if self.cbf_form == "backup":
-            s = _backup.stopping_distance(speed, beta, 0.5 * dt)
+            s = _backup.stopping_distance(fast, beta, 0.5 * dt)
             return self.d_min + 2.0 * s + step
-        return self.d_min + (2.0 * speed) ** 2 / (4.0 * beta) + step
+        return self.d_min + (2.0 * fast) ** 2 / (4.0 * beta) + step
 
     def _sensed_pairs(self, P: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Robot pairs ``i < j`` that get collision rows (all of them below ``sensing_from``)."""
@@ -607,7 +633,7 @@ class SafetyFilter:
         return i, j
 
     def _check_margins(self, obs: ObstacleSet) -> None:
-        if not obs.size:
+        if not obs.size or (self.obstacle_d_min is None and self.sheet_d_min is None):
             return
         r = float(obs.radii.max())
         given = (("obstacle_d_min", self.obstacle_d_min), ("sheet_d_min", self.sheet_d_min))
@@ -661,6 +687,15 @@ class SafetyFilter:
             self._check_margins(obs)
             if isinstance(obstacles, ObstacleSet):  # read-only radii: checked once
                 self._checked_radii = obs.radii
+        if obs.size:
+            d2 = ((P[:, :, None] - obs.centers[:, None, :]) ** 2).sum(axis=0)
+            if d2.min() < _COINCIDENT_M**2:
+                r, k = divmod(int(np.argmin(d2)), obs.size)
+                raise FormationError(
+                    f"SafetyFilter: obstacle barrier: robot {r} and obstacle {k} are at the same "
+                    f"position (distance {np.sqrt(d2[r, k]):.3g} m); the CBF needs a nonzero "
+                    "distance"
+                )
         self._setup(N)
         return P, V, Uf, obs
 
@@ -724,7 +759,8 @@ class SafetyFilter:
                     "SafetyFilter",
                     # moving obstacles: the robot may use this share of its box to get out of
                     # the way
-                    MOVING_OBSTACLE_SHARE * alpha if backup_form else None,
+                    self._obs_brake if backup_form else None,
+                    cache=True,
                 )
             )
         blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
@@ -740,10 +776,24 @@ class SafetyFilter:
                 blk.scale,
                 blk.other,
                 blk.nu,
-                np.where(blk.wb != 0.0, blk.b, -1),
+                self._rob_b(blk),
             )
             for blk in blocks
         ]
+
+    def _rob_b(self, blk: BarrierRows) -> np.ndarray:
+        """``b`` where the row has a second robot (``wb ≠ 0``), else -1; cached while a block
+        hands back the same ``b`` and ``wb`` arrays (cached row structure)."""
+        hit = self._robb_cache.get(id(blk.b))
+        if hit is not None and hit[0] is blk.b and hit[1] is blk.wb:
+            return hit[2]
+        out = np.where(blk.wb != 0.0, blk.b, -1)
+        if not (blk.b.flags.writeable or blk.wb.flags.writeable):  # read-only: cached arrays
+            if len(self._robb_cache) > 8:
+                self._robb_cache.clear()
+            out.setflags(write=False)
+            self._robb_cache[id(blk.b)] = (blk.b, blk.wb, out)
+        return out
 
     def _backup_data(self, P: np.ndarray, V: np.ndarray, obs: ObstacleSet) -> dict:
         """Backup form: the sensed pairs, static obstacles, the exact check and the backup."""
@@ -762,6 +812,7 @@ class SafetyFilter:
         else:
             odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
         d_min = self.d_min if self.d_min is not None else 0.0
+        Ub = _backup.backup_input(V, self._brake, self._dt)
         args = (
             P,
             V,
@@ -799,7 +850,7 @@ class SafetyFilter:
             "odmin": odmin,
             "sidx": sidx,
             "args": args,
-            "backup": _backup.backup_input(V, self._brake, self._dt),
+            "backup": Ub,
             "count": len(self._cs) * int(exact.target.size),
         }
 
@@ -808,34 +859,78 @@ class SafetyFilter:
         last = self._last_u
         alpha = self._alpha
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-        rows = _backup.backup_rows(*bd["args"], U0=U0)
+        rows = _backup.backup_rows(*bd["args"], U0=U0, Ub=bd["backup"], h_rest=bd["exact"].h_rest)
         # the certified targets, where the recovery targets of h < 0 rows differ
-        bd["rhs_safe"] = rows["rhs_safe"] if np.any(rows["h"] < 0.0) else None
+        bd["rhs_safe"] = rows["rhs_safe"] if (rows["h"] < 0.0).any() else None
         return _backup.rows_part(rows)
+
+    def _static_rows(self, parts: list[tuple]) -> dict:
+        """The concatenated state-independent fields of the row parts (kind, robots, scale,
+        other, nu, and the box bound per row), cached while every part hands back the same
+        read-only arrays (a cached row structure); the same values as concatenating them."""
+        key = tuple(id(p[k]) for p in parts for k in _STATIC_FIELDS)
+        hit = self._rows_cache.get(key)
+        if hit is not None and all(
+            x is p[k]
+            for x, (p, k) in zip(hit["_refs"], ((p, k) for p in parts for k in _STATIC_FIELDS))
+        ):
+            return hit
+        alpha = self._alpha
+        cat = np.concatenate
+        kind, a, b, scale, other, nu, rob_b = (cat([p[k] for p in parts]) for k in _STATIC_FIELDS)
+        keep = not any(p[k].flags.writeable for p in parts for k in _STATIC_FIELDS)
+        out = {
+            "kind": kind,
+            "a": a,
+            "b": b,
+            "scale": scale,
+            "other": other,
+            "nu": nu,
+            "robots": np.stack([a, rob_b], axis=1),
+            "alpha_a": alpha[a],
+            "alpha_b": alpha[b],
+            "soft": ~_HARD_CODES[kind],
+        }
+        if not keep:  # a part built this cycle (sensed pairs): nothing to reuse
+            return out
+        for x in out.values():
+            x.setflags(write=False)
+        if len(self._rows_cache) > 8:
+            self._rows_cache.clear()
+        out["_refs"] = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
+        self._rows_cache[key] = out
+        return out
 
     def _assemble(self, t0: float, P, V, Uf, parts: list[tuple], bd: dict | None) -> SafetyProblem:
         N = P.shape[1]
         alpha = self._alpha
         if parts:
-            kind, a, b, ca, cb, rhs, hb, scale, other, nu, rob_b = (
-                np.concatenate([p[k] for p in parts], axis=-1) for k in range(11)
+            st = self._static_rows(parts)
+            kind, a, b, scale, other, nu = (
+                st[k] for k in ("kind", "a", "b", "scale", "other", "nu")
             )
+            robots, alpha_a, alpha_b, soft = st["robots"], st["alpha_a"], st["alpha_b"], st["soft"]
+            if len(parts) == 1:
+                ca, cb, rhs, hb = parts[0][3], parts[0][4], parts[0][5], parts[0][6]
+            else:
+                cat = np.concatenate
+                ca = cat([p[3] for p in parts], axis=-1)
+                cb = cat([p[4] for p in parts], axis=-1)
+                rhs = cat([p[5] for p in parts])
+                hb = cat([p[6] for p in parts])
         else:
             z = np.zeros(0)
             zi = np.zeros(0, dtype=np.intp)
             kind, a, b, rhs, hb, scale, nu = np.zeros(0, np.int8), zi, zi, z, z, z, z
-            other, rob_b = zi, zi
+            other = zi
             ca = cb = np.zeros((2, 0))
+            robots = np.stack([a, zi], axis=1)
+            alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
         # max over the box of each row's left side: rows that cannot bind are left to no solver
-        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha[a] + (
+        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
             np.abs(cb[0]) + np.abs(cb[1])
-        ) * alpha[b]
-        rows_info = RowInfo(
-            kind_code=kind,
-            robots=np.stack([a, rob_b], axis=1),
-            other=other,
-            nu=nu,
-        )
+        ) * alpha_b
+        rows_info = RowInfo(kind_code=kind, robots=robots, other=other, nu=nu)
         problem = SafetyProblem(
             n_robots=N,
             P=self._P,
@@ -846,20 +941,35 @@ class SafetyFilter:
             barrier=hb,
             scale=scale,
             rows=rows_info,
-            candidate=reach > rhs,
+            candidate=self._finite_rows(reach > rhs, rhs, hb, kind, robots),
             _a=a,
             _b=b,
             _ca=ca,
             _cb=cb,
             alpha=alpha,
             velocity=V,
-            soft=~_HARD_CODES[kind],
+            soft=soft,
             backup=bd["backup"] if bd is not None else None,
             position=P,
             _check=bd,
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
+
+    @staticmethod
+    def _finite_rows(candidate, rhs, hb, kind, robots) -> np.ndarray:
+        """``candidate``, after checking that no row's bound or barrier value is NaN and no bound
+        is infinite: such a row compares False everywhere and would silently drop out of the
+        QP.  With finite, validated inputs and no coincident bodies that is a defect, so it
+        raises :class:`~formation.errors.FormationError` naming the row."""
+        if np.isfinite(rhs).all() and not np.isnan(hb).any():
+            return candidate
+        k = int(np.flatnonzero(~np.isfinite(rhs) | np.isnan(hb))[0])
+        raise FormationError(
+            f"SafetyFilter: {KINDS[int(kind[k])]} row {k} (robots {robots[k].tolist()}) has the "
+            f"barrier value h = {hb[k]} and the bound {rhs[k]}; a non-finite row is a defect of "
+            "the filter (please report the state)"
+        )
 
     def _exact_margin(self, problem: SafetyProblem, U: np.ndarray) -> float:
         """Backup form: the worst margin of the exact discrete stopping-ball conditions at ``U``."""
@@ -884,7 +994,7 @@ class SafetyFilter:
         # {u : s_i(u_i) + s_j(u_j) ≤ affine(u)} is convex and contains the backup, and every
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
         # answer and solve again; the backup stays feasible for all of them.
-        idx = np.flatnonzero(problem.candidate)
+        idx = problem.candidate.nonzero()[0]
         base = (problem._a[idx], problem._b[idx], problem._ca[:, idx], problem._cb[:, idx])
         cuts = [(*base, problem.h[idx])]
         best = (Ub + theta * (U - Ub), theta)
@@ -941,7 +1051,11 @@ class SafetyFilter:
         """Stopping-ball rows linearized at ``U0`` (2, N), compact ``(a, b, ca, cb, rhs)``:
         outer cuts of the convex set."""
         c = problem._check
-        rows = c.get("rows_fn", _backup.backup_rows)(*c["args"], U0=U0)
+        fn = c.get("rows_fn")
+        if fn is None:
+            rows = _backup.backup_rows(*c["args"], U0=U0, Ub=c["backup"], h_rest=c["exact"].h_rest)
+        else:
+            rows = fn(*c["args"], U0=U0)
         if c.get("used_safe"):
             rows["rhs"] = rows["rhs_safe"]
         return rows["a"], rows["b"], rows["ca"], rows["cb"], rows["rhs"]
@@ -954,9 +1068,9 @@ class SafetyFilter:
         x, status, lhs = self._subqp(self._cut_solver, problem, a, b, ca, cb, rhs)
         if x is None:
             return None, status
-        if np.any(lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))):
+        if (lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))).any():
             return None, f"inaccurate ({status})"
-        return np.clip(x, problem.lb, problem.ub), "optimal"
+        return x.clip(problem.lb, problem.ub), "optimal"
 
     def _subqp(self, solver, problem: SafetyProblem, a, b, ca, cb, rhs):
         """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
@@ -990,7 +1104,7 @@ class SafetyFilter:
                 solver = self._large_solver
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
-        x = np.clip(-problem.q, lb, ub)
+        x = (-problem.q).clip(lb, ub)
         X = x.reshape(N, 2).T
         lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
         tol = _ADD_TOL * (1.0 + np.abs(rhs))
@@ -1000,7 +1114,7 @@ class SafetyFilter:
         pos = np.empty(N, dtype=np.intp)
         while new.any():
             work |= new
-            w = np.flatnonzero(work)
+            w = work.nonzero()[0]
             aw, bw = a[w], b[w]
             robots = np.unique(np.concatenate([aw, bw]))
             R = robots.shape[0]
@@ -1022,7 +1136,7 @@ class SafetyFilter:
             xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
             if xs is None:
                 return None, status, lhs
-            x = np.clip(-problem.q, lb, ub)
+            x = (-problem.q).clip(lb, ub)
             x[cols] = xs
             X = x.reshape(N, 2).T
             lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
@@ -1056,12 +1170,12 @@ class SafetyFilter:
             if x is None:
                 return None, status
             if (
-                np.any(lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc)))
-                or np.any(x < lb - _FEAS_TOL)
-                or np.any(x > ub + _FEAS_TOL)
+                (lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc))).any()
+                or (x < lb - _FEAS_TOL).any()
+                or (x > ub + _FEAS_TOL).any()
             ):
                 return None, f"inaccurate ({status})"
-            return np.clip(x, lb, ub), "optimal"
+            return x.clip(lb, ub), "optimal"
         G = problem.dense_rows(idx)
         if soft_idx is None:
             x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
@@ -1073,7 +1187,7 @@ class SafetyFilter:
                     or np.any(x > ub + _FEAS_TOL)
                 ):
                     return None, f"inaccurate ({status})"
-                return np.clip(x, lb, ub), "optimal"
+                return x.clip(lb, ub), "optimal"
             return None, status
         # relaxation: slack e_k ≥ 0 on the rows of soft_idx (positions within idx)
         k = soft_idx.shape[0]
@@ -1111,19 +1225,19 @@ class SafetyFilter:
         N = problem.n_robots
         uf = -problem.q
         lb, ub = problem.lb, problem.ub
-        idx = np.flatnonzero(problem.candidate)
+        idx = problem.candidate.nonzero()[0]
         fallback = None
         theta = 1.0
         self.counts["cycles"] += 1
         hard_ok = True
         certified_ok = False
         if idx.size == 0:
-            x = np.clip(uf, lb, ub)
+            x = uf.clip(lb, ub)
             status = "nominal" if np.array_equal(x, uf) else "box"
         elif (
-            np.all(uf >= lb)
-            and np.all(uf <= ub)
-            and np.all(problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx])
+            (uf >= lb).all()
+            and (uf <= ub).all()
+            and (problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx]).all()
         ):
             x, status = uf, "nominal"
         else:
@@ -1169,9 +1283,14 @@ class SafetyFilter:
                 hard_ok = False
                 x, fallback = self._fallback(problem, status)
         if problem._check is not None and fallback is None and (hard_ok or certified_ok):
+            x0 = x
             x, theta = self._verified(problem, x)
             if theta < 1.0:
                 self.counts["backtrack"] += 1
+            if status == "nominal" and x is not x0:
+                # the nominal input passed the linear rows but not the exact check: the answer
+                # is the cutting-plane QP's or the interpolation's, not the nominal input
+                status = "optimal"
         counted = status if status in self.counts else "infeasible"
         if fallback is None and status != "relaxed":
             self.counts[counted] += 1
@@ -1182,7 +1301,7 @@ class SafetyFilter:
             self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
         U = x.reshape(N, 2).T.copy()
         slack = problem.h - problem.lhs(U)
-        active = np.flatnonzero(slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+        active = (slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h))).nonzero()[0]
         self._last_u = U
         self._last_kept = fallback == "keep_last"
         return SafetyResult(
