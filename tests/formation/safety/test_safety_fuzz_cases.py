@@ -1,8 +1,9 @@
 """Cases found by ``tools/fuzz_safety.py`` (random closed-loop scenes within the certified classes
 of docs/safety.md), minimized, plus a representative set of fuzz scenes as a regression test.
 
-Each confirmed violation of a documented guarantee is a strict xfail with its numbers and cause
-(it must start passing when the cause is fixed).  Every clearance is recomputed here from the
+Each confirmed violation of a documented guarantee is a test with its numbers and cause: a plain
+regression test once fixed (the docstring gives the numbers before the fix), a strict xfail
+while open.  Every clearance is recomputed here from the
 true state, independently of the filter's own ``h``.
 """
 
@@ -40,20 +41,14 @@ def _step(P, V, U, dt, integrator):
     return P + V * dt, V
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="moving.py _approach: with declared accel_max = 0 the speed floor is 0, so a robot at "
-    "rest in the obstacle's frame gets k = s̄(0)/0 = NaN; the NaN obstacle row is dropped "
-    "(candidate = reach > NaN is False) and FrameCheck.margin ignores it (Python min with NaN): "
-    "the nominal input drives the robot into the obstacle every 4th step, −2.4 mm after 250 "
-    "steps, −48 mm after 600",
-)
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["zoh", "euler"])
 def test_fuzz_frame_rest_constant_velocity_obstacle(integrator):
     """One robot at rest in the frame of an obstacle moving at constant velocity (0.2 m/s,
-    declared bound 0: the Obstacle default), 1 mm outside D, pushed into it at the box limit."""
+    declared bound 0: the Obstacle default), 1 mm outside D, pushed into it at the box limit.
+
+    Before the fix: the speed floor was 0 for a_o = 0, so at rest in the frame k = s̄(0)/0 = NaN;
+    the NaN obstacle row dropped out of the QP and the exact check: −19 mm after 600 steps."""
     dt, r_o = 0.01, 0.1
     D = r_o + 0.055 + 0.03
     f = SafetyFilter(d_min=0.15, accel_max=1.0)
@@ -72,18 +67,13 @@ def test_fuzz_frame_rest_constant_velocity_obstacle(integrator):
     assert worst >= -TOL, f"centre clearance {worst * 1e3:.2f} mm"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="filter.required_sensing_radius: R_min = d_min + 2 s(σ_max) + 2(σ_max Δt + α Δt²) "
-    "leaves out the growth of the stopping balls within the step (speed σ_max + √2αΔt after "
-    "it): an unsensed pair at R_min + 0.1 mm, head-on at 1 m/s, enters with h = −0.020 m "
-    "(brake_accel = accel_max) and ends 20.0 mm inside d_min",
-)
 def test_fuzz_sensing_radius_pair_enters_in_violation():
     """N = 20 (sensing radius on), brake_accel = accel_max = 1, dt = 0.01 s, ZOH: two robots
     head-on at 1 m/s just outside the automatic radius, driven at each other; 18 more at rest
-    far away.  The pair must keep d_min − 1 mm."""
+    far away.  The pair must keep d_min − 1 mm.
+
+    Before the fix the radius left out the growth of the stopping balls within the step: the
+    pair entered with h = −0.020 m and ended 20.0 mm inside d_min."""
     dt, n = 0.01, 20
     f = SafetyFilter(d_min=0.15, accel_max=1.0, brake_accel=1.0)
     f.barriers(n)  # set up for N robots (required_sensing_radius needs it, see below)
@@ -104,20 +94,13 @@ def test_fuzz_sensing_radius_pair_enters_in_violation():
     assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="filter.required_sensing_radius at rest is d_min + 2αΔt², but in one step two robots "
-    "can close 2√2αΔt² (Euler, box diagonal) and gain stopping balls s(√2αΔt) = 2.5αΔt² each: "
-    "an unsensed pair at rest just outside the radius enters with h = −5.83αΔt² and ends 4.0 mm "
-    "inside d_min (defaults, α = 1, Δt = 0.033 s, Euler)",
-)
 @pytest.mark.parametrize(("accel", "dt", "integrator"), [(1.0, 0.033, "euler"), (2.0, 0.05, "zoh")])
 def test_fuzz_sensing_radius_pair_at_rest_defaults(accel, dt, integrator):
     """N = 20 with the defaults (only d_min, accel_max and sample_time given): two robots at rest
     on a diagonal 1e-7 m outside the automatic sensing radius, driven at each other along the box
     diagonal; 18 more at rest far away.  Measured: −4.0 mm (α = 1, Δt = 0.033, Euler — the
-    Robotarium's step and update) and −18.4 mm (α = 2, Δt = 0.05, ZOH)."""
+    Robotarium's step and update) and −18.4 mm (α = 2, Δt = 0.05, ZOH) before the fix (the
+    radius at rest was d_min + 2αΔt²; the pair entered with h = −5.83αΔt²)."""
     n = 20
     f = SafetyFilter(d_min=0.15, accel_max=accel, sample_time=dt)
     f.barriers(n)
@@ -161,14 +144,8 @@ def test_fuzz_sensing_radius_default_brake_keeps_distance_on_spare_authority():
     assert worst >= 0.15 - TOL
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="a robot exactly at a static obstacle's centre gives NaN rows (0/0 in backup.py, "
-    "RuntimeWarnings) that are silently dropped, worst_hard_h = nan; coincident robots get a "
-    "named FormationError, this case gets none",
-)
 def test_fuzz_robot_at_obstacle_centre_is_a_named_error():
+    """Before the fix: NaN rows (0/0), silently dropped, worst_hard_h = nan, no error."""
     f = SafetyFilter(d_min=0.15, accel_max=1.0)
     P = np.array([[0.0, 0.5], [0.0, 0.0]])
     V = np.array([[0.0, 0.3], [0.0, 0.0]])
@@ -183,13 +160,8 @@ def test_fuzz_robot_at_obstacle_centre_is_a_named_error():
     assert np.isfinite(res.worst_hard_h), "no named error and a NaN barrier"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AttributeError,
-    reason="SafetyFilter.required_sensing_radius reads self._brake, set only by the per-N set-up "
-    "of the first filter/build/barriers call: a raw AttributeError before that",
-)
 def test_fuzz_required_sensing_radius_before_first_call():
+    """Before the fix: a raw AttributeError (``_brake`` is set by the per-N set-up)."""
     f = SafetyFilter(d_min=0.15, accel_max=1.0)
     V = np.array([[1.0, 0.0], [0.0, 0.0]])
     R = f.required_sensing_radius(V)
@@ -221,20 +193,14 @@ def test_fuzz_final_braking_step_large_beta_dt():
     assert float(np.hypot(*(P[:, 0] - P[:, 1]))) >= d_min - TOL
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="moving.frame_sensing_radius bounds one step's speed gain by (α + a_o)Δt + κ and the "
-    "motion by αΔt², but the box diagonal gives √2α (and Euler's position gain is 1): an "
-    "unsensed pair at rest in the frame just outside the radius ends 1.8 mm (α = 1, Δt = 0.033, "
-    "Euler) / 9.0 mm (α = 2, Δt = 0.05, ZOH) inside d_min",
-)
 @pytest.mark.slow
 @pytest.mark.parametrize(("accel", "dt", "integrator"), [(1.0, 0.033, "euler"), (2.0, 0.05, "zoh")])
 def test_fuzz_frame_sensing_radius_pair_at_rest(accel, dt, integrator):
     """The previous case in the moving-obstacle frame: one obstacle 50 m away, at rest but
     declaring a_o = 0.01 m/s² (so the frame form applies), N = 20, defaults; the pair starts at
-    rest in the frame (v = κ m̂), 1e-7 m outside ``frame_sensing_radius``."""
+    rest in the frame (v = κ m̂), 1e-7 m outside ``frame_sensing_radius``.  Before the fix
+    (α instead of √2α in the radius): −1.8 mm (α = 1, Δt = 0.033, Euler), −9.0 mm (α = 2,
+    Δt = 0.05, ZOH)."""
     from formation.safety import moving
 
     n, a_o, r_o = 20, 0.01, 0.1
@@ -267,17 +233,11 @@ def test_fuzz_frame_sensing_radius_pair_at_rest(accel, dt, integrator):
     assert worst >= 0.15 - TOL, f"pair distance {worst:.5f} m"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="the exact check's slack δ = 1e-5 m is fixed while γ = kΔt shrinks with the step: the "
-    "invariant set {h ≥ −δ/γ} reaches 1.67 mm at Δt = 2 ms (3.3 mm at 1 ms); a pair pushed "
-    "together ends 1.23 mm inside d_min after 3,000 steps",
-)
 @pytest.mark.slow
 def test_fuzz_small_sample_time_invariant_set_exceeds_tolerance():
     """Δt = 2 ms (a 500 Hz controller), semi-implicit Euler, defaults: two robots pushed at each
-    other (nominal ±1 m/s² plus uniform noise of ±0.3 m/s², seed 0) for 3,000 steps."""
+    other (nominal ±1 m/s² plus uniform noise of ±0.3 m/s², seed 0) for 3,000 steps.  Before
+    the fix (δ = 1e-5 m fixed, invariant set −δ/γ = −1.67 mm here): −1.23 mm."""
     dt = 0.002
     f = SafetyFilter(d_min=0.15, accel_max=1.0, sample_time=dt)
     rng = np.random.default_rng(0)
