@@ -509,8 +509,14 @@ def test_ctrl_c_right_after_a_run_folder_is_installed_keeps_its_row(tmp_path, mo
         "fig2-transport-v1", base=["duration_s=0.3"], grid={"gains.k1g": [0.02, 0.05, 0.1]},
         seeds="0:1", name="c",
     )  # fmt: skip
-    with pytest.raises(KeyboardInterrupt):
-        sw.run_sweep(spec, tmp_path, jobs=1, progress=False)
+    # Python's Ctrl-C handler, also where the test runner was started with SIGINT ignored (a
+    # background job of a non-interactive shell: the disposition is inherited)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sw.run_sweep(spec, tmp_path, jobs=1, progress=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     runs = sorted(p.name for p in (tmp_path / "runs").iterdir() if not p.name.startswith("."))
     assert len(runs) == 2
     assert sorted(r["key"] for r in table(tmp_path)) == runs
