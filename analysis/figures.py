@@ -51,6 +51,7 @@ __all__ = [
     "animation",
     "coupled_overlay_figure",
     "errors_figure",
+    "formats_for",
     "make_figures",
     "obstacle_distance_figure",
     "obstacle_threshold",
@@ -138,8 +139,19 @@ def _margins(
 _LEFT, _RIGHT, _TOP, _BOTTOM = 0.64, 0.1, 0.44, 0.42
 
 
+#: The file formats :func:`save` writes.
+FORMATS = ("png", "pdf")
+#: What :func:`make_figures` writes unless asked for more (PDF embeds the fonts: slow).
+DEFAULT_FORMATS = ("png",)
+
+
+def formats_for(pdf: bool) -> tuple[str, ...]:
+    """The figure formats of a run: :data:`DEFAULT_FORMATS`, or :data:`FORMATS` with ``--pdf``."""
+    return FORMATS if pdf else DEFAULT_FORMATS
+
+
 def save(
-    fig: Figure, directory: str | Path, name: str, formats: Sequence[str] = ("png", "pdf")
+    fig: Figure, directory: str | Path, name: str, formats: Sequence[str] = FORMATS
 ) -> list[Path]:
     """Save ``fig`` as ``name.png`` (:data:`analysis.style.DPI`) and ``name.pdf`` (TrueType
     fonts embedded) in ``directory`` atomically; return the files written.
@@ -181,10 +193,6 @@ def save(
 #: savefig options of the PNG files (zlib level 3 instead of 6: the encoder was ~15 % of a
 #: panel's save; lossless either way).
 _PNG = {"dpi": style.DPI, "pil_kwargs": {"compress_level": 3}}
-#: The file formats :func:`save` writes.
-FORMATS = ("png", "pdf")
-#: What :func:`make_figures` writes unless asked for more (PDF embeds the fonts: slow).
-DEFAULT_FORMATS = ("png",)
 
 
 def _formats(formats: Sequence[str]) -> tuple[str, ...]:

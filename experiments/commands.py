@@ -344,7 +344,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         primary = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" not in r["label"]}
         coupled = {r["doc"]["experiment"]: r["doc"] for r in results if "coupled" in r["label"]}
         n_procs = max(1, min(n_procs_arg or os.cpu_count() or 1, len(jobs)))
-        formats = ("png", "pdf") if pdf else ("png",)
+        from analysis.figures import formats_for
+
+        formats = formats_for(pdf)
         text = build_report(primary, coupled, wall_s=wall, jobs=n_procs, out=stage, formats=formats)
         write_text(stage / "report.md", text)
         summary = {eid: doc["metrics"] for eid, doc in primary.items()}

@@ -462,10 +462,10 @@ def write_run(
     if failure is not None and failure.get("traceback"):
         write_text(folder / "error.txt", failure["traceback"])
     if figures:
-        from analysis.figures import make_figures
+        from analysis.figures import formats_for, make_figures
 
         try:
-            make_figures(result.log, folder, gif=gif, formats=("png", "pdf") if pdf else ("png",))
+            make_figures(result.log, folder, gif=gif, formats=formats_for(pdf))
         except Exception as exc:
             if failure is None:
                 raise

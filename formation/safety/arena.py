@@ -16,6 +16,17 @@ __all__ = ["ArenaBarrier"]
 _NORMALS = np.array([[-1.0, 1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 1.0]])
 
 
+def check_arena_room(bounds: tuple, margin: float, name: str, margin_name: str) -> None:
+    """Raise :class:`~formation.errors.RangeError` when ``bounds`` (x_min, x_max, y_min, y_max)
+    [m] leave no room inside ``margin`` [m] from every wall."""
+    x0, x1, y0, y1 = bounds
+    if min(x1 - x0, y1 - y0) <= 2.0 * margin:
+        raise RangeError(
+            f"{name} = {tuple(bounds)} leaves no room inside {margin_name} = {margin} m from every "
+            f"wall: expected an arena wider and taller than 2 × {margin_name} = {2.0 * margin} m"
+        )
+
+
 class ArenaBarrier:
     """Wall CBF ``h = 2α_i (δ_w - D_w) - v⊥²`` for each robot and each of the four walls.
 
@@ -54,12 +65,12 @@ class ArenaBarrier:
             )
         self.offsets = np.array([-x0, x1, -y0, y1])
         self.margin = check_scalar("ArenaBarrier margin", margin, low=0.0)
-        if min(x1 - x0, y1 - y0) <= 2.0 * self.margin:
-            raise RangeError(
-                f"ArenaBarrier bounds {(float(x0), float(x1), float(y0), float(y1))} leave no "
-                f"room inside the margin {self.margin} m from every wall: the arena must be "
-                f"wider and taller than 2 × margin = {2.0 * self.margin} m"
-            )
+        check_arena_room(
+            (float(x0), float(x1), float(y0), float(y1)),
+            self.margin,
+            "ArenaBarrier bounds",
+            "margin",
+        )
         self.gain = check_scalar("ArenaBarrier gain", gain, low=0.0, low_open=True)
 
     def _terms(self, P, V, alpha):

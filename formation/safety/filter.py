@@ -27,7 +27,7 @@ from formation.safety import backup as _backup
 from formation.safety import moving as _moving
 from formation.safety._pairs import PairSpec
 from formation.safety._pairs import evaluate as evaluate_pairs
-from formation.safety.arena import _NORMALS, ArenaBarrier
+from formation.safety.arena import _NORMALS, ArenaBarrier, check_arena_room
 from formation.safety.collision import RobotCollisionBarrier
 from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
@@ -353,13 +353,7 @@ class SafetyFilter:
             else check_scalar("arena_margin", cfg["arena_margin"], low=0.0)
         )
         if self.arena is not None:
-            x0, x1, y0, y1 = self.arena
-            if min(x1 - x0, y1 - y0) <= 2.0 * self.arena_margin:
-                raise RangeError(
-                    f"arena = {self.arena} leaves no room inside arena_margin = "
-                    f"{self.arena_margin} m from every wall: expected an arena wider and taller "
-                    f"than 2 × arena_margin = {2.0 * self.arena_margin} m"
-                )
+            check_arena_room(self.arena, self.arena_margin, "arena", "arena_margin")
         self.collision_gain = check_scalar(
             "collision_gain", cfg["collision_gain"], low=0.0, low_open=True
         )

@@ -149,7 +149,10 @@ def test_safety_new_option_values_refused(options, match):
 def test_safety_arena_without_room_inside_its_margin_is_refused():
     with pytest.raises(RangeError, match=r"arena = \(0.0, 0.05, 0.0, 0.05\) leaves no room"):
         SafetyFilter(d_min=0.15, accel_max=1.0, arena=(0, 0.05, 0, 0.05))
-    with pytest.raises(RangeError, match=r"leave no room inside the margin 0.1 m"):
+    with pytest.raises(
+        RangeError,
+        match=r"ArenaBarrier bounds = \(0.0, 1.0, 0.0, 0.2\) leaves no room inside margin = 0.1 m",
+    ):
         ArenaBarrier((0, 1.0, 0, 0.2), margin=0.1)
     SafetyFilter(d_min=0.15, accel_max=1.0, arena=(0, 0.2, 0, 0.2))  # 0.09 m of room: accepted
 
@@ -173,6 +176,8 @@ def test_safety_required_sensing_radius_before_the_first_call():
     f = SafetyFilter(d_min=0.15, accel_max=1.0)
     V = np.zeros((2, 20))
     V[0, 0] = 0.5
-    fresh = f.required_sensing_radius(V)
-    f.filter(np.stack([np.arange(20.0), np.zeros(20)]), V, np.zeros((2, 20)))
-    assert fresh == f.required_sensing_radius(V) > 0.15
+    # by hand: β = 0.5, Δt = 0.01, σ⁺ = 0.5 + √2·0.01, s(σ) = σ²/(2β) + λ(√(σ² + ε²) − ε)
+    fast, lam, eps = 0.5 + np.sqrt(2) * 0.01, 0.005, 0.005
+    s = fast**2 + lam * (np.sqrt(fast**2 + eps**2) - eps)
+    expected = 0.15 + 2 * s + 2 * (0.5 * 0.01 + np.sqrt(2) * 1e-4)
+    assert f.required_sensing_radius(V) == pytest.approx(expected, rel=1e-12)
