@@ -1009,7 +1009,7 @@ class SafetyFilter:
         """(K,) bool: ``Ub + θ(U - Ub)`` passes the exact check, for each θ of ``thetas``."""
         Us = Ub + thetas[:, None, None] * (U - Ub)
         check = problem._check["exact"]
-        if isinstance(check, _backup.ExactCheck):  # takes the stack at once
+        if isinstance(check, (_backup.ExactCheck, _moving.FrameCheck)):  # the stack at once
             return check.margin(Us) >= -_CHECK_TOL
         return np.array([check.margin(u) for u in Us]) >= -_CHECK_TOL
 

@@ -33,7 +33,6 @@ import numpy as np
 from formation.errors import FormationError
 from formation.safety.backup import (
     CHECK_DELTA,
-    _append,
     backup_input,
     check_delta,
     pair_distances,
@@ -43,6 +42,7 @@ from formation.safety.backup import (
 
 __all__ = [
     "FrameCheck",
+    "FrameState",
     "frame_backup",
     "frame_obstacle",
     "frame_problem",
@@ -76,13 +76,6 @@ def _s(speed, bp, dt, floor):
     """``s̄(σ) = s'(max(σ, σ_f))``: the stopping distance in the obstacle frame, floored at the
     speed the obstacle's acceleration can give within one step."""
     return stopping_distance(np.maximum(speed, floor), bp, 0.5 * dt, bp * dt)
-
-
-def _ds(speed, bp, dt, floor):
-    """``ds̄/dσ`` (0 below the floor)."""
-    eps = bp * dt
-    g = speed / bp + 0.5 * dt * speed / np.sqrt(speed * speed + eps * eps)
-    return g * (speed > floor)
 
 
 def _unit(x):
@@ -133,20 +126,6 @@ def _approach(xhat, Wt, sig, extra, bp, dt, floor, a_o, xturn=0.0):
     return np.maximum(a, 0.0) * k + mu, a, sg, k, mu
 
 
-def _next_speed_terms(P, V, U, center, v_o, a_o, dt, c, kappa, D):
-    """Nominal next ``w̃⁺`` (2, N) for input ``U`` (obstacle at ``c + v_oΔt``, velocity ``v_o``),
-    the next position ``P⁺``, the next distance ``r⁺`` to the nominal obstacle centre, the
-    worst-case addition to each ``‖w̃⁺‖`` — ``a_oΔt`` (the obstacle's velocity change, common
-    to all robots) plus ``turn = κ a_oΔt²/max(r⁺, D/2)`` (its position change, ≤ ½a_oΔt², turns
-    m̂ by at most twice that over ``r⁺``) — and ``turn``."""
-    P1 = P + V * dt + (c * dt * dt) * U
-    rel = P1 - (center + v_o * dt)[:, None]
-    m1, r1 = _unit(rel)
-    W1 = V + U * dt - v_o[:, None] - kappa * m1
-    turn = kappa * a_o * dt * dt / np.maximum(r1, 0.5 * D)
-    return W1, P1, r1, m1, a_o * dt + turn, turn
-
-
 def _floor(a_o, dt, kappa, D):
     """``σ_f = a_oΔt + 2κa_oΔt²/D``: the largest worst-case addition to a relative speed."""
     return a_o * dt + 2.0 * kappa * a_o * dt * dt / D
@@ -167,6 +146,250 @@ def _co_moving(W, sig, s, i, j, bp, dt, floor, kappa, D, turn=None):
     rho = kappa * (s[i] + s[j]) / D
     k = np.where(sb[i] >= sb[j], i, j)
     return (nr + rho) * T, (dr, nr, sb, T, rho, k, bpm)
+
+
+class FrameState:
+    """The state terms of the obstacle-frame barriers at one sample, computed once per cycle and
+    shared by the rows (:meth:`rows`, at the backup and at the cutting-plane points), the exact
+    check (:class:`FrameCheck`) and the backup (:attr:`Ub`).
+
+    Parameters are those of :func:`frame_rows`.  Attributes: ``bp`` (N,) ``β'``, ``kappa`` κ,
+    ``floor`` σ_f, ``W`` (2, N) ``w̃``, ``Ub`` (2, N) the evasive backup input [m/s²], ``h_o``
+    (N,) and ``h_p`` (one per pair) the obstacle and pair barriers [m] with their certified targets
+    ``t_o``, ``t_p``.  Every value is the same floating-point expression, with the same operands
+    in the same order, as in the per-call form (so the rows and margins are bit for bit those of
+    evaluating each call from the state)."""
+
+    def __init__(self, P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, index, cs):
+        bp, kappa, floor = params(beta, a_o, dt, D)
+        self.bp, self.kappa, self.floor = bp, kappa, floor
+        self.P, self.V, self.dt, self.a_o, self.D, self.d_min = P, V, dt, a_o, D, d_min
+        self.center, self.v_o, self.index, self.cs = center, v_o, index, tuple(cs)
+        self.g = min(1.0, gain * dt)
+        i, j = pairs
+        self.i, self.j = i, j
+        # the constants of s̄, s̄' and μ (each the same product as in the expressions)
+        eps = bp * dt
+        self._eps, self._eps2, self._lam = eps, eps * eps, 0.5 * dt
+        self._2bp, self._4bp2, self._2bp2 = 2.0 * bp, 4.0 * bp * bp, 2.0 * bp * bp
+        self._bpm = np.minimum(bp[i], bp[j])
+        xh, d_o = _unit(P - center[:, None])  # m̂ of relative(), and the centre distance
+        W = V - v_o[:, None] - kappa * xh
+        self.W = W
+        self.Ub = backup_input(W, beta, dt)
+        sig = np.sqrt((W * W).sum(axis=0))
+        s = _s(sig, bp, dt, floor)
+        self.h_o = d_o - D - _approach(xh, W, sig, 0.0, bp, dt, floor, a_o)[0]
+        self.t_o = self._target(self.h_o)
+        if i.size:
+            _, d = pair_distances(P, i, j)
+            b2, _ = _co_moving(W, sig, s, i, j, bp, dt, floor, kappa, D)
+            ss = s[i] + s[j]
+            self.use2 = b2 < ss
+            self._ss = ss
+            self.b2 = b2
+            self.h_p = d - d_min - np.minimum(ss, b2)
+            self.t_p = self._target(self.h_p)
+            self._hyp = np.hypot(*(P[:, i] - P[:, j]))  # the exact check's pair distances
+        else:
+            self.use2 = np.zeros(0, bool)
+            self.b2 = self.h_p = self.t_p = self._hyp = self._ss = np.zeros(0)
+        # per-cycle constants of the next states (integrator gains on a leading axis)
+        self._PV = P + V * dt
+        self._cn = (center + v_o * dt)[:, None]
+        self._vo = v_o[:, None]
+        self._kc = kappa * a_o * dt * dt
+        self._aodt = a_o * dt
+        self._halfD = 0.5 * D
+        self._half_ao = 0.5 * a_o * dt * dt
+        gains = [c * dt * dt for c in self.cs]
+        self._cc = np.array(gains).reshape(1, -1, 1)  # (1, C, 1)
+        self._ncc = np.array([-c for c in gains]).reshape(1, -1, 1)
+        self._cc4 = self._cc.reshape(1, -1, 1, 1)
+        self._layout = None
+
+    def _target(self, h):
+        return np.where(h >= 0.0, (1.0 - self.g) * h, h)
+
+    def _sbar(self, x):
+        """``s'(x)`` for ``x ≥ σ_f`` (:func:`stopping_distance` with ``β'``, ``λ = Δt/2``,
+        ``ε = β'Δt``): ``_s`` without its floor, which ``x`` already meets."""
+        xx = x * x
+        return xx / self._2bp + self._lam * (np.sqrt(xx + self._eps2) - self._eps)
+
+    def _dsbar(self, speed):
+        """``ds̄/dσ`` at ``speed`` (0 below the floor σ_f)."""
+        g = speed / self.bp + 0.5 * self.dt * speed / np.sqrt(speed * speed + self._eps2)
+        return g * (speed > self.floor)
+
+    def _next(self, U, cc):
+        """Next-state terms for the input ``U`` (2, N) or a stack (2, K, N), for every
+        integrator gain at once (``cc``: the gains c·Δt², on axis 1 of the result): the next
+        position ``P⁺``, the next distance ``r⁺`` to the nominal obstacle centre ``c + v_oΔt``
+        and its direction ``m̂⁺``, the nominal next ``w̃⁺`` (obstacle velocity ``v_o``), the
+        worst-case addition to each ``‖w̃⁺‖`` — ``a_oΔt`` (the obstacle's velocity change,
+        common to all robots) plus ``turn = κ a_oΔt²/max(r⁺, D/2)`` (its position change,
+        ≤ ½a_oΔt², turns m̂ by at most twice that over ``r⁺``) — and ``turn``; of shape
+        (2, C, [K,] N) or (C, [K,] N)."""
+        dt = self.dt
+        col = (2,) + (1,) * U.ndim  # a (2,) vector against (2, C, [K,] N)
+        if U.ndim == 2:
+            PV, V = self._PV[:, None, :], self.V
+        else:
+            PV, V = self._PV[:, None, None, :], self.V[:, None, :]
+        P1 = PV + cc * U[:, None]
+        rel = P1 - self._cn.reshape(col)
+        r1 = np.sqrt((rel * rel).sum(axis=0))
+        m1 = rel / np.maximum(r1, _TINY)
+        VU = V + U * dt - self._vo.reshape(col[:-1])
+        W1 = VU[:, None] - self.kappa * m1
+        turn = self._kc / np.maximum(r1, self._halfD)
+        return P1, r1, m1, W1, self._aodt + turn, turn
+
+    def rows(self, U0: np.ndarray | None = None, cut: bool = False) -> dict[str, np.ndarray]:
+        """The rows of :func:`frame_rows` at this state (same arguments ``U0``, ``cut``)."""
+        if U0 is None:
+            U0 = self.Ub
+        Ud = U0 if cut else self.Ub
+        dt, a_o, D, kappa, floor = self.dt, self.a_o, self.D, self.kappa, self.floor
+        i, j = self.i, self.j
+        cc = self._cc
+        Pd, rd, md, Wd, extra, turn = self._next(Ud, cc)
+        # tangent of the convex s̄(‖w̃⁺(u)‖ + extra) at U0 (m̂ of w̃⁺ held at Pd)
+        W0 = (self.V + U0 * dt - self._vo)[:, None] - kappa * md
+        sig0 = np.sqrt((W0 * W0).sum(axis=0))
+        w0hat = W0 / np.maximum(sig0, _TINY)
+        sr = sig0 + extra
+        grad = (dt * self._dsbar(sr))[None] * w0hat
+        sb = self._sbar(np.maximum(sr, floor)) - (grad * U0[:, None]).sum(axis=0)
+        sigd = np.sqrt((Wd * Wd).sum(axis=0))
+        wdh = Wd / np.maximum(sigd, _TINY)
+        C, N, R = cc.shape[1], Ud.shape[1], i.size
+        ca = np.empty((2, C, R + N))
+        cb = np.empty((2, C, R + N))
+        rhs = np.empty((C, R + N))
+        if R:
+            dP = Pd[..., i] - Pd[..., j]
+            dn = np.sqrt((dP * dP).sum(axis=0))
+            n = dP / np.maximum(dn, _TINY)
+            ln, nln = cc * n, self._ncc * n
+            base = dn - self.d_min - (ln * (Ud[:, i] - Ud[:, j])[:, None]).sum(axis=0)
+            ai = ln - grad[..., i]
+            aj = nln - grad[..., j]
+            K = base - sb[..., i] - sb[..., j]
+            use2 = self.use2
+            if use2.any():
+                # co-moving bound at Ud: value and gradient (m̂ held fixed)
+                sgd = sigd + extra
+                sbar = np.maximum(sgd, floor)
+                s1 = self._sbar(sbar)
+                gs = (dt * self._dsbar(sgd))[None] * wdh  # ∂s̄⁺/∂u per robot
+                dr = Wd[..., i] - Wd[..., j]
+                nr0 = np.sqrt((dr * dr).sum(axis=0))
+                nr = nr0 + turn[..., i] + turn[..., j]
+                sbi, sbj = sbar[..., i], sbar[..., j]
+                bpm = self._bpm
+                T = np.maximum(sbi, sbj) / bpm + dt
+                rho = kappa * (s1[..., i] + s1[..., j]) / D
+                km = np.where(sbi >= sbj, i, j)
+                B2 = (nr + rho) * T
+                rh = dr / np.maximum(nr0, _TINY)
+                wk = np.take_along_axis(wdh, km[None], axis=-1)
+                sk = np.take_along_axis(sbar, km, axis=-1)
+                gT = (dt / bpm) * wk * (sk > floor)  # ∂T/∂u_k, k the max robot
+                fac = nr + rho
+                kd = kappa / D
+                gi = T * (dt * rh + kd * gs[..., i]) + fac * gT * (km == i)
+                gj = T * (-dt * rh + kd * gs[..., j]) + fac * gT * (km == j)
+                K2 = (
+                    base
+                    - B2
+                    + (gi * Ud[:, None, i]).sum(axis=0)
+                    + (gj * Ud[:, None, j]).sum(axis=0)
+                )
+                ai = np.where(use2, ln - gi, ai)
+                aj = np.where(use2, nln - gj, aj)
+                K = np.where(use2, K2, K)
+            ca[..., :R] = -ai
+            cb[..., :R] = -aj
+            rhs[:, :R] = K - self.t_p
+        # obstacle: φ⁺ at Ud and its gradient (x̂⁺ and m̂ held)
+        xturn = sigd * a_o * dt * dt / np.maximum(rd, self._halfD)
+        a = -(md * Wd).sum(axis=0) + extra + xturn
+        sg = np.maximum(sigd + extra, floor)
+        k = self._sbar(sg) / np.maximum(sg, _TINY)
+        phi = np.maximum(a, 0.0) * k + a_o * sg * sg / self._4bp2
+        dsg = self._dsbar(sg)  # s̄'(σ)
+        above = sg > floor
+        dk = np.where(above, (dsg - k) / np.maximum(sg, _TINY), 0.0)  # k̄'(σ)
+        dmu = np.where(above, a_o * sg / self._2bp2, 0.0)
+        gphi = dt * ((a > 0.0) * (k * -md + (np.maximum(a, 0.0) * dk) * wdh) + dmu * wdh)
+        ao = cc * md - gphi
+        K = rd - self._half_ao - D - phi - (ao * Ud[:, None]).sum(axis=0)
+        ca[..., R:] = -ao
+        cb[..., R:] = 0.0 * ao
+        rhs[:, R:] = K - self.t_o
+        ca = ca.reshape(2, -1)
+        cb = cb.reshape(2, -1)
+        norm = np.maximum(np.sqrt((ca**2).sum(0) + (cb**2).sum(0)), _TINY)
+        res = dict(self.layout())
+        res["ca"] = ca / norm
+        res["cb"] = cb / norm
+        res["rhs"] = rhs.reshape(-1) / norm
+        return res
+
+    def layout(self) -> dict[str, np.ndarray]:
+        """The state-independent fields of the rows (kind, a, b, other; per integrator gain the
+        pair rows, then the robots' obstacle rows) and the barrier values ``h``.  With every
+        pair (:func:`_all_pairs`, the same arrays every cycle) the fields are read-only and
+        cached, so the filter reuses its concatenated row structure; with sensed pairs they
+        are built per cycle."""
+        if self._layout is not None:
+            return self._layout
+        i, j = self.i, self.j
+        N, C = self.P.shape[1], len(self.cs)
+        key = (N, C, self.index, id(i), id(j))
+        hit = _LAYOUTS.get(key)
+        if hit is None or hit["_i"] is not i or hit["_j"] is not j:
+            r = np.arange(N, dtype=np.intp)
+            R = i.size
+            kind = np.tile(np.r_[np.zeros(R, np.int8), np.ones(N, np.int8)], C)
+            a = np.tile(np.r_[np.asarray(i, np.intp), r], C)
+            b = np.tile(np.r_[np.asarray(j, np.intp), r], C)
+            other = np.tile(np.r_[np.full(R, -1, np.intp), np.full(N, self.index, np.intp)], C)
+            hit = {
+                "kind": kind,
+                "a": a,
+                "b": b,
+                "other": other,
+                "_layout": {"nan": np.full(kind.size, np.nan), "rob_b": np.where(b != a, b, -1)},
+            }
+            if _PAIRS.get(N, (None,))[0] is i:  # the cached full set: the same every cycle
+                for x in (kind, a, b, other, *hit["_layout"].values()):
+                    x.setflags(write=False)
+                if len(_LAYOUTS) > 16:
+                    _LAYOUTS.clear()
+                _LAYOUTS[key] = {**hit, "_i": i, "_j": j}
+        lay = {k: hit[k] for k in ("kind", "a", "b", "other", "_layout")}
+        lay["h"] = np.tile(np.concatenate([self.h_p, self.h_o]), C)
+        self._layout = lay
+        return lay
+
+
+_LAYOUTS: dict = {}
+_PAIRS: dict = {}
+
+
+def _all_pairs(N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair ``i < j`` (``np.triu_indices(N, 1)`` as intp), read-only, cached per N."""
+    hit = _PAIRS.get(N)
+    if hit is None:
+        i, j = np.triu_indices(N, 1)
+        hit = (i.astype(np.intp), j.astype(np.intp))
+        for x in hit:
+            x.setflags(write=False)
+        _PAIRS[N] = hit
+    return hit
 
 
 def frame_rows(
@@ -206,91 +429,12 @@ def frame_rows(
     obstacle term at the backup.
 
     Returns the dict of :func:`formation.safety.backup.backup_rows` (unit-norm rows; the
-    target is the certified ``min(h, (1 - γ)h)``, no ``rhs_safe``).
+    target is the certified ``min(h, (1 - γ)h)``, no ``rhs_safe``): per integrator gain the
+    pair rows, then the obstacle rows of every robot.  One call of :meth:`FrameState.rows`
+    (the state terms are computed once per state there).
     """
-    bp, kappa, floor = params(beta, a_o, dt, D)
-    g = min(1.0, gain * dt)
-    W = relative(P, V, center, v_o, kappa)
-    Ub = backup_input(W, beta, dt)
-    if U0 is None:
-        U0 = Ub
-    sig = np.sqrt((W * W).sum(axis=0))
-    s = _s(sig, bp, dt, floor)
-
-    def target(h):
-        return np.where(h >= 0.0, (1.0 - g) * h, h)
-
-    i, j = pairs
-    N = P.shape[1]
-    r = np.arange(N)
-    xh, d_o = _unit(P - center[:, None])
-    h_o = d_o - D - _approach(xh, W, sig, 0.0, bp, dt, floor, a_o)[0]
-    t_o = target(h_o)
-    if i.size:
-        _, d = pair_distances(P, i, j)
-        b2, _ = _co_moving(W, sig, s, i, j, bp, dt, floor, kappa, D)
-        use2 = b2 < s[i] + s[j]
-        h_p = d - d_min - np.minimum(s[i] + s[j], b2)
-        t_p = target(h_p)
-    # the distances, the co-moving bound and the obstacle's approach term (not all convex) are
-    # linearized at the backup (exact there, so the backup meets its rows) or, for the cutting
-    # planes at a QP answer (``cut=True``), at ``U0``; the ball bound always at ``U0``
-    Ud = U0 if cut else Ub
-    out: dict[str, list] = {k: [] for k in ("kind", "a", "b", "ca", "cb", "rhs", "h", "other")}
-    for c in cs:
-        Wd, Pd, rd, md, extra, turn = _next_speed_terms(P, V, Ud, center, v_o, a_o, dt, c, kappa, D)
-        # tangent of the convex s̄(‖w̃⁺(u)‖ + extra) at U0 (m̂ of w̃⁺ held at Pd)
-        W0 = V + U0 * dt - v_o[:, None] - kappa * md
-        w0hat, sig0 = _unit(W0)
-        sr = sig0 + extra
-        grad = (dt * _ds(sr, bp, dt, floor)) * w0hat
-        sb = _s(sr, bp, dt, floor) - (grad * U0).sum(axis=0)  # the tangent's value at u = 0
-        lin = c * dt * dt
-        wdh, sigd = _unit(Wd)
-        if i.size:
-            n, dn = _unit(Pd[:, i] - Pd[:, j])
-            base = dn - d_min - (lin * n * (Ud[:, i] - Ud[:, j])).sum(0)
-            # ball bound
-            ai = lin * n - grad[:, i]
-            aj = -lin * n - grad[:, j]
-            K = base - sb[i] - sb[j]
-            if use2.any():
-                # co-moving bound at Ud: value and gradient (m̂ held fixed)
-                sgd = sigd + extra
-                s1 = _s(sgd, bp, dt, floor)
-                gs = (dt * _ds(sgd, bp, dt, floor)) * wdh  # ∂s̄⁺/∂u per robot
-                B2, (dr, nr, sbar, T, rho, km, bpm) = _co_moving(
-                    Wd, sgd, s1, i, j, bp, dt, floor, kappa, D, turn
-                )
-                rh = dr / np.maximum(np.sqrt((dr * dr).sum(0)), _TINY)
-                gT = (dt / bpm) * wdh[:, km] * (sbar[km] > floor)  # ∂T/∂u_k, k the max robot
-                fac = nr + rho
-                gi = T * (dt * rh + (kappa / D) * gs[:, i]) + fac * gT * (km == i)
-                gj = T * (-dt * rh + (kappa / D) * gs[:, j]) + fac * gT * (km == j)
-                K2 = base - B2 + (gi * Ud[:, i]).sum(0) + (gj * Ud[:, j]).sum(0)
-                ai = np.where(use2, lin * n - gi, ai)
-                aj = np.where(use2, -lin * n - gj, aj)
-                K = np.where(use2, K2, K)
-            _append(out, "collision", i, j, -ai, -aj, K - t_p, h_p, np.full(i.size, -1))
-        # obstacle: φ⁺ at Ud and its gradient (x̂⁺ and m̂ held)
-        xturn = sigd * a_o * dt * dt / np.maximum(rd, 0.5 * D)
-        phi, a, sg, k, _mu = _approach(md, Wd, sigd, extra, bp, dt, floor, a_o, xturn)
-        dsg = _ds(sg, bp, dt, floor)  # s̄'(σ)
-        dk = np.where(sg > floor, (dsg - k) / np.maximum(sg, _TINY), 0.0)  # k̄'(σ)
-        dmu = np.where(sg > floor, a_o * sg / (2.0 * bp * bp), 0.0)
-        gphi = dt * ((a > 0.0) * (k * -md + (np.maximum(a, 0.0) * dk) * wdh) + dmu * wdh)
-        ai = lin * md - gphi
-        K = rd - 0.5 * a_o * dt * dt - D - phi - (ai * Ud).sum(0)
-        _append(out, "obstacle", r, r, -ai, 0.0 * ai, K - t_o, h_o, np.full(N, index))
-    res = {
-        k: np.concatenate(v, axis=-1) if k in ("ca", "cb") else np.concatenate(v)
-        for k, v in out.items()
-    }
-    norm = np.maximum(np.sqrt((res["ca"] ** 2).sum(0) + (res["cb"] ** 2).sum(0)), _TINY)
-    res["ca"] = res["ca"] / norm
-    res["cb"] = res["cb"] / norm
-    res["rhs"] = res["rhs"] / norm
-    return res
+    st = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, index, cs)
+    return st.rows(U0, cut)
 
 
 class FrameCheck:
@@ -299,60 +443,90 @@ class FrameCheck:
     ``margin(U)`` is the smallest ``h⁺_worst(U) - min(h, (1 - γ)h - δ)`` over the rows and the
     integrators, with ``h⁺_worst`` a lower bound of the next barrier value over every obstacle
     motion within its acceleration bound (relative speed ``‖w̃⁺‖ + a_oΔt + turn``, obstacle
-    distance minus ``½a_oΔt²``).  Same interface as :class:`formation.safety.backup.ExactCheck`.
+    distance minus ``½a_oΔt²``).  Same interface as :class:`formation.safety.backup.ExactCheck`:
+    ``U`` (2, N) gives a float, a stack (K, 2, N) a (K,) array (every input and every
+    integrator gain in one evaluation; the minimum is exact, so the same values as one pass
+    per input).  ``state``: a :class:`FrameState` of the same sample, whose terms are reused.
     """
 
     def __init__(
-        self, P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, cs, delta=CHECK_DELTA
+        self,
+        P,
+        V,
+        beta,
+        dt,
+        gain,
+        pairs,
+        d_min,
+        center,
+        v_o,
+        a_o,
+        D,
+        cs,
+        delta=CHECK_DELTA,
+        state: FrameState | None = None,
     ):
-        self.bp, self.kappa, self.floor = params(beta, a_o, dt, D)
-        self.P, self.V, self.center, self.v_o = P, V, center, v_o
-        self.dt, self.cs, self.a_o, self.D, self.d_min = dt, cs, a_o, D, d_min
-        self.i, self.j = pairs
-        g = min(1.0, gain * dt)
-        W = relative(P, V, center, v_o, self.kappa)
-        sig = np.sqrt((W * W).sum(axis=0))
-        s = _s(sig, self.bp, dt, self.floor)
-        i, j = self.i, self.j
-        b2, _ = _co_moving(W, sig, s, i, j, self.bp, dt, self.floor, self.kappa, D)
-        self.h_pair = np.hypot(*(P[:, i] - P[:, j])) - d_min - np.minimum(s[i] + s[j], b2)
-        xh, d_o = _unit(P - center[:, None])
-        self.h_obs = d_o - D - _approach(xh, W, sig, 0.0, self.bp, dt, self.floor, a_o)[0]
+        if state is None:
+            state = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, 0, cs)
+        st = self.state = state
+        self.bp, self.kappa, self.floor = st.bp, st.kappa, st.floor
+        self.i, self.j = st.i, st.j
+        g = st.g
+        self.h_pair = st._hyp - st.d_min - np.minimum(st._ss, st.b2)
+        self.h_obs = st.h_o
         delta = check_delta(g, delta)
         self._tp = np.minimum(self.h_pair, (1.0 - g) * self.h_pair - delta)
         self._to = np.minimum(self.h_obs, (1.0 - g) * self.h_obs - delta)
         self.target = np.concatenate([self._tp, self._to])
 
-    def next_h(self, U: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
-        """Worst-case next barrier values (pairs, obstacle) for input ``U`` and gain ``c``."""
-        dt, a_o, D = self.dt, self.a_o, self.D
-        W1, P1, r1, m1, extra, turn = _next_speed_terms(
-            self.P, self.V, U, self.center, self.v_o, a_o, dt, c, self.kappa, D
-        )
+    def next_h(self, U: np.ndarray, c: float | None = None):
+        """Worst-case next barrier values (pairs (C, ..., K), obstacle (C, ..., N)) for input
+        ``U`` (2, N) or a stack (M, 2, N), for every integrator gain of the state (``c``: that
+        gain only, as ``(pairs, obstacle)`` of shape (K,), (N,) for ``U`` (2, N))."""
+        st = self.state
+        Ut = U if U.ndim == 2 else np.moveaxis(U, -2, 0)
+        dt = st.dt
+        if c is None:
+            cc = st._cc if U.ndim == 2 else st._cc4
+        else:
+            cc = np.full((1, 1) + (1,) * (Ut.ndim - 1), c * dt * dt)
+        a_o, D = st.a_o, st.D
+        P1, r1, m1, W1, extra, turn = st._next(Ut, cc)
         n1 = np.sqrt((W1 * W1).sum(axis=0))
-        sig1 = n1 + extra
-        s1 = _s(sig1, self.bp, dt, self.floor)
-        i, j = self.i, self.j
-        hp = np.zeros(0)
+        sg = np.maximum(n1 + extra, st.floor)
+        s1 = st._sbar(sg)
+        i, j = st.i, st.j
+        hp = None
         if i.size:
-            b2, _ = _co_moving(W1, sig1, s1, i, j, self.bp, dt, self.floor, self.kappa, D, turn)
-            hp = np.hypot(*(P1[:, i] - P1[:, j])) - self.d_min - np.minimum(s1[i] + s1[j], b2)
-        xturn = n1 * a_o * dt * dt / np.maximum(r1, 0.5 * D)
-        phi = _approach(m1, W1, n1, extra, self.bp, dt, self.floor, a_o, xturn)[0]
-        ho = r1 - 0.5 * a_o * dt * dt - D - phi
+            dr = W1[..., i] - W1[..., j]
+            nr = np.sqrt((dr * dr).sum(axis=0)) + turn[..., i] + turn[..., j]
+            T = np.maximum(sg[..., i], sg[..., j]) / st._bpm + dt
+            ss = s1[..., i] + s1[..., j]
+            b2 = (nr + st.kappa * ss / D) * T
+            dP = P1[..., i] - P1[..., j]
+            hp = np.hypot(dP[0], dP[1]) - st.d_min - np.minimum(ss, b2)
+        xturn = n1 * a_o * dt * dt / np.maximum(r1, st._halfD)
+        a = -(m1 * W1).sum(axis=0) + extra + xturn
+        k = s1 / np.maximum(sg, _TINY)
+        phi = np.maximum(a, 0.0) * k + a_o * sg * sg / st._4bp2
+        ho = r1 - st._half_ao - D - phi
+        if c is not None:
+            ho = ho[0]
+            hp = hp[0] if hp is not None else np.zeros(0)
         return hp, ho
 
-    def margin(self, U: np.ndarray) -> float:
-        """The worst margin of the exact conditions at ``U``; a NaN counts as failed (-inf)."""
-        worst = np.inf
-        for c in self.cs:
-            hp, ho = self.next_h(U, c)
-            for m in ((hp - self._tp).min() if hp.size else np.inf, (ho - self._to).min()):
-                m = float(m)  # numpy's min keeps a NaN; Python's min() would drop it
-                if m != m:
-                    return -np.inf
-                worst = min(worst, m)
-        return worst
+    def margin(self, U: np.ndarray) -> float | np.ndarray:
+        """The worst margin of the exact conditions at ``U`` (2, N) (a float) or at each input
+        of a stack (K, 2, N) (a (K,) array); a NaN counts as failed (-inf)."""
+        hp, ho = self.next_h(U)
+        worst = (ho - self._to).min(axis=-1)
+        if hp is not None:
+            worst = np.minimum(worst, (hp - self._tp).min(axis=-1))
+        worst = worst.min(axis=0)  # over the integrators
+        if U.ndim == 2:
+            m = float(worst)
+            return -np.inf if m != m else m
+        return np.where(np.isnan(worst), -np.inf, worst)
 
 
 def frame_obstacle(obs, beta: np.ndarray) -> int | None:
@@ -390,8 +564,7 @@ def frame_problem(filt, P, V, obs, k: int, parts: list) -> tuple[dict, np.ndarra
         z = np.zeros(0, np.intp)
         pairs = (z, z)
     elif filt.sensing_radius is None or N < filt.sensing_from:
-        pairs = np.triu_indices(N, 1)
-        pairs = (pairs[0].astype(np.intp), pairs[1].astype(np.intp))
+        pairs = _all_pairs(N)
     else:
         from scipy.spatial import cKDTree
 
@@ -412,16 +585,17 @@ def frame_problem(filt, P, V, obs, k: int, parts: list) -> tuple[dict, np.ndarra
         pairs = (i, j)
     last = filt._last_u
     U0 = last if last is not None and last.shape == V.shape else None
-    args = (P, V, beta, dt, filt.collision_gain, pairs, d_min, center, v_o, a_o, D, k, filt._cs)
-    rows = frame_rows(*args, U0=U0)
+    gain = filt.collision_gain
+    st = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, k, filt._cs)
+    rows = st.rows(U0)
     m = rows["rhs"].size
     parts.append(rows_part(rows))
     check = {
         "exact": FrameCheck(
-            P, V, beta, dt, filt.collision_gain, pairs, d_min, center, v_o, a_o, D, filt._cs
+            P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, filt._cs, state=st
         ),
-        "args": args,
-        "rows_fn": functools.partial(frame_rows, cut=True),
+        "args": (),
+        "rows_fn": functools.partial(st.rows, cut=True),
         "count": int(m),
     }
-    return check, frame_backup(P, V, center, v_o, beta, a_o, dt)
+    return check, st.Ub
