@@ -78,6 +78,14 @@ def _s(speed, bp, dt, floor):
     return stopping_distance(np.maximum(speed, floor), bp, 0.5 * dt, bp * dt)
 
 
+_ADD = np.add.reduce
+
+
+def _sum2(x):
+    """``x.sum(axis=0)`` (the same reduction, without the method's wrapper)."""
+    return _ADD(x, 0)
+
+
 def _unit(x):
     n = np.sqrt((x * x).sum(axis=0))
     return x / np.maximum(n, _TINY), n
@@ -177,7 +185,7 @@ class FrameState:
         W = V - v_o[:, None] - kappa * xh
         self.W = W
         self.Ub = backup_input(W, beta, dt)
-        sig = np.sqrt((W * W).sum(axis=0))
+        sig = np.sqrt(_sum2(W * W))
         s = _s(sig, bp, dt, floor)
         self.h_o = d_o - D - _approach(xh, W, sig, 0.0, bp, dt, floor, a_o)[0]
         self.t_o = self._target(self.h_o)
@@ -206,7 +214,10 @@ class FrameState:
         self._cc = np.array(gains).reshape(1, -1, 1)  # (1, C, 1)
         self._ncc = np.array([-c for c in gains]).reshape(1, -1, 1)
         self._cc4 = self._cc.reshape(1, -1, 1, 1)
+        self._crow = np.arange(len(gains))[:, None]  # the integrator index, against (C, pairs)
+        self._any2 = bool(self.use2.any())
         self._layout = None
+        self._memo = None  # (U, a copy of U, next-state terms) of the last single check
 
     def _target(self, h):
         return np.where(h >= 0.0, (1.0 - self.g) * h, h)
@@ -239,74 +250,106 @@ class FrameState:
             PV, V = self._PV[:, None, None, :], self.V[:, None, :]
         P1 = PV + cc * U[:, None]
         rel = P1 - self._cn.reshape(col)
-        r1 = np.sqrt((rel * rel).sum(axis=0))
+        r1 = np.sqrt(_sum2(rel * rel))
         m1 = rel / np.maximum(r1, _TINY)
         VU = V + U * dt - self._vo.reshape(col[:-1])
         W1 = VU[:, None] - self.kappa * m1
         turn = self._kc / np.maximum(r1, self._halfD)
         return P1, r1, m1, W1, self._aodt + turn, turn
 
+    def _terms(self, U, cc, pairs: bool = True) -> dict:
+        """The next-state terms shared by the rows and the exact check at the input ``U``
+        (2, N) or (2, K, N), every integrator gain at once: those of :meth:`_next`, ``n1 =
+        ‖w̃⁺‖``, ``sgd = ‖w̃⁺‖ + extra``, ``sg = max(sgd, σ_f)``, ``s1 = s̄(sgd)``, the
+        obstacle's ``xturn``, approach speed ``a``, ``k = k̄``, ``phi = φ⁺`` and, with
+        ``pairs``, the co-moving bound ``b2`` with its parts ``dr``, ``nr0``, ``nr``, ``T``,
+        ``ss = s̄_i + s̄_j``, ``rho``."""
+        dt, a_o = self.dt, self.a_o
+        P1, r1, m1, W1, extra, turn = self._next(U, cc)
+        n1 = np.sqrt(_sum2(W1 * W1))
+        sgd = n1 + extra
+        sg = np.maximum(sgd, self.floor)
+        s1 = self._sbar(sg)
+        t = {"P1": P1, "r1": r1, "m1": m1, "W1": W1, "extra": extra, "turn": turn}
+        t.update(n1=n1, sgd=sgd, sg=sg, s1=s1)
+        i, j = self.i, self.j
+        if pairs and i.size:
+            dr = W1[..., i] - W1[..., j]
+            nr0 = np.sqrt(_sum2(dr * dr))
+            nr = nr0 + turn[..., i] + turn[..., j]
+            T = np.maximum(sg[..., i], sg[..., j]) / self._bpm + dt
+            ss = s1[..., i] + s1[..., j]
+            rho = self.kappa * ss / self.D
+            t.update(dr=dr, nr0=nr0, nr=nr, T=T, ss=ss, rho=rho, b2=(nr + rho) * T)
+        xturn = n1 * a_o * dt * dt / np.maximum(r1, self._halfD)
+        a = -_sum2(m1 * W1) + extra + xturn
+        k = s1 / np.maximum(sg, _TINY)
+        t.update(a=a, k=k, phi=np.maximum(a, 0.0) * k + a_o * sg * sg / self._4bp2)
+        return t
+
     def rows(self, U0: np.ndarray | None = None, cut: bool = False) -> dict[str, np.ndarray]:
-        """The rows of :func:`frame_rows` at this state (same arguments ``U0``, ``cut``)."""
+        """The rows of :func:`frame_rows` at this state (same arguments ``U0``, ``cut``).  The
+        cutting planes at the input of the exact check's last single evaluation reuse its
+        next-state terms (the filter cuts at the input it has just checked)."""
         if U0 is None:
             U0 = self.Ub
         Ud = U0 if cut else self.Ub
         dt, a_o, D, kappa, floor = self.dt, self.a_o, self.D, self.kappa, self.floor
         i, j = self.i, self.j
         cc = self._cc
-        Pd, rd, md, Wd, extra, turn = self._next(Ud, cc)
-        # tangent of the convex s̄(‖w̃⁺(u)‖ + extra) at U0 (m̂ of w̃⁺ held at Pd)
-        W0 = (self.V + U0 * dt - self._vo)[:, None] - kappa * md
-        sig0 = np.sqrt((W0 * W0).sum(axis=0))
-        w0hat = W0 / np.maximum(sig0, _TINY)
-        sr = sig0 + extra
-        grad = (dt * self._dsbar(sr))[None] * w0hat
-        sb = self._sbar(np.maximum(sr, floor)) - (grad * U0[:, None]).sum(axis=0)
-        sigd = np.sqrt((Wd * Wd).sum(axis=0))
+        memo = self._memo
+        if cut and memo is not None and memo[0] is U0 and np.array_equal(memo[1], U0):
+            t = memo[2]
+        else:
+            t = self._terms(Ud, cc, self._any2)
+        Pd, rd, md, Wd, extra = (t[k] for k in ("P1", "r1", "m1", "W1", "extra"))
+        sigd, sg = t["n1"], t["sg"]
         wdh = Wd / np.maximum(sigd, _TINY)
+        # tangent of the convex s̄(‖w̃⁺(u)‖ + extra) at U0 (m̂ of w̃⁺ held at Pd); at U0 = Ud
+        # (cutting planes) w̃⁺(U0) is Wd, the same expression, and the tangent's terms are the
+        # co-moving bound's
+        gs = None
+        if U0 is Ud:
+            gs = grad = (dt * self._dsbar(t["sgd"]))[None] * wdh
+            s0 = t["s1"]
+        else:
+            W0 = (self.V + U0 * dt - self._vo)[:, None] - kappa * md
+            sig0 = np.sqrt(_sum2(W0 * W0))
+            w0hat = W0 / np.maximum(sig0, _TINY)
+            sr = sig0 + extra
+            grad = (dt * self._dsbar(sr))[None] * w0hat
+            s0 = self._sbar(np.maximum(sr, floor))
+        sb = s0 - _sum2(grad * U0[:, None])
         C, N, R = cc.shape[1], Ud.shape[1], i.size
         ca = np.empty((2, C, R + N))
         cb = np.empty((2, C, R + N))
         rhs = np.empty((C, R + N))
         if R:
             dP = Pd[..., i] - Pd[..., j]
-            dn = np.sqrt((dP * dP).sum(axis=0))
+            dn = np.sqrt(_sum2(dP * dP))
             n = dP / np.maximum(dn, _TINY)
             ln, nln = cc * n, self._ncc * n
-            base = dn - self.d_min - (ln * (Ud[:, i] - Ud[:, j])[:, None]).sum(axis=0)
+            base = dn - self.d_min - _sum2(ln * (Ud[:, i] - Ud[:, j])[:, None])
             ai = ln - grad[..., i]
             aj = nln - grad[..., j]
             K = base - sb[..., i] - sb[..., j]
             use2 = self.use2
-            if use2.any():
+            if self._any2:
                 # co-moving bound at Ud: value and gradient (m̂ held fixed)
-                sgd = sigd + extra
-                sbar = np.maximum(sgd, floor)
-                s1 = self._sbar(sbar)
-                gs = (dt * self._dsbar(sgd))[None] * wdh  # ∂s̄⁺/∂u per robot
-                dr = Wd[..., i] - Wd[..., j]
-                nr0 = np.sqrt((dr * dr).sum(axis=0))
-                nr = nr0 + turn[..., i] + turn[..., j]
-                sbi, sbj = sbar[..., i], sbar[..., j]
+                if gs is None:  # ∂s̄⁺/∂u per robot
+                    gs = (dt * self._dsbar(t["sgd"]))[None] * wdh
+                dr, nr0, nr, T, rho = (t[k] for k in ("dr", "nr0", "nr", "T", "rho"))
                 bpm = self._bpm
-                T = np.maximum(sbi, sbj) / bpm + dt
-                rho = kappa * (s1[..., i] + s1[..., j]) / D
-                km = np.where(sbi >= sbj, i, j)
-                B2 = (nr + rho) * T
+                km = np.where(sg[..., i] >= sg[..., j], i, j)
                 rh = dr / np.maximum(nr0, _TINY)
-                wk = np.take_along_axis(wdh, km[None], axis=-1)
-                sk = np.take_along_axis(sbar, km, axis=-1)
+                wk = wdh[:, self._crow, km]  # w̃⁺/‖w̃⁺‖ and σ̄ of each pair's robot k
+                sk = sg[self._crow, km]
                 gT = (dt / bpm) * wk * (sk > floor)  # ∂T/∂u_k, k the max robot
                 fac = nr + rho
                 kd = kappa / D
                 gi = T * (dt * rh + kd * gs[..., i]) + fac * gT * (km == i)
                 gj = T * (-dt * rh + kd * gs[..., j]) + fac * gT * (km == j)
-                K2 = (
-                    base
-                    - B2
-                    + (gi * Ud[:, None, i]).sum(axis=0)
-                    + (gj * Ud[:, None, j]).sum(axis=0)
-                )
+                K2 = base - t["b2"] + _sum2(gi * Ud[:, None, i]) + _sum2(gj * Ud[:, None, j])
                 ai = np.where(use2, ln - gi, ai)
                 aj = np.where(use2, nln - gj, aj)
                 K = np.where(use2, K2, K)
@@ -314,24 +357,20 @@ class FrameState:
             cb[..., :R] = -aj
             rhs[:, :R] = K - self.t_p
         # obstacle: φ⁺ at Ud and its gradient (x̂⁺ and m̂ held)
-        xturn = sigd * a_o * dt * dt / np.maximum(rd, self._halfD)
-        a = -(md * Wd).sum(axis=0) + extra + xturn
-        sg = np.maximum(sigd + extra, floor)
-        k = self._sbar(sg) / np.maximum(sg, _TINY)
-        phi = np.maximum(a, 0.0) * k + a_o * sg * sg / self._4bp2
+        a, k, phi = t["a"], t["k"], t["phi"]
         dsg = self._dsbar(sg)  # s̄'(σ)
         above = sg > floor
         dk = np.where(above, (dsg - k) / np.maximum(sg, _TINY), 0.0)  # k̄'(σ)
         dmu = np.where(above, a_o * sg / self._2bp2, 0.0)
         gphi = dt * ((a > 0.0) * (k * -md + (np.maximum(a, 0.0) * dk) * wdh) + dmu * wdh)
         ao = cc * md - gphi
-        K = rd - self._half_ao - D - phi - (ao * Ud[:, None]).sum(axis=0)
+        K = rd - self._half_ao - D - phi - _sum2(ao * Ud[:, None])
         ca[..., R:] = -ao
         cb[..., R:] = 0.0 * ao
         rhs[:, R:] = K - self.t_o
         ca = ca.reshape(2, -1)
         cb = cb.reshape(2, -1)
-        norm = np.maximum(np.sqrt((ca**2).sum(0) + (cb**2).sum(0)), _TINY)
+        norm = np.maximum(np.sqrt(_sum2(ca**2) + _sum2(cb**2)), _TINY)
         res = dict(self.layout())
         res["ca"] = ca / norm
         res["cb"] = cb / norm
@@ -371,7 +410,7 @@ class FrameState:
                     _LAYOUTS.clear()
                 _LAYOUTS[key] = {**hit, "_i": i, "_j": j}
         lay = {k: hit[k] for k in ("kind", "a", "b", "other", "_layout")}
-        lay["h"] = np.tile(np.concatenate([self.h_p, self.h_o]), C)
+        lay["h"] = np.concatenate([self.h_p, self.h_o] * C)
         self._layout = lay
         return lay
 
@@ -484,32 +523,19 @@ class FrameCheck:
         ``U`` (2, N) or a stack (M, 2, N), for every integrator gain of the state (``c``: that
         gain only, as ``(pairs, obstacle)`` of shape (K,), (N,) for ``U`` (2, N))."""
         st = self.state
-        Ut = U if U.ndim == 2 else np.moveaxis(U, -2, 0)
-        dt = st.dt
+        Ut = U if U.ndim == 2 else U.transpose(1, 0, 2)
         if c is None:
             cc = st._cc if U.ndim == 2 else st._cc4
         else:
-            cc = np.full((1, 1) + (1,) * (Ut.ndim - 1), c * dt * dt)
-        a_o, D = st.a_o, st.D
-        P1, r1, m1, W1, extra, turn = st._next(Ut, cc)
-        n1 = np.sqrt((W1 * W1).sum(axis=0))
-        sg = np.maximum(n1 + extra, st.floor)
-        s1 = st._sbar(sg)
-        i, j = st.i, st.j
+            cc = np.full((1, 1) + (1,) * (Ut.ndim - 1), c * st.dt * st.dt)
+        t = st._terms(Ut, cc)
+        if c is None and U.ndim == 2:  # the filter's cutting planes may follow at this input
+            st._memo = (U, U.copy(), t)
         hp = None
-        if i.size:
-            dr = W1[..., i] - W1[..., j]
-            nr = np.sqrt((dr * dr).sum(axis=0)) + turn[..., i] + turn[..., j]
-            T = np.maximum(sg[..., i], sg[..., j]) / st._bpm + dt
-            ss = s1[..., i] + s1[..., j]
-            b2 = (nr + st.kappa * ss / D) * T
-            dP = P1[..., i] - P1[..., j]
-            hp = np.hypot(dP[0], dP[1]) - st.d_min - np.minimum(ss, b2)
-        xturn = n1 * a_o * dt * dt / np.maximum(r1, st._halfD)
-        a = -(m1 * W1).sum(axis=0) + extra + xturn
-        k = s1 / np.maximum(sg, _TINY)
-        phi = np.maximum(a, 0.0) * k + a_o * sg * sg / st._4bp2
-        ho = r1 - st._half_ao - D - phi
+        if st.i.size:
+            dP = t["P1"][..., st.i] - t["P1"][..., st.j]
+            hp = np.hypot(dP[0], dP[1]) - st.d_min - np.minimum(t["ss"], t["b2"])
+        ho = t["r1"] - st._half_ao - st.D - t["phi"]
         if c is not None:
             ho = ho[0]
             hp = hp[0] if hp is not None else np.zeros(0)
