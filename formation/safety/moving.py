@@ -274,13 +274,15 @@ class FrameState:
         t.update(n1=n1, sgd=sgd, sg=sg, s1=s1)
         i, j = self.i, self.j
         if pairs and i.size:
-            dr = W1[..., i] - W1[..., j]
+            dr = W1.take(i, -1) - W1.take(j, -1)
             nr0 = np.sqrt(_sum2(dr * dr))
-            nr = nr0 + turn[..., i] + turn[..., j]
-            T = np.maximum(sg[..., i], sg[..., j]) / self._bpm + dt
-            ss = s1[..., i] + s1[..., j]
+            nr = nr0 + turn.take(i, -1) + turn.take(j, -1)
+            sgi, sgj = sg.take(i, -1), sg.take(j, -1)
+            T = np.maximum(sgi, sgj) / self._bpm + dt
+            ss = s1.take(i, -1) + s1.take(j, -1)
             rho = self.kappa * ss / self.D
-            t.update(dr=dr, nr0=nr0, nr=nr, T=T, ss=ss, rho=rho, b2=(nr + rho) * T)
+            t.update(dr=dr, nr0=nr0, nr=nr, sgi=sgi, sgj=sgj, T=T, ss=ss, rho=rho)
+            t["b2"] = (nr + rho) * T
         xturn = n1 * a_o * dt * dt / np.maximum(r1, self._halfD)
         a = -_sum2(m1 * W1) + extra + xturn
         k = s1 / np.maximum(sg, _TINY)
@@ -325,14 +327,15 @@ class FrameState:
         cb = np.empty((2, C, R + N))
         rhs = np.empty((C, R + N))
         if R:
-            dP = Pd[..., i] - Pd[..., j]
+            dP = Pd.take(i, -1) - Pd.take(j, -1)
             dn = np.sqrt(_sum2(dP * dP))
             n = dP / np.maximum(dn, _TINY)
             ln, nln = cc * n, self._ncc * n
-            base = dn - self.d_min - _sum2(ln * (Ud[:, i] - Ud[:, j])[:, None])
-            ai = ln - grad[..., i]
-            aj = nln - grad[..., j]
-            K = base - sb[..., i] - sb[..., j]
+            Udi, Udj = Ud.take(i, -1), Ud.take(j, -1)
+            base = dn - self.d_min - _sum2(ln * (Udi - Udj)[:, None])
+            ai = ln - grad.take(i, -1)
+            aj = nln - grad.take(j, -1)
+            K = base - sb.take(i, -1) - sb.take(j, -1)
             use2 = self.use2
             if self._any2:
                 # co-moving bound at Ud: value and gradient (m̂ held fixed)
@@ -340,16 +343,16 @@ class FrameState:
                     gs = (dt * self._dsbar(t["sgd"]))[None] * wdh
                 dr, nr0, nr, T, rho = (t[k] for k in ("dr", "nr0", "nr", "T", "rho"))
                 bpm = self._bpm
-                km = np.where(sg[..., i] >= sg[..., j], i, j)
+                km = np.where(t["sgi"] >= t["sgj"], i, j)
                 rh = dr / np.maximum(nr0, _TINY)
                 wk = wdh[:, self._crow, km]  # w̃⁺/‖w̃⁺‖ and σ̄ of each pair's robot k
                 sk = sg[self._crow, km]
                 gT = (dt / bpm) * wk * (sk > floor)  # ∂T/∂u_k, k the max robot
                 fac = nr + rho
                 kd = kappa / D
-                gi = T * (dt * rh + kd * gs[..., i]) + fac * gT * (km == i)
-                gj = T * (-dt * rh + kd * gs[..., j]) + fac * gT * (km == j)
-                K2 = base - t["b2"] + _sum2(gi * Ud[:, None, i]) + _sum2(gj * Ud[:, None, j])
+                gi = T * (dt * rh + kd * gs.take(i, -1)) + fac * gT * (km == i)
+                gj = T * (-dt * rh + kd * gs.take(j, -1)) + fac * gT * (km == j)
+                K2 = base - t["b2"] + _sum2(gi * Udi[:, None]) + _sum2(gj * Udj[:, None])
                 ai = np.where(use2, ln - gi, ai)
                 aj = np.where(use2, nln - gj, aj)
                 K = np.where(use2, K2, K)
@@ -533,7 +536,7 @@ class FrameCheck:
             st._memo = (U, U.copy(), t)
         hp = None
         if st.i.size:
-            dP = t["P1"][..., st.i] - t["P1"][..., st.j]
+            dP = t["P1"].take(st.i, -1) - t["P1"].take(st.j, -1)
             hp = np.hypot(dP[0], dP[1]) - st.d_min - np.minimum(t["ss"], t["b2"])
         ho = t["r1"] - st._half_ao - st.D - t["phi"]
         if c is not None:
