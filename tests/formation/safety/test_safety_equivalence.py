@@ -9,7 +9,9 @@ the bit-equal share is asserted too).  Scenes: the issue's conflict scenarios of
 ``_scenarios.py`` (swap, static and moving obstacle, a pursuing obstacle, random goals in the
 arena with N = 20 and 50, both integrators, measurement noise) and the benchmark's ring scene
 (two obstacles, one crossing, overstretch, 4 virtual agents per edge) driven by the formation
-controller.
+controller.  Row-level tests compare the stopping-ball rows and exact check, and the
+moving-obstacle frame's rows, exact check (stacked inputs, the cutting planes reusing its terms)
+and backup, array by array with the frozen copy.
 """
 
 from __future__ import annotations
@@ -183,3 +185,106 @@ def test_row_kernels_bit_equal_to_previous_implementation():
                 assert a.dtype == b.dtype and np.array_equal(a, b), (trial, key)
                 if a.dtype.kind == "f":
                     assert np.array_equal(np.signbit(a), np.signbit(b)), (trial, key)
+
+
+def _frame_case(rng, trial):
+    """A random obstacle-frame state: N = 1..11 robots, one obstacle (declared a_o 0, 0.1 or
+    0.15 m/s², at constant velocity or not), all pairs or none, one or both integrators."""
+    N = int(rng.integers(1, 12))
+    P = rng.uniform(-1.5, 1.5, (2, N))
+    V = rng.normal(0.0, 0.3, (2, N)) * (rng.random() < 0.8)  # sometimes all at rest
+    beta = np.full(N, 0.5) if trial % 3 else rng.uniform(0.3, 1.0, N)
+    dt = (0.01, 0.033, 0.02)[trial % 3]
+    a_o = (0.0, 0.1, 0.15)[trial % 3] if trial % 7 else 0.0
+    center, v_o = rng.uniform(-0.5, 0.5, 2), rng.normal(0.0, 0.3, 2)
+    i, j = (x.astype(np.intp) for x in np.triu_indices(N, 1))
+    if trial % 5 == 0:
+        i, j = i[:0], j[:0]
+    cs = ((0.5,), (1.0,), (0.5, 1.0))[trial % 3]
+    return (P, V, beta, dt, 3.0, (i, j), 0.15, center, v_o, a_o, 0.245, 0, cs)
+
+
+def _same_rows(ra, rb, where):
+    assert set(ra) <= set(rb), where
+    for key, a in ra.items():
+        b = rb[key]
+        assert a.dtype == b.dtype and np.array_equal(a, b), (where, key)
+        if a.dtype.kind == "f":
+            assert np.array_equal(np.signbit(a), np.signbit(b)), (where, key)
+
+
+def test_frame_kernels_bit_equal_to_previous_implementation():
+    """The moving-obstacle frame (``formation.safety.moving``): the rows (every array, the
+    sign of zeros included; at the backup, at a given linearization point, as cutting planes,
+    and as cutting planes right after the exact check evaluated the same input, whose terms
+    they reuse), the exact check's targets, its margins of one input and of a stack (against
+    one call per input of the frozen copy), the per-gain next values and the backup equal the
+    frozen copy's."""
+    from benchmarks._baseline_safety import moving as old
+    from formation.safety import moving as new
+
+    rng = np.random.default_rng(11)
+    for trial in range(150):
+        args = _frame_case(rng, trial)
+        P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
+        N = P.shape[1]
+        U0 = rng.uniform(-1.0, 1.0, (2, N))
+        for kw in ({}, {"U0": U0}, {"U0": U0, "cut": True}):
+            _same_rows(old.frame_rows(*args, **kw), new.frame_rows(*args, **kw), (trial, kw))
+        st = new.FrameState(*args)
+        assert np.array_equal(st.Ub, old.frame_backup(P, V, c, v_o, beta, a_o, dt))
+        ca = old.FrameCheck(P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs)
+        cb = new.FrameCheck(P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs, state=st)
+        assert np.array_equal(ca.target, cb.target)
+        assert np.array_equal(ca.h_pair, cb.h_pair) and np.array_equal(ca.h_obs, cb.h_obs)
+        scale = 1.0 + 2.0 * (trial % 2)  # in and outside the box
+        Us = scale * rng.uniform(-1.0, 1.0, (7, 2, N))
+        stacked = cb.margin(Us)
+        assert stacked.shape == (7,)
+        for k, U in enumerate(Us):
+            m = ca.margin(U)
+            assert cb.margin(U) == m == stacked[k], (trial, k)
+            for gain_c in cs:
+                for x, y in zip(ca.next_h(U, gain_c), cb.next_h(U, gain_c)):
+                    assert np.array_equal(x, y) and np.array_equal(np.signbit(x), np.signbit(y))
+            # the filter's order: check U, then cut at U (the terms of the check reused)
+            cb.margin(U)
+            rows = st.rows(U, cut=True)
+            _same_rows(old.frame_rows(*args, U0=U, cut=True), rows, (trial, k, "memo"))
+
+
+def test_frame_cut_rows_do_not_reuse_a_changed_input():
+    """The cutting planes reuse the exact check's terms only for the very input it evaluated:
+    an input changed in place after the check gets rows of its own (the frozen copy's)."""
+    from benchmarks._baseline_safety import moving as old
+    from formation.safety import moving as new
+
+    rng = np.random.default_rng(5)
+    args = _frame_case(rng, 1)
+    P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
+    st = new.FrameState(*args)
+    check = new.FrameCheck(P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs, state=st)
+    U = rng.uniform(-1.0, 1.0, (2, P.shape[1]))
+    check.margin(U)
+    before = st.rows(U, cut=True)
+    U[:, 0] += 0.25
+    after = st.rows(U, cut=True)
+    _same_rows(old.frame_rows(*args, U0=U, cut=True), after, "changed input")
+    assert not np.array_equal(before["rhs"], after["rhs"])
+
+
+def test_frame_margin_counts_nan_as_failed_per_input():
+    """A NaN in one input of a stack fails that input alone (-inf), as one call per input
+    does; the single-input margin is -inf too."""
+    from formation.safety import moving as new
+
+    rng = np.random.default_rng(2)
+    args = _frame_case(rng, 2)
+    P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
+    check = new.FrameCheck(P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs)
+    Us = rng.uniform(-0.5, 0.5, (3, 2, P.shape[1]))
+    Us[1, 0, 0] = np.nan
+    m = check.margin(Us)
+    assert m[1] == -np.inf and np.isfinite(m[[0, 2]]).all()
+    assert check.margin(Us[1]) == -np.inf
+    assert m[0] == check.margin(Us[0]) and m[2] == check.margin(Us[2])
