@@ -14,8 +14,9 @@ the cached row structure; the same decisions, checked step by step in
 ``tests/formation/safety/test_safety_equivalence.py``) and the
 former default (``cbf_form="exact"``, piqp), in alternating rounds of one process, on the same
 scene and on states taken from the issue's conflict scenarios (six robots swapping through the
-centre; 50 robots with random goals in the arena), mid-run.  The case label gives the ratio
-baseline / new of the same run.
+centre, without and with an obstacle moving through it — the moving obstacle's frame form of
+``formation.safety.moving``; 50 robots with random goals in the arena), mid-run.  The case label
+gives the ratio baseline / new of the same run.
 """
 
 from __future__ import annotations
@@ -77,6 +78,29 @@ def _conflict_state(N: int, steps: int = 150):
         P, V = P + V * dt + 0.5 * u * dt * dt, V + u * dt
     U = np.clip(goals - P - 1.6 * V, -1.0, 1.0)
     return P, V, U, opts
+
+
+def _moving_state(N: int = 6, steps: int = 150):
+    """A mid-run state of the swap with the obstacle moving through the centre
+    (``(0.6 cos 0.5t, 0)``, declared acceleration bound 0.15 m/s², r = 0.16 m), default filter:
+    the moving obstacle's frame form (one moving obstacle, no walls)."""
+    ang = np.linspace(0.0, 2 * np.pi, N, endpoint=False) + 0.1
+    P = 0.9 * np.stack([np.cos(ang), np.sin(ang)])
+    goals, V = -P, np.zeros_like(P)
+    opts = dict(d_min=0.15, accel_max=1.0)
+    f = SafetyFilter(**opts)
+    dt = 0.01
+
+    def obstacle(t):
+        c = (0.6 * np.cos(0.5 * t), 0.0)
+        return [Obstacle(c, (-0.3 * np.sin(0.5 * t), 0.0), 0.16, accel_max=0.15)]
+
+    for k in range(steps):
+        U = np.clip(goals - P - 1.6 * V, -1.0, 1.0)
+        u = f.filter(P, V, U, obstacle(k * dt)).u
+        P, V = P + V * dt + 0.5 * u * dt * dt, V + u * dt
+    U = np.clip(goals - P - 1.6 * V, -1.0, 1.0)
+    return P, V, U, obstacle(steps * dt), opts
 
 
 def _side_by_side(case, options, args, repeat, target):
@@ -145,6 +169,13 @@ def run(quick: bool = False) -> list[dict]:
             label = "swap mid-run" if N == 6 else "random goals mid-run, arena"
             rows.extend(
                 _side_by_side(f"N={N}, {label}", oc, (Pc, Vc, Uc, ()), repeat, TARGET_US.get(N))
+            )
+        if N == 6:  # the same swap with an obstacle moving through the centre (its frame form)
+            Pm, Vm, Um, om, optm = _moving_state(N)
+            rows.extend(
+                _side_by_side(
+                    f"N={N}, swap mid-run, moving obstacle", optm, (Pm, Vm, Um, om), repeat, None
+                )
             )
         for solver in solvers:
             f = SafetyFilter(**{**options, **OLD_DEFAULT, "solver": solver})
