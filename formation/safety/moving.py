@@ -190,7 +190,7 @@ class FrameState:
         self.h_o = d_o - D - _approach(xh, W, sig, 0.0, bp, dt, floor, a_o)[0]
         self.t_o = self._target(self.h_o)
         if i.size:
-            _, d = pair_distances(P, i, j)
+            dp, d = pair_distances(P, i, j)
             b2, _ = _co_moving(W, sig, s, i, j, bp, dt, floor, kappa, D)
             ss = s[i] + s[j]
             self.use2 = b2 < ss
@@ -198,7 +198,7 @@ class FrameState:
             self.b2 = b2
             self.h_p = d - d_min - np.minimum(ss, b2)
             self.t_p = self._target(self.h_p)
-            self._hyp = np.hypot(*(P[:, i] - P[:, j]))  # the exact check's pair distances
+            self._hyp = np.hypot(*dp)  # the exact check's pair distances
         else:
             self.use2 = np.zeros(0, bool)
             self.b2 = self.h_p = self.t_p = self._hyp = self._ss = np.zeros(0)
@@ -217,20 +217,32 @@ class FrameState:
         self._crow = np.arange(len(gains))[:, None]  # the integrator index, against (C, pairs)
         self._any2 = bool(self.use2.any())
         self._layout = None
+        self._full: dict = {}  # the per-robot constants broadcast to an evaluation's shape
         self._memo = None  # (U, a copy of U, next-state terms) of the last single check
 
     def _target(self, h):
         return np.where(h >= 0.0, (1.0 - self.g) * h, h)
 
+    def _c(self, shape):
+        """``(β', 2β', ε, ε², 4β'², 2β'²)`` broadcast to ``shape`` (C, [K,] N), contiguous: the
+        same values, without numpy's broadcasting in each operation on these small arrays."""
+        hit = self._full.get(shape)
+        if hit is None:
+            base = (self.bp, self._2bp, self._eps, self._eps2, self._4bp2, self._2bp2)
+            hit = self._full[shape] = tuple(np.broadcast_to(x, shape).copy() for x in base)
+        return hit
+
     def _sbar(self, x):
         """``s'(x)`` for ``x ≥ σ_f`` (:func:`stopping_distance` with ``β'``, ``λ = Δt/2``,
         ``ε = β'Δt``): ``_s`` without its floor, which ``x`` already meets."""
+        _bp, b2, eps, eps2, _b4, _b22 = self._c(x.shape)
         xx = x * x
-        return xx / self._2bp + self._lam * (np.sqrt(xx + self._eps2) - self._eps)
+        return xx / b2 + self._lam * (np.sqrt(xx + eps2) - eps)
 
     def _dsbar(self, speed):
         """``ds̄/dσ`` at ``speed`` (0 below the floor σ_f)."""
-        g = speed / self.bp + 0.5 * self.dt * speed / np.sqrt(speed * speed + self._eps2)
+        bp, _b2, _eps, eps2, _b4, _b22 = self._c(speed.shape)
+        g = speed / bp + 0.5 * self.dt * speed / np.sqrt(speed * speed + eps2)
         return g * (speed > self.floor)
 
     def _next(self, U, cc):
@@ -240,8 +252,8 @@ class FrameState:
         and its direction ``m̂⁺``, the nominal next ``w̃⁺`` (obstacle velocity ``v_o``), the
         worst-case addition to each ``‖w̃⁺‖`` — ``a_oΔt`` (the obstacle's velocity change,
         common to all robots) plus ``turn = κ a_oΔt²/max(r⁺, D/2)`` (its position change,
-        ≤ ½a_oΔt², turns m̂ by at most twice that over ``r⁺``) — and ``turn``; of shape
-        (2, C, [K,] N) or (C, [K,] N)."""
+        ≤ ½a_oΔt², turns m̂ by at most twice that over ``r⁺``) — ``turn`` and
+        ``max(r⁺, D/2)``; of shape (2, C, [K,] N) or (C, [K,] N)."""
         dt = self.dt
         col = (2,) + (1,) * U.ndim  # a (2,) vector against (2, C, [K,] N)
         if U.ndim == 2:
@@ -254,8 +266,9 @@ class FrameState:
         m1 = rel / np.maximum(r1, _TINY)
         VU = V + U * dt - self._vo.reshape(col[:-1])
         W1 = VU[:, None] - self.kappa * m1
-        turn = self._kc / np.maximum(r1, self._halfD)
-        return P1, r1, m1, W1, self._aodt + turn, turn
+        rD = np.maximum(r1, self._halfD)
+        turn = self._kc / rD
+        return P1, r1, m1, W1, self._aodt + turn, turn, rD
 
     def _terms(self, U, cc, pairs: bool = True) -> dict:
         """The next-state terms shared by the rows and the exact check at the input ``U``
@@ -265,7 +278,7 @@ class FrameState:
         ``pairs``, the co-moving bound ``b2`` with its parts ``dr``, ``nr0``, ``nr``, ``T``,
         ``ss = s̄_i + s̄_j``, ``rho``."""
         dt, a_o = self.dt, self.a_o
-        P1, r1, m1, W1, extra, turn = self._next(U, cc)
+        P1, r1, m1, W1, extra, turn, rD = self._next(U, cc)
         n1 = np.sqrt(_sum2(W1 * W1))
         sgd = n1 + extra
         sg = np.maximum(sgd, self.floor)
@@ -283,10 +296,11 @@ class FrameState:
             rho = self.kappa * ss / self.D
             t.update(dr=dr, nr0=nr0, nr=nr, sgi=sgi, sgj=sgj, T=T, ss=ss, rho=rho)
             t["b2"] = (nr + rho) * T
-        xturn = n1 * a_o * dt * dt / np.maximum(r1, self._halfD)
+        xturn = n1 * a_o * dt * dt / rD
         a = -_sum2(m1 * W1) + extra + xturn
         k = s1 / np.maximum(sg, _TINY)
-        t.update(a=a, k=k, phi=np.maximum(a, 0.0) * k + a_o * sg * sg / self._4bp2)
+        b4 = self._c(sg.shape)[4]
+        t.update(a=a, k=k, phi=np.maximum(a, 0.0) * k + a_o * sg * sg / b4)
         return t
 
     def rows(self, U0: np.ndarray | None = None, cut: bool = False) -> dict[str, np.ndarray]:
@@ -364,7 +378,7 @@ class FrameState:
         dsg = self._dsbar(sg)  # s̄'(σ)
         above = sg > floor
         dk = np.where(above, (dsg - k) / np.maximum(sg, _TINY), 0.0)  # k̄'(σ)
-        dmu = np.where(above, a_o * sg / self._2bp2, 0.0)
+        dmu = np.where(above, a_o * sg / self._c(sg.shape)[5], 0.0)
         gphi = dt * ((a > 0.0) * (k * -md + (np.maximum(a, 0.0) * dk) * wdh) + dmu * wdh)
         ao = cc * md - gphi
         K = rd - self._half_ao - D - phi - _sum2(ao * Ud[:, None])
