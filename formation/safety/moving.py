@@ -79,6 +79,7 @@ def _s(speed, bp, dt, floor):
 
 
 _ADD = np.add.reduce
+_MIN = np.minimum.reduce  # ndarray.min's reduction, without the method's wrapper
 
 
 def _sum2(x):
@@ -562,10 +563,10 @@ class FrameCheck:
         """The worst margin of the exact conditions at ``U`` (2, N) (a float) or at each input
         of a stack (K, 2, N) (a (K,) array); a NaN counts as failed (-inf)."""
         hp, ho = self.next_h(U)
-        worst = (ho - self._to).min(axis=-1)
+        worst = _MIN(ho - self._to, -1)
         if hp is not None:
-            worst = np.minimum(worst, (hp - self._tp).min(axis=-1))
-        worst = worst.min(axis=0)  # over the integrators
+            worst = np.minimum(worst, _MIN(hp - self._tp, -1))
+        worst = _MIN(worst, 0)  # over the integrators
         if U.ndim == 2:
             m = float(worst)
             return -np.inf if m != m else m
