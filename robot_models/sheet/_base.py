@@ -96,16 +96,22 @@ class _DenseProduct:
         return np.asarray(self.mat @ x)
 
 
-def _band_cholesky(mat: sp.spmatrix, fill_limit: float):
-    """Banded Cholesky factor of the SPD ``mat``, or None if the band is too wide.
+def _band_cholesky(mat: sp.spmatrix, fill_limit: float, *, natural_order: bool = True):
+    """Banded Cholesky factor of the SPD ``mat``, or its sparse LU when the band is too wide.
 
-    The band is taken in the matrix's own order when that is at most 1.25 times as wide as in
-    its reverse Cuthill–McKee order (then no permutation is needed: the row-major node order of
-    a grid), or in the RCM order otherwise. Returns ``(order, ab)`` with ``order`` the
-    permutation (None for the identity) and ``ab`` the LAPACK upper band factor (``dpbtrf``),
-    or None when the band
-    storage exceeds ``fill_limit`` times the non-zeros of scipy's sparse LU of ``mat`` or the
-    matrix is not positive definite.
+    The one factorization helper of both sheet models. The band is taken in reverse
+    Cuthill–McKee order, or (``natural_order``, the mass–spring default) in the matrix's own
+    order when that is at most 1.25 times as wide as RCM's (then no permutation is needed: the
+    row-major node order of a grid). Returns ``(order, band, lu)``: ``order`` the permutation
+    (None for the identity), and either ``band``, the LAPACK upper band factor (``dpbtrf``), with
+    ``lu`` None, or, when the band storage ``(bandwidth + 1) n`` exceeds ``fill_limit`` times the
+    non-zeros of scipy's sparse LU of ``mat`` or the matrix is not positive definite, ``band``
+    None and ``lu`` that ``splu`` factor (of ``mat`` in its own order; ``order`` is then None).
+
+    Raises
+    ------
+    RuntimeError
+        From ``splu`` when ``mat`` is singular.
     """
     from scipy.sparse.linalg import splu
 
@@ -117,21 +123,21 @@ def _band_cholesky(mat: sp.spmatrix, fill_limit: float):
         c = m.tocoo()
         return int(np.max(np.abs(c.col - c.row))) if c.nnz else 0
 
+    lu = splu(a.tocsc())
     order = reverse_cuthill_mckee(a, symmetric_mode=True).astype(np.intp)
-    if bandwidth(a) <= 1.25 * bandwidth(a[order][:, order]):
+    if natural_order and bandwidth(a) <= 1.25 * bandwidth(a[order][:, order]):
         order = None  # not worth a gather and a scatter per solve (a grid: 2 nx against 2 nx − 1)
     ap = (a if order is None else a[order][:, order]).tocoo()
     bw = bandwidth(ap)
-    lu = splu(a.tocsc())
     if (bw + 1) * n > fill_limit * (lu.L.nnz + lu.U.nnz):
-        return None
+        return None, None, lu
     upper = ap.row <= ap.col
     ab = np.zeros((bw + 1, n))  # LAPACK upper band storage: ab[bw + i − j, j]
     ab[bw + ap.row[upper] - ap.col[upper], ap.col[upper]] = ap.data[upper]
     band, info = lapack.dpbtrf(ab, lower=0)
     if info != 0:
-        return None
-    return order, band
+        return None, None, lu
+    return order, band, None
 
 
 class _SheetBase:

@@ -37,8 +37,6 @@ import math
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import eigh, lapack
-from scipy.sparse.csgraph import reverse_cuthill_mckee
-from scipy.sparse.linalg import splu
 
 try:  # the kernel behind ``csr_matrix @ vector``, without its ~10 µs of Python dispatch
     from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
@@ -48,7 +46,7 @@ except ImportError:  # pragma: no cover - a scipy without it: the public product
 from formation.errors import DivergenceError
 from formation.validation import as_array, check_choice, check_int, check_scalar
 
-from ._base import _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
+from ._base import _band_cholesky, _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
@@ -677,32 +675,22 @@ class ArapSheet(_SheetBase):
         """
         free = self._free
         l_ff = lap[free][:, free].tocsc()
-        l_ff.eliminate_zeros()
-        n_free = l_ff.shape[0]
         self._band = None
         self._lu = None
-        if n_free == 0:
+        if l_ff.shape[0] == 0:
             return free
         try:
-            lu = splu(l_ff)
+            order, band, lu = _band_cholesky(l_ff, self._BAND_FILL, natural_order=False)
         except RuntimeError as exc:  # singular: a free part of the mesh not tied to a handle
             raise DivergenceError(
                 f"ArapSheet: the global system is singular ({exc}); every part of the mesh must "
                 "be connected to a grasp node by edges of non-zero weight"
             ) from None
-        order = reverse_cuthill_mckee(l_ff.tocsr(), symmetric_mode=True).astype(np.intp)
-        lp = l_ff[order][:, order].tocoo()
-        upper = lp.row <= lp.col
-        bw = int(np.max(lp.col[upper] - lp.row[upper]))
-        if (bw + 1) * n_free <= self._BAND_FILL * (lu.L.nnz + lu.U.nnz):
-            ab = np.zeros((bw + 1, n_free))  # LAPACK upper band storage: ab[bw + i − j, j]
-            ab[bw + lp.row[upper] - lp.col[upper], lp.col[upper]] = lp.data[upper]
-            band, info = lapack.dpbtrf(ab, lower=0)
-            if info == 0:
-                self._band = band
-                return free[order]
-        self._lu = lu  # the band is too wide (or not positive definite): sparse LU
-        return free
+        if band is None:  # the band is too wide (or not positive definite): sparse LU
+            self._lu = lu
+            return free
+        self._band = band
+        return free[order]
 
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
         """``L_ff⁻¹ rhs`` for ``rhs (3, F)`` (C order, overwritten when banded); returns (3, F)."""

@@ -23,7 +23,6 @@ import warnings
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import lapack
-from scipy.sparse.linalg import splu
 
 from formation.errors import DivergenceError, HarnessWarning
 from formation.validation import check_choice, check_int, check_scalar
@@ -336,8 +335,8 @@ class MassSpringSheet(_SheetBase):
                 + (h * self.damping) * self._lap_1_0
                 + (h * h) * self._lap_k0.tocsc()
             ).tocsc()
-            band = _band_cholesky(a, self._BAND_FILL)
-            cached = (band[1], band[0], None) if band is not None else (None, None, splu(a))
+            order, band, lu = _band_cholesky(a, self._BAND_FILL)
+            cached = (band, order, lu)
             if len(self._factors) > 8:
                 self._factors.clear()
             self._factors[h] = cached
