@@ -43,18 +43,17 @@ QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3, "relaxed": 4}
 
 
 def _obstacle_functions(ob: dict[str, Any]):
-    """``(position(t), velocity(t))`` of an obstacle's waypoint data (same rule as the script)."""
-    times = np.asarray(ob["times_s"], dtype=float)
-    pts = np.asarray(ob["points"], dtype=float).reshape(-1, 2)
+    """``(position(t), velocity(t))`` of an obstacle's waypoint data: the script's rule
+    (``experiments.scripts.robotarium_transport.track_states``), one obstacle at a time."""
+    from experiments.scripts.robotarium_transport import obstacle_tracks, track_states
+
+    tracks = obstacle_tracks([ob])
 
     def position(t: float) -> np.ndarray:
-        return np.array([np.interp(t, times, pts[:, 0]), np.interp(t, times, pts[:, 1])])
+        return track_states(tracks, (t,))[0][0, :, 0]
 
     def velocity(t: float) -> np.ndarray:
-        k = int(np.searchsorted(times, t, side="right")) - 1
-        if 0 <= k < len(times) - 1:
-            return (pts[k + 1] - pts[k]) / (times[k + 1] - times[k])
-        return np.zeros(2)
+        return track_states(tracks, (t,))[1][0, :, 0]
 
     return position, velocity
 
@@ -119,10 +118,12 @@ class HarnessHooks:
         self.sheet_metrics = Recorder(capacity=n_steps // self._sheet_every + extra)
         self._obstacles = list(config.get("obstacles", []))
         self._obs_fn = [_obstacle_functions(ob) for ob in self._obstacles]
-        self._tracks = [
-            (np.asarray(ob["times_s"], dtype=float), np.asarray(ob["points"], float).reshape(-1, 2))
-            for ob in self._obstacles
-        ]
+        self._tracks = []
+        if self._obstacles:  # the script's waypoint rule (imported only when there are obstacles)
+            from experiments.scripts import robotarium_transport as waypoints
+
+            self._tracks = waypoints.obstacle_tracks(self._obstacles)
+            self._track_states = waypoints.track_states
         self._radii = np.array([ob["radius_m"] for ob in self._obstacles], dtype=float)
         mesh = sheet.mesh
         self._edge_i = mesh.edges[:, 0]
@@ -166,12 +167,8 @@ class HarnessHooks:
     def _obstacle_centres(self, t: float) -> np.ndarray:
         """Obstacle centres ``(2, K)`` at ``t`` (computed once per step; static ones once)."""
         if self._centres_t != t and not (self._static_centres and self._centres_t is not None):
-            if self._tracks:  # the waypoint rule of _obstacle_functions, without the calls
-                c = np.empty((2, len(self._tracks)))
-                for j, (times, pts) in enumerate(self._tracks):
-                    c[0, j] = np.interp(t, times, pts[:, 0])
-                    c[1, j] = np.interp(t, times, pts[:, 1])
-                self._centres = c
+            if self._tracks:
+                self._centres = self._track_states(self._tracks, (t,))[0][0]
             self._centres_t = t
         return self._centres
 

@@ -29,7 +29,7 @@ from formation.safety import ObstacleSet, SafetyFilter
 from harness.utilities.barrier_certificates import create_unicycle_barrier_certificate_with_boundary
 from harness.utilities.transformations import create_si_to_uni_mapping
 
-__all__ = ["main", "obstacle_states"]
+__all__ = ["main", "obstacle_states", "obstacle_tracks", "track_states"]
 
 
 def obstacle_states(obstacles: list, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -37,14 +37,16 @@ def obstacle_states(obstacles: list, t: float) -> tuple[np.ndarray, np.ndarray, 
 
     Each obstacle is ``{"times_s": [t_0, ...], "points": [[x, y], ...], "radius_m": r}``: its
     centre moves linearly between consecutive waypoints, the velocity is the current segment's
-    slope (right-continuous at waypoint times), and both are held outside ``[t_0, t_last]``.
+    slope (right-continuous at waypoint times), and both are held outside ``[t_0, t_last]``
+    (the velocity is then zero). This is the one implementation of that waypoint rule: the
+    harness (experiments.runner, the Robotarium's obstacles and the logged centres) uses
+    :func:`obstacle_tracks` and :func:`track_states` too.
     """
-    tracks = _tracks(obstacles)
-    centers, velocities = _track_states(tracks, t)
-    return centers, velocities, np.array([float(ob["radius_m"]) for ob in obstacles])
+    centers, velocities = track_states(obstacle_tracks(obstacles), [t])
+    return centers[0], velocities[0], np.array([float(ob["radius_m"]) for ob in obstacles])
 
 
-def _tracks(obstacles: list) -> list[tuple[np.ndarray, np.ndarray]]:
+def obstacle_tracks(obstacles: list) -> list[tuple[np.ndarray, np.ndarray]]:
     """``(times (K,) [s], points (K, 2) [m])`` of each obstacle's waypoints, as arrays."""
     return [
         (
@@ -55,17 +57,24 @@ def _tracks(obstacles: list) -> list[tuple[np.ndarray, np.ndarray]]:
     ]
 
 
-def _track_states(tracks: list, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centres and velocities (2, M) at ``t`` of the waypoint tracks (see obstacle_states)."""
+def track_states(tracks: list, times) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and velocities ``(T, 2, M)`` of the waypoint tracks at ``times (T,)`` [s].
+
+    The rule of :func:`obstacle_states`, vectorized over time (``np.interp`` and the segment
+    slopes per element, so each entry is what a call at that one time gives, bit for bit).
+    """
+    ts = np.asarray(times, dtype=float).reshape(-1)
     m = len(tracks)
-    centers = np.zeros((2, m))
-    velocities = np.zeros((2, m))
-    for j, (times, pts) in enumerate(tracks):
-        centers[0, j] = np.interp(t, times, pts[:, 0])
-        centers[1, j] = np.interp(t, times, pts[:, 1])
-        k = int(np.searchsorted(times, t, side="right")) - 1
-        if 0 <= k < len(times) - 1:
-            velocities[:, j] = (pts[k + 1] - pts[k]) / (times[k + 1] - times[k])
+    centers = np.zeros((ts.size, 2, m))
+    velocities = np.zeros((ts.size, 2, m))
+    for j, (tk, pts) in enumerate(tracks):
+        centers[:, 0, j] = np.interp(ts, tk, pts[:, 0])
+        centers[:, 1, j] = np.interp(ts, tk, pts[:, 1])
+        if len(tk) > 1:
+            seg = np.searchsorted(tk, ts, side="right") - 1
+            inside = (seg >= 0) & (seg < len(tk) - 1)
+            slope = (pts[1:] - pts[:-1]) / (tk[1:] - tk[:-1])[:, None]  # (K - 1, 2) [m/s]
+            velocities[inside, :, j] = slope[seg[inside]]
     return centers, velocities
 
 
@@ -136,24 +145,34 @@ def main(config: dict, hooks=None) -> dict:
     relaxed = 0
     # The obstacles as one ObstacleSet, validated once: radii and declared acceleration bounds
     # [m/s²] (waypoint paths: 0 on each segment) are fixed, and each step moves the centres.
-    tracks = _tracks(obstacles)
+    # The centres and velocities of every step are computed at once (a pure function of
+    # t = k dt); a step whose obstacles have not moved reuses the previous set.
     obstacle_set = None
     if safety is not None and obstacles:
-        centers, velocities, radii = obstacle_states(obstacles, 0.0)
+        radii = np.array([float(ob["radius_m"]) for ob in obstacles])
         accels = [float(ob.get("accel_max_mps2", 0.0)) for ob in obstacles]
-        obstacle_set = ObstacleSet(centers, velocities, radii, np.array(accels))
+        centers_k, velocities_k = track_states(
+            obstacle_tracks(obstacles), [k * dt for k in range(n_steps + 1)]
+        )
+        obstacle_set = ObstacleSet(centers_k[0], velocities_k[0], radii, np.array(accels))
+        same = np.all(centers_k[1:] == centers_k[:-1], axis=(1, 2)) & np.all(
+            velocities_k[1:] == velocities_k[:-1], axis=(1, 2)
+        )
+        unmoved = [False, *same.tolist()]  # step k has the obstacles of step k - 1
     errors = None
     for k in range(n_steps + 1):
         t = k * dt
         x = r.get_poses()
         t0 = time.perf_counter()
         P = uni_to_si(x)
-        u_nom = controller(P, v_si)
+        u_nom, errors = controller.evaluate(P, v_si)  # eq. (21) and the errors at (P, v_si)
         result = None
         if safety is not None:
             obs = ()
             if obstacle_set is not None:
-                obs = obstacle_set.moved(*_track_states(tracks, t))
+                if k and not unmoved[k]:
+                    obstacle_set = obstacle_set.moved(centers_k[k], velocities_k[k])
+                obs = obstacle_set
             result = safety(P, v_si, u_nom, obstacles=obs)
             u = result.u
             if result.fallback is not None:  # the QP failed and the named fallback acted
@@ -162,7 +181,6 @@ def main(config: dict, hooks=None) -> dict:
                 relaxed += 1
         else:
             u = u_nom
-        errors = controller.errors(P, v_si)
         cycle_s = time.perf_counter() - t0
         data = {
             "x": x,

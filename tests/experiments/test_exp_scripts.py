@@ -67,6 +67,32 @@ def test_obstacle_states_known_answers():
     np.testing.assert_allclose(v[:, 1], [0.0, 0.5])
 
 
+def test_waypoint_rule_has_one_implementation_for_script_and_harness():
+    # the script's vectorized track_states, its per-time obstacle_states and the harness's
+    # per-obstacle callables (the Robotarium's obstacles) give the same numbers, bit for bit,
+    # at waypoint times, between them, before the first and after the last, and for a track
+    # with one waypoint; the values are the hand-computed ones of the test above
+    from experiments.runner import _obstacle_functions
+    from experiments.scripts.robotarium_transport import obstacle_tracks, track_states
+
+    obs = [
+        {"times_s": [0.0], "points": [[0.1, 0.2]], "radius_m": 0.16},
+        {"times_s": [2.0, 4.0, 8.0], "points": [[0, 0], [1, 0], [1, 2]], "radius_m": 0.2},
+    ]
+    times = [-1.0, 0.0, 2.0, 3.0, 4.0, 6.0, 8.0, 9.0] + [k * 0.033 for k in range(300)]
+    c_all, v_all = track_states(obstacle_tracks(obs), times)
+    assert c_all.shape == v_all.shape == (len(times), 2, 2)
+    fns = [_obstacle_functions(ob) for ob in obs]
+    for i, t in enumerate(times):
+        c, v, _ = obstacle_states(obs, t)
+        assert np.array_equal(c_all[i], c) and np.array_equal(v_all[i], v)
+        for j, (pos, vel) in enumerate(fns):
+            assert np.array_equal(pos(t), c[:, j]) and np.array_equal(vel(t), v[:, j])
+    np.testing.assert_allclose(c_all[3], [[0.1, 0.5], [0.2, 0.0]])  # t = 3 s
+    np.testing.assert_allclose(v_all[4], [[0.0, 0.0], [0.0, 0.5]])  # t = 4 s: next segment
+    np.testing.assert_allclose(v_all[[0, 6, 7], :, 1], 0.0)  # held: before, at and after the end
+
+
 def test_main_runs_without_hooks_like_on_the_testbed():
     cfg = resolve_config(
         load_config(EXPERIMENTS["fig2-transport-v1"].config, ["duration_s=0.165"]).data
