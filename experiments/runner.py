@@ -42,18 +42,64 @@ __all__ = [
 QP_STATUS = {"nominal": 0, "box": 1, "optimal": 2, "fallback": 3, "relaxed": 4}
 
 
-def _obstacle_functions(ob: dict[str, Any]):
-    """``(position(t), velocity(t))`` of an obstacle's waypoint data: the script's rule
-    (``experiments.scripts.robotarium_transport.track_states``), one obstacle at a time."""
-    from experiments.scripts.robotarium_transport import obstacle_tracks, track_states
+class _Waypoints:
+    """Centres and velocities ``(2, M)`` of obstacles' waypoint data at a time ``t`` [s].
 
-    tracks = obstacle_tracks([ob])
+    The rule is the script's (``experiments.scripts.robotarium_transport.track_states``, one
+    implementation), tabulated once at the run's step times ``t = k dt`` (k = 0 … n_steps); a
+    time that is not one of them exactly is computed when asked. So every step reads its
+    obstacles from the table, with the values a call at that time gives, bit for bit.
+    """
+
+    def __init__(self, obstacles: list, dt: float | None = None, n_steps: int = 0) -> None:
+        self._tracks: list = []
+        self._dt = dt
+        self._times: list[float] = []
+        self._c = np.zeros((1, 2, 0))
+        if not obstacles:  # (the script module is imported only when there are obstacles)
+            return
+        from experiments.scripts.robotarium_transport import obstacle_tracks, track_states
+
+        self._track_states = track_states
+        self._tracks = obstacle_tracks(obstacles)
+        if dt is not None:
+            self._times = [k * dt for k in range(n_steps + 1)]
+            self._c, self._v = track_states(self._tracks, self._times)
+            self._c.setflags(write=False)
+
+    def _index(self, t: float) -> int | None:
+        if self._times:
+            k = round(t / self._dt)
+            if 0 <= k < len(self._times) and self._times[k] == t:
+                return k
+        return None
+
+    def centres(self, t: float) -> np.ndarray:
+        """Centres ``(2, M)`` [m] at ``t`` (a read-only row of the table, or a new array)."""
+        if not self._tracks:
+            return self._c[0]
+        k = self._index(t)
+        return self._track_states(self._tracks, (t,))[0][0] if k is None else self._c[k]
+
+    def states(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Centres and velocities ``(2, M)`` at ``t`` (new arrays)."""
+        k = self._index(t)
+        if k is None:
+            c, v = self._track_states(self._tracks, (t,))
+            return c[0], v[0]
+        return self._c[k].copy(), self._v[k].copy()
+
+
+def _obstacle_functions(ob: dict[str, Any], dt: float | None = None, n_steps: int = 0):
+    """``(position(t), velocity(t))`` (2,) of one obstacle's waypoint data (see _Waypoints;
+    tabulated at ``t = k dt``, k = 0 … n_steps, when ``dt`` is given)."""
+    table = _Waypoints([ob], dt, n_steps)
 
     def position(t: float) -> np.ndarray:
-        return track_states(tracks, (t,))[0][0, :, 0]
+        return table.states(t)[0][:, 0]
 
     def velocity(t: float) -> np.ndarray:
-        return track_states(tracks, (t,))[1][0, :, 0]
+        return table.states(t)[1][:, 0]
 
     return position, velocity
 
@@ -117,13 +163,10 @@ class HarnessHooks:
         self.sheet_frames = Recorder(capacity=n_steps // self._frame_every + extra)
         self.sheet_metrics = Recorder(capacity=n_steps // self._sheet_every + extra)
         self._obstacles = list(config.get("obstacles", []))
-        self._obs_fn = [_obstacle_functions(ob) for ob in self._obstacles]
-        self._tracks = []
-        if self._obstacles:  # the script's waypoint rule (imported only when there are obstacles)
-            from experiments.scripts import robotarium_transport as waypoints
-
-            self._tracks = waypoints.obstacle_tracks(self._obstacles)
-            self._track_states = waypoints.track_states
+        self._obs_fn = [
+            _obstacle_functions(ob, self._dt, n_steps) for ob in self._obstacles
+        ]  # the Robotarium's obstacles
+        self._waypoints = _Waypoints(self._obstacles, self._dt, n_steps)  # the logged centres
         self._radii = np.array([ob["radius_m"] for ob in self._obstacles], dtype=float)
         mesh = sheet.mesh
         self._edge_i = mesh.edges[:, 0]
@@ -134,9 +177,6 @@ class HarnessHooks:
         # Sheet scheduling: full rate near obstacles, where the Fig. 3 metric is decided.
         self._full_rate_within = float(config["sheet"].get("full_rate_within_m", 0.0))
         self._sheet_distance = np.inf  # node–obstacle-centre distance at the last update [m]
-        self._centres_t: float | None = None
-        self._centres = np.zeros((2, 0))
-        self._static_centres = all(len(ob["points"]) == 1 for ob in self._obstacles)
 
     # ------------------------------------------------------------------ Robotarium
     def make_robotarium(self, **kwargs):
@@ -165,12 +205,8 @@ class HarnessHooks:
 
     # ------------------------------------------------------------------ logging
     def _obstacle_centres(self, t: float) -> np.ndarray:
-        """Obstacle centres ``(2, K)`` at ``t`` (computed once per step; static ones once)."""
-        if self._centres_t != t and not (self._static_centres and self._centres_t is not None):
-            if self._tracks:
-                self._centres = self._track_states(self._tracks, (t,))[0][0]
-            self._centres_t = t
-        return self._centres
+        """Obstacle centres ``(2, K)`` at ``t`` (from the table of the run's step times)."""
+        return self._waypoints.centres(t)
 
     def _sheet_due(self, k: int, snapshot: bool) -> bool:
         """Whether step ``k`` updates the sheet: its period, a snapshot, or near an obstacle."""

@@ -314,6 +314,7 @@ class RobotariumABC:
                 robot_diameter=self.robot_diameter,
             )
         self.velocities = np.zeros((2, n))
+        self._all_ids = np.arange(n)  # set_velocities: the ids of "every robot, in order"
         self._iterations = 0
 
         self._checker = ErrorChecker(n, self.checks, self.boundaries)
@@ -419,6 +420,17 @@ class RobotariumABC:
                 f"an array), got {type(velocities).__name__} {velocities!r:.60}"
             )
         vel = as_array("velocities", velocities, (2, None))
+        if (
+            type(ids) is np.ndarray
+            and ids.shape == (n,)
+            and ids.dtype.kind in "iu"
+            and vel.shape[1] == n
+            and bool((ids == self._all_ids).all())
+        ):  # every robot in index order (the usual call): nothing else to check or scatter
+            if self.saturation == "v_omega":
+                vel = _uni.clamp_uni(vel, self.max_linear_velocity, self.max_angular_velocity)
+            self.velocities = vel.copy()
+            return
         idx = np.asarray(ids)
         if idx.ndim == 0:
             idx = idx.reshape(1)

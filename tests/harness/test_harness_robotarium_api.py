@@ -89,6 +89,29 @@ def test_set_velocities_does_not_modify_the_callers_array_and_writes_ids_only():
     np.testing.assert_array_equal(r.velocities[:, 1], [0.0, 0.0])
 
 
+@pytest.mark.parametrize("saturation", ["per_wheel", "v_omega"])
+def test_set_velocities_all_robots_in_order_equals_the_general_path(saturation):
+    # ids = arange(N) (the scripts' call, checked in one comparison) stores what the same
+    # command given robot by robot stores; neither keeps the caller's array
+    v = np.array([[1.0, -0.05, 0.02, 0.3], [10.0, 0.0, -7.0, 0.5]])
+    fast, slow = _r(4, saturation=saturation), _r(4, saturation=saturation)
+    fast.set_velocities(np.arange(4), v)
+    for i in (3, 1, 0, 2):
+        slow.set_velocities(np.array([i]), v[:, [i]])
+    np.testing.assert_array_equal(fast.velocities, slow.velocities)
+    v[:] = 0.0
+    assert np.all(fast.velocities[:, 3] != 0.0)
+    if saturation == "v_omega":
+        assert fast.velocities[1, 0] == fast.max_angular_velocity
+    # not every robot, or not in order: the general path (ids checked, the rest kept)
+    fast.set_velocities(np.array([3, 2, 1, 0]), np.array([[0.01, 0.02, 0.03, 0.04], [0.0] * 4]))
+    np.testing.assert_array_equal(fast.velocities[0], [0.04, 0.03, 0.02, 0.01])
+    with pytest.raises(RobotIdError, match="ids must not repeat"):
+        fast.set_velocities(np.array([0, 1, 2, 2]), np.zeros((2, 4)))
+    with pytest.raises(ShapeError, match="one column per id"):
+        fast.set_velocities(np.arange(4), np.zeros((2, 3)))
+
+
 def test_time_iterations_and_obstacle_states():
     ob = MovingCircleObstacle(0.1, waypoints=[[0.0, 0.5], [1.0, 0.5]], speed=0.5, mode="stop")
     r = _r(2, obstacles=[CircleObstacle((1.0, -0.5), 0.2), ob])
