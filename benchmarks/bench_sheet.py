@@ -9,6 +9,10 @@ The rows of one model and mesh are timed in alternating rounds of one process
 (:func:`alternating`), so that the current default and the previous implementation
 (``baseline``: :mod:`benchmarks._baseline_arap`, :mod:`benchmarks._baseline_mass_spring`) see
 the same machine load; on a shared machine their ratio is the figure to read.
+
+ARAP's default (``kernels="auto"``) runs the compiled local step when the process has numba
+imported (the Fig. 3 runs do: the safety filter's kernels), the numpy code otherwise; both are
+timed (the numba row carries the target; the frames are the same bit for bit).
 """
 
 from __future__ import annotations
@@ -91,7 +95,8 @@ def _stepper(sheet, dt: float):
 def _arap_cases(n: int) -> dict[str, ArapSheet]:
     mesh = rectangle_mesh(0.6, 0.75, n, n)
     cases = {
-        "polar, 5 it (default)": ArapSheet(mesh, 6),
+        "polar, 5 it, numba kernel (default)": ArapSheet(mesh, 6, kernels="numba"),
+        "polar, 5 it, numpy": ArapSheet(mesh, 6, kernels="numpy"),
         "baseline: previous polar + band, 5 it": BaselineArapSheet(mesh, 6),
     }
     if n == 20:

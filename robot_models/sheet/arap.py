@@ -46,6 +46,7 @@ except ImportError:  # pragma: no cover - a scipy without it: the public product
 from formation.errors import DivergenceError
 from formation.validation import as_array, check_choice, check_int, check_scalar
 
+from . import _kernels
 from ._base import _band_cholesky, _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
@@ -511,6 +512,11 @@ class ArapSheet(_SheetBase):
         (``"rigid"``: a rigid motion of the robots then moves the sheet rigidly in one iteration).
     grasp_height : float, default 0.0
         Height z of the handles [m].
+    kernels : {"auto", "numba", "numpy"}, default "auto"
+        The closed-form local step compiled by numba (:mod:`robot_models.sheet._kernels`;
+        the same rotations as the numpy code, bit for bit) or numpy. ``"auto"``: numba when the
+        process has already imported it (the safety filter's kernels do), so the sheet never
+        pays numba's import itself; ``"numba"`` imports it (an error if it is not installed).
 
     Notes
     -----
@@ -540,8 +546,11 @@ class ArapSheet(_SheetBase):
         rotation_steps: int = 1,
         warm_start: str = "rigid",
         grasp_height: float = 0.0,
+        kernels: str = "auto",
     ) -> None:
         self._init_grasp(mesh, n_robots, grasp, grasp_height)
+        self.kernels = check_choice("kernels", kernels, _kernels.KERNEL_CHOICES)
+        _kernels.resolve("numpy" if self.kernels == "auto" else self.kernels)  # the error now
         self.sag = check_scalar("sag", sag, low=0.0)
         self.weights = check_choice("weights", weights, _WEIGHTS)
         self.iterations = check_int("iterations", iterations, low=1)
@@ -833,15 +842,22 @@ class ArapSheet(_SheetBase):
                 a_h = np.zeros(self._cov_f.shape[0])
                 neg_rhs_h = -self._load.ravel()
             band, dpbtrs = self._band, lapack.dpbtrs
+            kern = _kernels.resolve(self.kernels) if planar else None
             # _planar_core's flagged cells (s = 0) divide by zero; one errstate per update
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
                     a = self._cov_f.add_to(xf.ravel(), a_h.copy())
                     if planar:
                         a2 = a.reshape(2, 3, -1)
-                        r2, bad = _planar_core(a2)
-                        if bad is not None:
-                            self._svd_planar(a2, bad, r2)
+                        r2 = None
+                        if kern is not None:  # compiled; a weak cell: the numpy path below
+                            r2 = np.empty_like(a2)
+                            if not kern.planar_core(a2, r2, _GRAM_SQRT_RCOND):
+                                r2 = None
+                        if r2 is None:
+                            r2, bad = _planar_core(a2)
+                            if bad is not None:
+                                self._svd_planar(a2, bad, r2)
                         r_vec = r2.ravel()
                     else:
                         a9 = a.reshape(9, -1)
@@ -860,8 +876,11 @@ class ArapSheet(_SheetBase):
                         xn = grid.solve(b, xg)
                     else:
                         xn = self._solve(b)
-                    xf -= xn
-                    change = float(np.abs(xf, out=xf).max())
+                    if kern is not None:
+                        change = kern.max_abs_diff(xf, xn)
+                    else:
+                        xf -= xn
+                        change = float(np.abs(xf, out=xf).max())
                     xf = xn
                     if change <= self.tol:
                         break
