@@ -783,6 +783,12 @@ def animation(
         )
         # blitting: the static artists (axes, legend, colour bar, P_T, paths of the obstacles)
         # are rendered once; each frame restores them and draws only the moving artists
+        # the mesh's segments live in one buffer: LineCollection keeps each segment's Path on
+        # a view of its row (float64 input is not copied), so a frame fills the buffer in place
+        # instead of making a Path per edge; checked, else set_segments per frame
+        seg = np.empty((len(edges), 2, 2))
+        mesh.set_segments(seg)
+        in_place = all(np.shares_memory(p.vertices, seg) for p in mesh.get_paths())
         moving = [*circles, mesh, *paths, robots, stamp]
         for artist in moving:
             artist.set_animated(True)
@@ -793,7 +799,12 @@ def animation(
         for f in frames:
             n = nodes[int(f)]
             k = _nearest(ts, float(tf[int(f)]))
-            mesh.set_segments(_segments(log, n))
+            if in_place:
+                np.copyto(seg[:, 0], n[:2, edges[:, 0]].T)
+                np.copyto(seg[:, 1], n[:2, edges[:, 1]].T)
+                mesh.stale = True
+            else:
+                mesh.set_segments(_segments(log, n))
             if stretch:
                 mesh.set_array(
                     np.linalg.norm(n[:, edges[:, 0]] - n[:, edges[:, 1]], axis=0) / rest_len
@@ -879,8 +890,8 @@ def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> Path | None:
             pixelformat="yuv420p", ffmpeg_log_level="error",
             ffmpeg_params=["-preset", "veryfast"],
         ) as writer:  # fmt: skip
-            for im in images:
-                writer.append_data(np.ascontiguousarray(im[..., :3]))
+            for im in images:  # RGBA as rendered (ffmpeg drops the alpha: no RGB copy here)
+                writer.append_data(im)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -894,18 +905,21 @@ def make_figures(
     *,
     gif: bool = False,
     formats: Sequence[str] = DEFAULT_FORMATS,
+    panels: bool = True,
 ) -> list[Path]:
     """Every panel that applies to ``log`` in ``formats`` (default PNG only; ``("png", "pdf")``
     adds the PDFs, with TrueType fonts embedded), and the GIF (+ MP4) for Robotarium runs with
-    ``gif``; return the files written."""
+    ``gif``; return the files written. ``panels=False`` draws the animation only (``harness
+    reproduce`` draws a run's panels and its animation in two processes)."""
     formats = _formats(formats)
     out: list[Path] = []
     with style.rc():
-        out += save(top_view_figure(log), directory, "top_view", formats)
-        out += save(errors_figure(log), directory, "errors", formats)
-        if "dxu" in log:
+        if panels:
+            out += save(top_view_figure(log), directory, "top_view", formats)
+            out += save(errors_figure(log), directory, "errors", formats)
+        if panels and "dxu" in log:
             out += save(velocities_figure(log), directory, "velocities", formats)
-        if "sheet_obstacle_distance" in log:
+        if panels and "sheet_obstacle_distance" in log:
             out += save(obstacle_distance_figure(log), directory, "obstacle_distance", formats)
     if gif and _robotarium(log):
         out += animation(log, Path(directory) / "animation.gif")

@@ -9,7 +9,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,7 @@ __all__ = [
     "cmd_regress",
     "cmd_reproduce",
     "cmd_run",
+    "render_job",
     "reproduce_jobs",
     "run_job",
     "run_jobs",
@@ -51,18 +52,44 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     except RunFailedError as exc:
         result = exc.result
     out = job.get("out")
+    figures, gif, pdf = job.get("figures", True), job.get("gif", False), job.get("pdf", False)
+    # deferred: the figures are drawn by render_job tasks from the saved run (a run that
+    # failed draws its best-effort figures here, as write_run does)
+    defer = bool(job.get("defer_figures")) and out is not None and figures
+    defer = defer and result.failure is None
     if out is not None:
-        doc = write_run(
-            result,
-            out,
-            figures=job.get("figures", True),
-            gif=job.get("gif", False),
-            pdf=job.get("pdf", False),
-        )
+        doc = write_run(result, out, figures=figures and not defer, gif=gif, pdf=pdf)
     else:
         doc = run_document(result.log, result.failure)
     doc["timing"]["job_wall_s"] = time.perf_counter() - t0
-    return {"label": job.get("label", str(job["target"])), "job": job, "doc": doc}
+    res = {"label": job.get("label", str(job["target"])), "job": job, "doc": doc}
+    if defer:
+        res["render"] = [{"out": out, "panels": True, "gif": False, "pdf": pdf}]
+        if gif:
+            res["render"].append({"out": out, "panels": False, "gif": True, "pdf": False})
+    return res
+
+
+def render_job(task: dict[str, Any]) -> dict[str, Any]:
+    """Draw the figures of a run folder written by :func:`run_job` with ``defer_figures``.
+
+    ``task``: ``out`` (the folder, holding run.npz/run.json), ``panels`` (bool: the PNG
+    panels, with ``pdf`` the PDFs too), ``gif`` (bool: the animation). The log is read back
+    from the folder (the same arrays as in memory). Returns ``{"out", "wall_s"}``.
+    """
+    from analysis.figures import formats_for, make_figures
+    from analysis.runlog import RunLog
+
+    t0 = time.perf_counter()
+    log = RunLog.load(task["out"])
+    make_figures(
+        log,
+        task["out"],
+        gif=bool(task.get("gif")),
+        formats=formats_for(bool(task.get("pdf"))),
+        panels=bool(task.get("panels", True)),
+    )
+    return {"out": task["out"], "wall_s": time.perf_counter() - t0}
 
 
 def run_jobs(
@@ -95,15 +122,34 @@ def run_jobs(
         if bar is not None:
             bar.update(1)
 
+    def rendered(i: int, info: dict[str, Any]) -> None:
+        timing = results[i]["doc"]["timing"]
+        timing["figures_wall_s"] = timing.get("figures_wall_s", 0.0) + info["wall_s"]
+
     say(f"running {len(jobs)} run(s) in {n_procs} process(es) ...")
     if n_procs == 1:
         for i, job in enumerate(jobs):
-            report(i, run_job(job))
+            res = run_job(job)
+            report(i, res)
+            for task in res.pop("render", []):
+                rendered(i, render_job(task))
     else:
+        # a job with deferred figures returns render tasks: they go to the pool as soon as
+        # its run is saved, so the panels and the animation of the longest run are drawn by
+        # whichever processes are free instead of after it, one by one
         with ProcessPoolExecutor(max_workers=n_procs) as pool:
-            futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
-            for fut in as_completed(futures):
-                report(futures[fut], fut.result())
+            futures = {pool.submit(run_job, job): ("run", i) for i, job in enumerate(jobs)}
+            while futures:
+                done_now, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for fut in done_now:
+                    kind, i = futures.pop(fut)
+                    if kind == "render":
+                        rendered(i, fut.result())
+                        continue
+                    res = fut.result()
+                    report(i, res)
+                    for task in res.pop("render", []):
+                        futures[pool.submit(render_job, task)] = ("render", i)
     return [r for r in results if r is not None]
 
 
@@ -283,6 +329,7 @@ def reproduce_jobs(
                 "figures": figures,
                 "gif": gif,
                 "pdf": pdf,
+                "defer_figures": True,  # drawn by render_job tasks (see run_jobs)
                 "label": exp.id,
             }
         )

@@ -184,6 +184,50 @@ def test_reproduce_jobs_pdf_and_coupled_figures_only_on_request(tmp_path):
     assert not any(j["figures"] for j in none)
 
 
+@pytest.mark.parametrize("n_procs", [1, 2])
+def test_deferred_figures_are_the_figures_drawn_inline(tmp_path, n_procs):
+    # reproduce's jobs defer their figures to render tasks (the panels and the animation of a
+    # run in two tasks, drawn from the saved run.npz): the same files as drawn in the run's
+    # own job, pixel for pixel, and no render key left in the results
+    from PIL import Image, ImageSequence
+
+    job = {"target": "fig3-obstacles-v1", "overrides": ["duration_s=1.0"], "gif": True}
+    inline = {**job, "out": str(tmp_path / "inline"), "label": "inline"}
+    deferred = {**job, "out": str(tmp_path / "deferred"), "defer_figures": True, "label": "d"}
+    assert "render" not in commands.run_job(inline)
+    res = commands.run_jobs([deferred], n_procs)
+    assert "render" not in res[0] and res[0]["doc"]["timing"]["figures_wall_s"] > 0
+    names = sorted(p.name for p in (tmp_path / "inline").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "deferred").iterdir())
+    assert {"top_view.png", "obstacle_distance.png", "animation.gif"} <= set(names)
+    for name in names:
+        if name.endswith((".png", ".gif")):
+            a, b = (Image.open(tmp_path / d / name) for d in ("inline", "deferred"))
+            fa = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(a)]
+            fb = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(b)]
+            assert len(fa) == len(fb) and all(np.array_equal(x, y) for x, y in zip(fa, fb))
+
+
+def test_a_failed_run_draws_its_figures_in_its_own_job(tmp_path, monkeypatch):
+    # best effort, as write_run does, never deferred to render tasks
+    from formation.controller import FormationController
+    from formation.errors import DivergenceError
+
+    real, calls = FormationController.__call__, []
+
+    def fail_at_5(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:
+            raise DivergenceError("state exploded")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(FormationController, "__call__", fail_at_5)
+    job = {"target": "fig1-scale-v1", "overrides": ["duration_s=0.5"], "defer_figures": True}
+    out = commands.run_job({**job, "out": str(tmp_path / "failed")})
+    assert out["doc"]["verdict"]["verdict"] == "failed" and "render" not in out
+    assert (tmp_path / "failed" / "top_view.png").is_file()
+
+
 def _formation_errors_by_hand(P, P_d, g_d, s_d, theta_d):
     """γ (eq. 3), ‖e_g‖, e_s, e_θ of positions P (2, N) for desired shape P_d, from the
     definitions: centre both, fit the similarity H = h1 I + h2 S by least squares."""
