@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import math
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -68,7 +69,7 @@ class _Waypoints:
             self._c.setflags(write=False)
 
     def _index(self, t: float) -> int | None:
-        if self._times:
+        if self._times and math.isfinite(t):
             k = round(t / self._dt)
             if 0 <= k < len(self._times) and self._times[k] == t:
                 return k

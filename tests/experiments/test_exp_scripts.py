@@ -91,6 +91,13 @@ def test_waypoint_rule_has_one_implementation_for_script_and_harness():
     np.testing.assert_allclose(c_all[3], [[0.1, 0.5], [0.2, 0.0]])  # t = 3 s
     np.testing.assert_allclose(v_all[4], [[0.0, 0.0], [0.0, 0.5]])  # t = 4 s: next segment
     np.testing.assert_allclose(v_all[[0, 6, 7], :, 1], 0.0)  # held: before, at and after the end
+    # tabulated at step times (the harness's Robotarium obstacles): the same answers, also
+    # off the table (not a multiple of dt, beyond the last step, not finite)
+    pos, vel = _obstacle_functions(obs[1], 0.033, 100)
+    for t in (0.0, 0.033 * 7, 3.0, 0.033 * 100, 9.0, np.inf):
+        c, v, _ = obstacle_states(obs, t)
+        assert np.array_equal(pos(t), c[:, 1]) and np.array_equal(vel(t), v[:, 1])
+    assert np.all(np.isnan(pos(np.nan)))
 
 
 def test_main_runs_without_hooks_like_on_the_testbed():
