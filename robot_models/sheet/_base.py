@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import lapack
 from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+try:  # BLAS thread limits (the band factorization below runs single-threaded)
+    from threadpoolctl import threadpool_limits as _threadpool_limits
+except ImportError:  # pragma: no cover - without it the factorization runs as BLAS is set up
+    _threadpool_limits = None
 
 try:  # the kernel behind ``csr_matrix @ dense``, without its ~10 µs of Python dispatch
     from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
@@ -134,10 +140,26 @@ def _band_cholesky(mat: sp.spmatrix, fill_limit: float, *, natural_order: bool =
     upper = ap.row <= ap.col
     ab = np.zeros((bw + 1, n))  # LAPACK upper band storage: ab[bw + i − j, j]
     ab[bw + ap.row[upper] - ap.col[upper], ap.col[upper]] = ap.data[upper]
-    band, info = lapack.dpbtrf(ab, lower=0)
+    with _one_blas_thread():
+        band, info = lapack.dpbtrf(ab, lower=0)
     if info != 0:
         return None, None, lu
     return order, band, None
+
+
+def _one_blas_thread():
+    """A context in which BLAS/LAPACK run on one thread (threadpoolctl), if available.
+
+    ``dpbtrf`` of a narrow band (half-bandwidth below LAPACK's block size 32, every sheet mesh
+    here) is the unblocked ``dpbtf2``: one level-2 ``dsyr`` per column, which OpenBLAS hands
+    to its threads. On a 2-core machine the hand-offs cost about a thousand times the
+    arithmetic: the Fig. 1 mass–spring factor (121 columns, band 22) took 0.85 s CPU (1.8 s
+    wall at load 3) with OpenBLAS's 2 threads and 2 ms with one; the factor is the same bit
+    for bit (it only splits each rank-1 update by columns).
+    """
+    if _threadpool_limits is None:  # pragma: no cover
+        return contextlib.nullcontext()
+    return _threadpool_limits(1, user_api="blas")
 
 
 class _SheetBase:

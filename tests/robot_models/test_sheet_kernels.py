@@ -126,3 +126,23 @@ def test_kernels_option_and_auto_rule(monkeypatch):
     assert isinstance(info.value, ImportError) and isinstance(info.value, HarnessError)
     sheet = ArapSheet(mesh, 4)  # auto still works (numpy)
     sheet.update(sheet.rest_grasp_xy + 0.01, 0.033)
+
+
+def test_band_factorization_runs_on_one_blas_thread(monkeypatch):
+    # OpenBLAS's threads made the narrow-band dpbtrf ~400x slower on 2 cores (robot_models/
+    # sheet/_base.py): the factorization of both models runs with BLAS limited to one thread
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from robot_models.sheet import MassSpringSheet, _base
+
+    seen = []
+    real = _base.lapack.dpbtrf
+
+    def spy(*args, **kwargs):
+        seen.append({i["num_threads"] for i in threadpoolctl.threadpool_info()})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(_base.lapack, "dpbtrf", spy)
+    mesh = rectangle_mesh(0.5, 0.5, 8, 8)
+    MassSpringSheet(mesh, 4).update(np.array([[0.0, 0.3, 0.3, 0.0], [0.0, 0.0, 0.3, 0.3]]), 0.01)
+    ArapSheet(mesh, 4, kernels="numpy")
+    assert len(seen) == 2 and all(s <= {1} for s in seen)
