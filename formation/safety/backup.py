@@ -114,8 +114,15 @@ def _approach_grad(n, V, beta, lam, eps):
     return (n * k + vhat * (a * dk)) * (a > 0.0)
 
 
-def backup_input(V: np.ndarray, beta: np.ndarray, dt: float) -> np.ndarray:
-    """(2, N) backup input ``-min(β, σ/Δt) v̂`` [m/s²]: brake along the velocity, never reverse."""
+def backup_input(V: np.ndarray, beta: np.ndarray, dt: float, kernels=None) -> np.ndarray:
+    """(2, N) backup input ``-min(β, σ/Δt) v̂`` [m/s²]: brake along the velocity, never reverse.
+
+    ``kernels``: the compiled kernels (:func:`formation.safety._kernels.load`) or None (numpy);
+    the same numbers bit for bit."""
+    if kernels is not None:
+        out = np.empty((2, V.shape[1]))
+        kernels.backup_input(V, beta, float(dt), out)
+        return out
     speed = np.sqrt((V * V).sum(axis=0))
     mag = np.minimum(beta, speed / dt)
     return -V * (mag / np.maximum(speed, _TINY))
@@ -186,6 +193,7 @@ def backup_rows(
     U0: np.ndarray | None = None,
     Ub: np.ndarray | None = None,
     h_rest: tuple | None = None,
+    kernels=None,
 ) -> dict[str, np.ndarray]:
     """Linear rows ``ca·u_a + cb·u_b ≤ rhs`` of the stopping-ball barriers.
 
@@ -212,7 +220,15 @@ def backup_rows(
     recovery target ``(1 - γ)h`` at every ``h`` (also ``h < 0``: come back into the safe set);
     ``rhs_safe`` for the certified ``min(h, (1 - γ)h)``, which the backup always meets (the
     filter solves with it when the recovery rows are jointly infeasible).
+
+    ``kernels``: the compiled kernels (:func:`formation.safety._kernels.load`) compute the same
+    arrays bit for bit; None (the default) is the numpy reference.
     """
+    if kernels is not None:
+        return _compiled_rows(
+            kernels, P, V, beta, dt, gain, pairs, d_min, obs_centers, obs_dmin, obs_index,
+            walls, cs, U0, Ub, h_rest,
+        )  # fmt: skip
     lam = 0.5 * dt
     g = min(1.0, gain * dt)
     if Ub is None:
@@ -346,6 +362,97 @@ def backup_rows(
     res["cb"] = np.divide(cb, norm, out=cb)
     res["rhs"] = np.divide(rhs, norm, out=rhs)
     res["rhs_safe"] = np.divide(rhs_safe, norm, out=rhs_safe)
+    return res
+
+
+_EMPTY_I = np.zeros(0, np.intp)
+_EMPTY_F = np.zeros(0)
+_EMPTY_F2 = np.zeros((2, 0))
+for _x in (_EMPTY_I, _EMPTY_F, _EMPTY_F2):
+    _x.setflags(write=False)
+_GAINS: dict = {}
+
+
+def _gains(cs, dt) -> np.ndarray:
+    """``[c Δt² for c in cs]`` (read-only, cached per ``(cs, Δt)``): the products of the numpy
+    path (``c * dt * dt``)."""
+    key = (tuple(cs), dt)
+    hit = _GAINS.get(key)
+    if hit is None:
+        hit = np.array([c * dt * dt for c in cs])
+        hit.setflags(write=False)
+        if len(_GAINS) > 16:
+            _GAINS.clear()
+        _GAINS[key] = hit
+    return hit
+
+
+def _wall_arrays(walls):
+    if walls is None:
+        return _EMPTY_I, _EMPTY_F2, _EMPTY_F
+    return walls[0], walls[2], walls[3]
+
+
+def _compiled_rows(
+    kern, P, V, beta, dt, gain, pairs, d_min, obs_centers, obs_dmin, obs_index, walls, cs,
+    U0, Ub, h_rest,
+):  # fmt: skip
+    """:func:`backup_rows` by the compiled kernels (the same dict, the same numbers)."""
+    dt = float(dt)
+    g = min(1.0, gain * dt)
+    if Ub is None:
+        Ub = backup_input(V, beta, dt, kern)
+    if U0 is None:
+        U0 = Ub
+    i, j = pairs
+    N = P.shape[1]
+    M = obs_centers.shape[1]
+    nw = 0 if walls is None else walls[0].size
+    nc = len(cs)
+    lay = _layout(N, i, j, M, obs_index, walls, nc)
+    m = nc * (i.size + N * M + nw)
+    wi, wn, woff = _wall_arrays(walls)
+    if M:
+        ri, oj = lay["ri"], lay["oj"]
+        oc, od = obs_centers[:, oj], obs_dmin[oj]
+    else:
+        ri, oc, od = _EMPTY_I, _EMPTY_F2, _EMPTY_F
+    if h_rest is None or (h_rest[2] is None and i.size):
+        # the values ExactCheck hands over: the same expressions (pair rows need s only)
+        h0 = np.empty(N * M + wi.size)
+        s = np.empty(N)
+        kern.exact_setup(
+            P, V, beta, dt, 1.0, 0.0, _EMPTY_I, _EMPTY_I, 0.0, ri, oc, od, wi, wn, woff,
+            h0, np.empty(h0.size), s, np.empty((2, N)),
+        )  # fmt: skip
+        ho, hw = h0[: N * M], h0[N * M :]
+    else:
+        ho, hw, s = h_rest
+        if s is None:
+            s = _EMPTY_F
+    ca = np.empty((2, m))
+    cb = np.empty((2, m))
+    rhs = np.empty(m)
+    rhs_safe = np.empty(m)
+    h = np.empty(m)
+    bad = kern.rows(
+        P, V, beta, dt, g, _gains(cs, dt), U0, Ub, i, j, float(d_min), s, ri, oc, od, ho,
+        wi, wn, woff, hw, ca, cb, rhs, rhs_safe, h,
+    )  # fmt: skip
+    if bad >= 0:
+        pair_distances(P, i, j)  # raises the numpy path's error (naming the robots)
+    res = {
+        "kind": lay["kind"],
+        "a": lay["a"],
+        "b": lay["b"],
+        "other": lay["other"],
+        "h": h,
+        "_layout": lay,
+        "ca": ca,
+        "cb": cb,
+        "rhs": rhs,
+        "rhs_safe": rhs_safe if m else rhs,
+    }
     return res
 
 
@@ -491,7 +598,17 @@ class ExactCheck:
         cs,
         delta=CHECK_DELTA,
         alpha=None,
+        kernels=None,
     ):
+        #: the compiled kernels (:func:`formation.safety._kernels.load`), or None: numpy
+        self._kern = kernels
+        self._knear = None
+        if kernels is not None:
+            self._setup_compiled(
+                kernels, P, V, beta, dt, gain, pairs, d_min, obs_centers, obs_dmin, walls, cs,
+                delta, alpha,
+            )  # fmt: skip
+            return
         self.P, self.V, self.beta, self.dt, self.cs = P, V, beta, dt, cs
         self.lam = lam = 0.5 * dt
         g = min(1.0, gain * dt)
@@ -564,6 +681,86 @@ class ExactCheck:
             if 2 * kept <= self.target.size:  # worth the box test per call
                 self._near = near
 
+    def _setup_compiled(
+        self, kern, P, V, beta, dt, gain, pairs, d_min, obs_centers, obs_dmin, walls, cs,
+        delta, alpha,
+    ):  # fmt: skip
+        """``__init__`` by the compiled kernels: the same attributes, the same numbers."""
+        self.P, self.V, self.beta, self.dt, self.cs = P, V, beta, dt, cs
+        self.lam = 0.5 * dt
+        g = min(1.0, gain * dt)
+        i, j = pairs
+        N = P.shape[1]
+        M = obs_centers.shape[1]
+        self.i, self.j = i, j
+        self.d_min = d_min
+        nw = 0 if walls is None else walls[0].size
+        npair, nobs = i.size, N * M
+        self._eps = beta * dt
+        if M:
+            self.ri, oj = _obstacle_layout(N, M)
+            self.oc = obs_centers[:, oj]
+            self.od = obs_dmin[oj]
+            ri, oc, od = self.ri, self.oc, self.od
+        else:
+            self.ri = None
+            ri, oc, od = _EMPTY_I, _EMPTY_F2, _EMPTY_F
+        self.walls = walls
+        wi, wn, woff = _wall_arrays(walls)
+        h0 = np.empty(npair + nobs + nw)
+        self.target = target = np.empty(h0.size)
+        s0 = np.empty(N)
+        self._PV = np.empty((2, N))
+        kern.exact_setup(
+            P, V, beta, float(dt), 1.0 - g, check_delta(g, delta), i, j, float(d_min), ri, oc,
+            od, wi, wn, woff, h0, target, s0, self._PV,
+        )  # fmt: skip
+        self.s0 = s0 if npair else None
+        self.h_rest = (h0[npair : npair + nobs], h0[npair + nobs :], self.s0)
+        tp, to, tw = target[:npair], target[npair : npair + nobs], target[npair + nobs :]
+        self._t_pair = tp if npair else None
+        self._t_obs = to if M else None
+        self._t_wall = tw if walls is not None else None
+        self._gains = {}
+        self._full = (
+            i, j, self._t_pair, self.ri, getattr(self, "oc", None), getattr(self, "od", None),
+            self._t_obs, walls, self._t_wall,
+        )  # fmt: skip
+        self._kfull = (i, j, tp, ri, oc, od, to, wi, wn, woff, tw)
+        self._near = None
+        if alpha is not None and target.size:
+            alpha = np.asarray(alpha, dtype=float) * np.ones(N)
+            self._ulim = alpha * (1.0 + 1e-12)
+            grow = max(cs) * dt * dt
+            kp, ko, kw = kern.within_reach(
+                self._PV, V, beta, float(dt), alpha, float(grow), i, j, tp, float(d_min), ri,
+                oc, od, to, wi, wn, woff, tw,
+            )  # fmt: skip
+            kept = int(kp.sum()) + int(ko.sum()) + int(kw.sum())
+            if 2 * kept <= target.size:  # worth the box test per call
+                near_w = None if walls is None else (wi[kw], walls[1][kw], wn[:, kw], woff[kw])
+                self._knear = (
+                    i[kp], j[kp], tp[kp], ri[ko], oc[:, ko], od[ko], to[ko],
+                    *(_wall_arrays(near_w)), tw[kw],
+                )  # fmt: skip
+                k = self._knear
+                self._near = (
+                    k[0], k[1], k[2], None if self.ri is None else k[3], k[4], k[5], k[6],
+                    near_w, k[10],
+                )  # fmt: skip
+
+    def _margin_compiled(self, U):
+        rows = self._kfull
+        if self._knear is not None and (np.abs(U) <= self._ulim).all():
+            rows = self._knear
+        U3 = U[None] if U.ndim == 2 else U
+        out = np.empty(U3.shape[0])
+        self._kern.margin(
+            self._PV, self.V, self.beta, float(self.dt), _gains(self.cs, self.dt), U3,
+            *rows[:3], float(self.d_min), *rows[3:], out,
+        )  # fmt: skip
+        return float(out[0]) if U.ndim == 2 else out
+
     @property
     def br(self):
         """(rows,) braking bound of the robot of each obstacle row [m/s²]."""
@@ -620,6 +817,8 @@ class ExactCheck:
         reach (the others are > 1e-6: the sign of a ``≥ -tol`` test is unchanged)."""
         if not self.target.size:
             return np.inf if U.ndim == 2 else np.full(U.shape[0], np.inf)
+        if self._kern is not None:
+            return self._margin_compiled(U)
         rows = self._full
         if self._near is not None and (np.abs(U) <= self._ulim).all():
             rows = self._near

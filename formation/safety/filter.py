@@ -7,6 +7,7 @@ that satisfies every barrier row and the box ``|u_i| ≤ α_i``.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterable
@@ -23,6 +24,7 @@ from formation.errors import (
     RobotIdError,
     ShapeError,
 )
+from formation.safety import _kernels
 from formation.safety import backup as _backup
 from formation.safety import moving as _moving
 from formation.safety._pairs import PairSpec
@@ -97,6 +99,7 @@ DEFAULTS: dict[str, Any] = {
     "sensing_from": 20,
     "velocity_limit": None,
     "velocity_gain": 10.0,
+    "kernels": "auto",
 }
 
 POLICIES = ("relax", "raise", "brake", "keep_last")
@@ -245,7 +248,11 @@ class SafetyFilter:
     ``on_infeasible`` ``"raise"`` | ``"brake"`` | ``"keep_last"``; ``sensing_radius`` [m]: with
     at least ``sensing_from`` (20) robots only robot pairs closer than this get collision rows
     (None: all pairs); ``velocity_limit`` [m/s] adds speed-limit rows (off by default);
-    ``velocity_gain`` [1/s] of those rows.
+    ``velocity_gain`` [1/s] of those rows; ``kernels`` ``"auto"`` (default: numba when it can be
+    imported, else numpy) | ``"numba"`` (required: :class:`~formation.safety._kernels.
+    KernelsUnavailableError` without it) | ``"numpy"``: how the backup form's stopping-ball
+    rows and exact check are computed; the compiled kernels give the same numbers bit for bit
+    (docs/safety.md, *Compiled kernels*).
 
     Default form ``cbf_form="backup"`` (docs/safety.md): stopping-ball barriers under the
     discrete condition ``h(x⁺) ≥ (1 - kΔt) h(x)`` for robot pairs, static obstacles and walls,
@@ -409,6 +416,11 @@ class SafetyFilter:
         self.velocity_gain = check_scalar(
             "velocity_gain", cfg["velocity_gain"], low=0.0, low_open=True
         )
+        self.kernels = check_choice("kernels", cfg["kernels"], _kernels.KERNEL_CHOICES)
+        if self.kernels == "numba":
+            _kernels.resolve("numba")  # the named error now, not at the first call
+        #: the compiled kernels of the backup form (resolved at the first set-up), or None
+        self._kern = None
         self.events: list[dict[str, Any]] = []
         self.counts: dict[str, int] = dict.fromkeys(
             (
@@ -561,6 +573,8 @@ class SafetyFilter:
             else:
                 self._walls = None
             self._cs = _backup.INTEGRATOR_C[self.integrator]
+            # numba imported here, at the first call, not with the module or the options
+            self._kern = _kernels.resolve(self.kernels)
         self._specs: dict[int, PairSpec] = {}
         self._n = N
         self._last_u = None
@@ -806,7 +820,8 @@ class SafetyFilter:
         else:
             odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
         d_min = self.d_min if self.d_min is not None else 0.0
-        Ub = _backup.backup_input(V, self._brake, self._dt)
+        kern = self._kern
+        Ub = _backup.backup_input(V, self._brake, self._dt, kern)
         args = (
             P,
             V,
@@ -835,8 +850,9 @@ class SafetyFilter:
             self._cs,
             # the box lets the check skip rows out of reach: worth its set-up cost with many rows
             alpha=self._alpha if N >= _REACH_FROM else None,
+            kernels=kern,
         )
-        return {
+        out = {
             "exact": exact,
             "pairs": pairs,
             "d_min": d_min,
@@ -847,13 +863,20 @@ class SafetyFilter:
             "backup": Ub,
             "count": len(self._cs) * int(exact.target.size),
         }
+        if kern is not None:  # the cuts by the same kernels (the same rows as backup_rows')
+            out["rows_fn"] = functools.partial(
+                _backup.backup_rows, Ub=Ub, h_rest=exact.h_rest, kernels=kern
+            )
+        return out
 
     def _backup_part(self, bd: dict, Uf: np.ndarray) -> tuple:
         """The stopping-ball rows linearized at the last input (or the clipped nominal one)."""
         last = self._last_u
         alpha = self._alpha
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-        rows = _backup.backup_rows(*bd["args"], U0=U0, Ub=bd["backup"], h_rest=bd["exact"].h_rest)
+        rows = _backup.backup_rows(
+            *bd["args"], U0=U0, Ub=bd["backup"], h_rest=bd["exact"].h_rest, kernels=self._kern
+        )
         # the certified targets, where the recovery targets of h < 0 rows differ
         bd["rhs_safe"] = rows["rhs_safe"] if (rows["h"] < 0.0).any() else None
         return _backup.rows_part(rows)

@@ -29,7 +29,8 @@ class Twin:
 
     def __init__(self, **options):
         self.new = SafetyFilter(**options)
-        self.old = BaselineFilter(**options)
+        # the baseline has no kernels option (it is the numpy path)
+        self.old = BaselineFilter(**{k: v for k, v in options.items() if k != "kernels"})
         self.calls = 0
         self.bit_equal = 0  # calls whose u and h were bit for bit equal
         self.max_du = 0.0

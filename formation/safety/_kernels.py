@@ -1,0 +1,481 @@
+"""Compiled kernels of the backup form's stopping-ball rows and exact check (private).
+
+The functions below are the loops of :func:`formation.safety.backup.backup_rows`,
+:func:`~formation.safety.backup.backup_input` and :class:`~formation.safety.backup.ExactCheck`,
+written out element by element.  :func:`load` compiles them with numba (``nopython``, no
+``fastmath``, ``error_model="numpy"``: IEEE division, no exceptions) and caches the machine code
+on disk.  Every floating-point expression keeps the operands and their order of the numpy code
+(each sum here is over two components, as there: no pairwise summation to imitate), ``max`` and
+``min`` are numpy's (``np.maximum(x, y)`` is ``x`` if ``x > y`` or ``x`` is NaN, else ``y``:
+NaN propagates and ``max(-0.0, 0.0)`` is ``0.0``), a product with a boolean mask is a product
+with 1.0 or 0.0: so every output is bit for bit the numpy path's (checked by
+tests/formation/safety/test_safety_kernels.py), and the numpy path stays the reference.
+
+numba is imported only by :func:`load` (not by ``import formation``): the first filter call of a
+process that uses the kernels pays the import (≈ 0.6 s) and the cache load, or the compilation
+when no cache can be written (docs/safety.md, *Compiled kernels*).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+
+import numpy as np
+
+from formation.errors import HarnessError
+
+__all__ = ["KERNEL_CHOICES", "KernelsUnavailableError", "available", "load", "resolve"]
+
+#: values of ``SafetyFilter(kernels=...)``
+KERNEL_CHOICES = ("auto", "numba", "numpy")
+
+_TINY = 1e-12
+_SIG = 1e-9
+
+
+class KernelsUnavailableError(HarnessError, ImportError):
+    """``kernels="numba"`` was asked for and numba cannot be imported."""
+
+
+# ---------------------------------------------------------------------------------- elementwise
+def _mx(x, y):
+    """``np.maximum(x, y)`` of two floats (NaN propagates; equal values give ``y``)."""
+    if x > y or x != x:
+        return x
+    return y
+
+
+def _mn(x, y):
+    """``np.minimum(x, y)`` of two floats (NaN propagates; equal values give ``y``)."""
+    if x < y or x != x:
+        return x
+    return y
+
+
+def _stop(speed, beta, lam):
+    """:func:`formation.safety.backup.stopping_distance` with its default ``ε = β(2λ)``."""
+    eps = beta * (2.0 * lam)
+    return speed * speed / (2.0 * beta) + lam * (math.sqrt(speed * speed + eps * eps) - eps)
+
+
+def _kk(speed, beta, lam, eps):
+    """``k(σ)`` of :func:`formation.safety.backup._k`."""
+    sig = _mx(speed, _SIG)
+    root = math.sqrt(sig * sig + eps * eps)
+    g = (root - eps) / sig
+    return sig / (2.0 * beta) + lam * g
+
+
+def _kdk(speed, beta, lam, eps):
+    """``(k(σ), k'(σ))`` of :func:`formation.safety.backup._k`."""
+    sig = _mx(speed, _SIG)
+    root = math.sqrt(sig * sig + eps * eps)
+    g = (root - eps) / sig
+    dg = (sig * sig / root - (root - eps)) / (sig * sig)
+    return sig / (2.0 * beta) + lam * g, 1.0 / (2.0 * beta) + lam * dg
+
+
+# -------------------------------------------------------------------------------------- kernels
+def backup_input(V, beta, dt, out):
+    """``out`` (2, N) ← ``-V (min(β, σ/Δt) / max(σ, 1e-12))``, :func:`backup.backup_input`."""
+    for r in range(V.shape[1]):
+        vx, vy = V[0, r], V[1, r]
+        speed = math.sqrt(vx * vx + vy * vy)
+        q = _mn(beta[r], speed / dt) / _mx(speed, _TINY)
+        out[0, r] = -vx * q
+        out[1, r] = -vy * q
+
+
+def exact_setup(
+    P, V, beta, dt, keep, delta, i, j, d_min, ri, oc, od, wi, wn, woff, h0, target, s0, PV
+):
+    """``ExactCheck``'s barrier values ``h0``, targets ``min(h0, (1 - γ)h0 - δ)``, the
+    stopping distances ``s0`` (N,) and ``PV = P + VΔt`` (2, N) (``keep`` = ``1 - γ``).  Rows:
+    the pairs ``(i, j)``, the obstacle rows ``(ri, oc (2, R), od (R,))``, the wall rows
+    ``(wi, wn (2, W), woff (W,))``."""
+    N = P.shape[1]
+    lam = 0.5 * dt
+    for r in range(N):
+        vx, vy = V[0, r], V[1, r]
+        s0[r] = _stop(math.sqrt(vx * vx + vy * vy), beta[r], lam)
+        PV[0, r] = P[0, r] + vx * dt
+        PV[1, r] = P[1, r] + vy * dt
+    npair, nobs = i.shape[0], ri.shape[0]
+    for k in range(npair):
+        a, b = i[k], j[k]
+        dx = P[0, a] - P[0, b]
+        dy = P[1, a] - P[1, b]
+        h0[k] = math.hypot(dx, dy) - d_min - s0[a] - s0[b]
+    if nobs or wi.shape[0]:
+        k0 = np.empty(N)
+        for r in range(N):
+            vx, vy = V[0, r], V[1, r]
+            k0[r] = _kk(math.sqrt(vx * vx + vy * vy), beta[r], lam, beta[r] * dt)
+        for k in range(nobs):
+            r = ri[k]
+            dx = P[0, r] - oc[0, k]
+            dy = P[1, r] - oc[1, k]
+            d = math.sqrt(dx * dx + dy * dy)
+            a = -dx / d * V[0, r] + -dy / d * V[1, r]
+            h0[npair + k] = d - od[k] - _mx(a, 0.0) * k0[r]
+        for k in range(wi.shape[0]):
+            r = wi[k]
+            a = wn[0, k] * V[0, r] + wn[1, k] * V[1, r]
+            h0[npair + nobs + k] = (
+                woff[k] - (wn[0, k] * P[0, r] + wn[1, k] * P[1, r]) - _mx(a, 0.0) * k0[r]
+            )
+    for k in range(h0.shape[0]):
+        target[k] = _mn(h0[k], keep * h0[k] - delta)
+
+
+def within_reach(PV, V, beta, dt, alpha, grow, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff, tw):
+    """Masks of the rows of ``ExactCheck._within_reach`` (pairs, obstacles, walls) that can come
+    within 1e-6 m of failing for an input in the box ``|u| ≤ α``; ``grow`` = ``max(c)Δt²``."""
+    N = PV.shape[1]
+    lam = 0.5 * dt
+    a = np.empty(N)
+    sbig = np.empty(N)
+    for r in range(N):
+        a[r] = math.sqrt(2.0) * alpha[r] * (1.0 + 1e-9)
+        vx, vy = V[0, r], V[1, r]
+        sbig[r] = _stop(math.sqrt(vx * vx + vy * vy) + a[r] * dt, beta[r], lam)
+    kp = np.empty(i.shape[0], np.bool_)
+    for k in range(i.shape[0]):
+        p, q = i[k], j[k]
+        dx = PV[0, p] - PV[0, q]
+        dy = PV[1, p] - PV[1, q]
+        low = math.sqrt(dx * dx + dy * dy) - grow * (a[p] + a[q]) - d_min
+        kp[k] = (low - sbig[p] - sbig[q] - tp[k]) <= 1e-6
+    ko = np.empty(ri.shape[0], np.bool_)
+    for k in range(ri.shape[0]):
+        r = ri[k]
+        dx = PV[0, r] - oc[0, k]
+        dy = PV[1, r] - oc[1, k]
+        low = math.sqrt(dx * dx + dy * dy) - grow * a[r] - od[k] - sbig[r]
+        ko[k] = (low - to[k]) <= 1e-6
+    kw = np.empty(wi.shape[0], np.bool_)
+    for k in range(wi.shape[0]):
+        r = wi[k]
+        nn = math.sqrt(wn[0, k] * wn[0, k] + wn[1, k] * wn[1, k])
+        low = woff[k] - (wn[0, k] * PV[0, r] + wn[1, k] * PV[1, r]) - nn * (grow * a[r] + sbig[r])
+        kw[k] = (low - tw[k]) <= 1e-6
+    return kp, ko, kw
+
+
+def margin(PV, V, beta, dt, cc, U, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff, tw, out):
+    """``out[q]`` ← the smallest row value of ``ExactCheck.margin`` at ``U[q]`` (K, 2, N) over
+    the integrator gains ``cc`` (``c Δt²``) and the rows (pairs ``(i, j, tp)``, obstacles
+    ``(ri, oc, od, to)``, walls ``(wi, wn, woff, tw)``); ``PV`` = ``P + VΔt``; NaN propagates."""
+    N = PV.shape[1]
+    lam = 0.5 * dt
+    s1 = np.empty(N)
+    k1 = np.empty(N)
+    V1 = np.empty((2, N))
+    rest = ri.shape[0] or wi.shape[0]
+    for q in range(U.shape[0]):
+        for r in range(N):
+            vx = V[0, r] + U[q, 0, r] * dt
+            vy = V[1, r] + U[q, 1, r] * dt
+            V1[0, r] = vx
+            V1[1, r] = vy
+            speed = math.sqrt(vx * vx + vy * vy)
+            s1[r] = _stop(speed, beta[r], lam)
+            if rest:
+                k1[r] = _kk(speed, beta[r], lam, beta[r] * dt)
+        worst = np.inf
+        for c in cc:
+            for k in range(i.shape[0]):
+                a, b = i[k], j[k]
+                dx = (PV[0, a] + c * U[q, 0, a]) - (PV[0, b] + c * U[q, 0, b])
+                dy = (PV[1, a] + c * U[q, 1, a]) - (PV[1, b] + c * U[q, 1, b])
+                val = math.sqrt(dx * dx + dy * dy) - d_min - s1[a] - s1[b]
+                worst = _mn(worst, val - tp[k])
+            for k in range(ri.shape[0]):
+                r = ri[k]
+                dx = (PV[0, r] + c * U[q, 0, r]) - oc[0, k]
+                dy = (PV[1, r] + c * U[q, 1, r]) - oc[1, k]
+                d = math.sqrt(dx * dx + dy * dy)
+                phi = _mx(-dx / d * V1[0, r] + -dy / d * V1[1, r], 0.0) * k1[r]
+                worst = _mn(worst, d - od[k] - phi - to[k])
+            for k in range(wi.shape[0]):
+                r = wi[k]
+                phi = _mx(wn[0, k] * V1[0, r] + wn[1, k] * V1[1, r], 0.0) * k1[r]
+                val = (
+                    woff[k]
+                    - (
+                        wn[0, k] * (PV[0, r] + c * U[q, 0, r])
+                        + wn[1, k] * (PV[1, r] + c * U[q, 1, r])
+                    )
+                    - phi
+                )
+                worst = _mn(worst, val - tw[k])
+        out[q] = worst
+
+
+def rows(
+    P, V, beta, dt, g, cc, U0, Ub, i, j, d_min, s, ri, oc, od, ho, wi, wn, woff, hw,
+    ca, cb, rhs, rhs_safe, h,
+):  # fmt: skip
+    """The rows of :func:`formation.safety.backup.backup_rows` into ``ca``, ``cb`` (2, m),
+    ``rhs``, ``rhs_safe``, ``h`` (m,): pair rows ``(i, j)`` (stopping distances ``s``), obstacle
+    rows ``(ri, oc, od)`` with their ``h`` ``ho``, wall rows ``(wi, wn, woff)`` with ``hw``;
+    each block gain-major over ``cc`` (``c Δt²``), linearized at ``U0``, ``g`` = ``min(1, kΔt)``.
+    Returns the first pair at distance < 1e-12 m, or -1."""
+    N = P.shape[1]
+    nc = cc.shape[0]
+    lam = 0.5 * dt
+    keep = 1.0 - g
+    # per robot: the tangent of the stopping distance at U0 and the backup step's k(σ), k'(σ), v̂
+    grad = np.empty((2, N))
+    sb = np.empty(N)
+    PVt = np.empty((2, N))
+    Vb = np.empty((2, N))
+    kb = np.empty(N)
+    dkb = np.empty(N)
+    vh = np.empty((2, N))
+    for r in range(N):
+        v0x = V[0, r] + U0[0, r] * dt
+        v0y = V[1, r] + U0[1, r] * dt
+        sp = math.sqrt(v0x * v0x + v0y * v0y)
+        eps = beta[r] * dt
+        root = math.sqrt(sp * sp + eps * eps)
+        gx = dt * (v0x / beta[r] + lam * v0x / root)
+        gy = dt * (v0y / beta[r] + lam * v0y / root)
+        grad[0, r] = gx
+        grad[1, r] = gy
+        sb[r] = _stop(sp, beta[r], lam) - (gx * U0[0, r] + gy * U0[1, r])
+        PVt[0, r] = P[0, r] + V[0, r] * dt
+        PVt[1, r] = P[1, r] + V[1, r] * dt
+        vbx = V[0, r] + Ub[0, r] * dt
+        vby = V[1, r] + Ub[1, r] * dt
+        Vb[0, r] = vbx
+        Vb[1, r] = vby
+        spb = math.sqrt(vbx * vbx + vby * vby)
+        kb[r], dkb[r] = _kdk(spb, beta[r], lam, eps)
+        m = _mx(spb, _SIG)
+        vh[0, r] = vbx / m
+        vh[1, r] = vby / m
+    npair, nobs, nw = i.shape[0], ri.shape[0], wi.shape[0]
+    bad = -1
+    row = 0
+    for ic in range(nc):
+        c = cc[ic]
+        for k in range(npair):
+            a, b = i[k], j[k]
+            dx = P[0, a] - P[0, b]
+            dy = P[1, a] - P[1, b]
+            d = math.sqrt(dx * dx + dy * dy)
+            if bad < 0 and not d >= _TINY:
+                bad = k
+            hp = d - d_min - s[a] - s[b]
+            t = keep * hp
+            bx = (PVt[0, a] + c * Ub[0, a]) - (PVt[0, b] + c * Ub[0, b])
+            by = (PVt[1, a] + c * Ub[1, a]) - (PVt[1, b] + c * Ub[1, b])
+            dn = math.sqrt(bx * bx + by * by)
+            dm = _mx(dn, _TINY)
+            nx = bx / dm
+            ny = by / dm
+            lx = c * nx
+            ly = c * ny
+            K = (
+                dn
+                - d_min
+                - sb[a]
+                - sb[b]
+                - (lx * (Ub[0, a] - Ub[0, b]) + ly * (Ub[1, a] - Ub[1, b]))
+            )
+            ca[0, row] = -(lx - grad[0, a])
+            ca[1, row] = -(ly - grad[1, a])
+            cb[0, row] = -(-c * nx - grad[0, b])
+            cb[1, row] = -(-c * ny - grad[1, b])
+            rhs[row] = K - t
+            h[row] = hp
+            row += 1
+    for ic in range(nc):
+        c = cc[ic]
+        for k in range(nobs):
+            r = ri[k]
+            t = keep * ho[k]
+            bx = (PVt[0, r] + c * Ub[0, r]) - oc[0, k]
+            by = (PVt[1, r] + c * Ub[1, r]) - oc[1, k]
+            dn = math.sqrt(bx * bx + by * by)
+            dm = _mx(dn, _TINY)
+            nx = bx / dm
+            ny = by / dm
+            a = -nx * Vb[0, r] + -ny * Vb[1, r]
+            kr = kb[r]
+            phi = _mx(a, 0.0) * kr
+            on = 1.0 if a > 0.0 else 0.0
+            adk = a * dkb[r]
+            ax = c * nx - dt * ((-nx * kr + vh[0, r] * adk) * on)
+            ay = c * ny - dt * ((-ny * kr + vh[1, r] * adk) * on)
+            K = dn - od[k] - phi - (ax * Ub[0, r] + ay * Ub[1, r])
+            ca[0, row] = -ax
+            ca[1, row] = -ay
+            cb[0, row] = ax * 0.0
+            cb[1, row] = ay * 0.0
+            rhs[row] = K - t
+            h[row] = ho[k]
+            row += 1
+    for ic in range(nc):
+        c = cc[ic]
+        for k in range(nw):
+            r = wi[k]
+            t = keep * hw[k]
+            kw = kb[r]
+            a = wn[0, k] * Vb[0, r] + wn[1, k] * Vb[1, r]
+            phi = _mx(a, 0.0) * kw
+            on = 1.0 if a > 0.0 else 0.0
+            adk = a * dkb[r]
+            ax = -c * wn[0, k] - dt * ((wn[0, k] * kw + vh[0, r] * adk) * on)
+            ay = -c * wn[1, k] - dt * ((wn[1, k] * kw + vh[1, r] * adk) * on)
+            pbx = PVt[0, r] + c * Ub[0, r]
+            pby = PVt[1, r] + c * Ub[1, r]
+            K = woff[k] - (wn[0, k] * pbx + wn[1, k] * pby) - phi - (ax * Ub[0, r] + ay * Ub[1, r])
+            ca[0, row] = -ax
+            ca[1, row] = -ay
+            cb[0, row] = ax * 0.0
+            cb[1, row] = ay * 0.0
+            rhs[row] = K - t
+            h[row] = hw[k]
+            row += 1
+    # certified targets and unit-norm rows
+    for k in range(row):
+        rs = rhs[k] + _mx(-g * h[k], 0.0)
+        x0, x1, y0, y1 = ca[0, k], ca[1, k], cb[0, k], cb[1, k]
+        nm = _mx(math.sqrt((x0 * x0 + x1 * x1) + (y0 * y0 + y1 * y1)), _TINY)
+        ca[0, k] = x0 / nm
+        ca[1, k] = x1 / nm
+        cb[0, k] = y0 / nm
+        cb[1, k] = y1 / nm
+        rhs[k] = rhs[k] / nm
+        rhs_safe[k] = rs / nm
+    return bad
+
+
+# --------------------------------------------------------------------------------------- loader
+_NAMES = ("backup_input", "exact_setup", "within_reach", "margin", "rows")
+_HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk")
+_LOADED = None
+
+
+class _Compiled:
+    """The compiled kernels (attributes named as the functions above)."""
+
+
+def available() -> bool:
+    """numba can be imported (imports it)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _signatures(types):
+    """One signature per kernel: read-only inputs of any layout (so cached read-only index
+    arrays, views and fresh arrays share one compiled version), C-contiguous outputs."""
+    f8, ip = types.float64, types.intp
+
+    def ro(dtype, nd):
+        return types.Array(dtype, nd, "A", readonly=True)
+
+    F1, F2, F3, I1 = ro(f8, 1), ro(f8, 2), ro(f8, 3), ro(ip, 1)
+    O1, O2 = types.Array(f8, 1, "C"), types.Array(f8, 2, "C")
+    B1 = types.Array(types.boolean, 1, "C")
+    pairs, obs, walls = (I1, I1, F1, f8), (I1, F2, F1, F1), (I1, F2, F1, F1)
+    return {
+        "backup_input": types.void(F2, F1, f8, O2),
+        "exact_setup": types.void(
+            F2, F2, F1, f8, f8, f8, I1, I1, f8, I1, F2, F1, I1, F2, F1, O1, O1, O1, O2
+        ),
+        "within_reach": types.UniTuple(B1, 3)(F2, F2, F1, f8, F1, f8, *pairs, *obs, *walls),
+        "margin": types.void(F2, F2, F1, f8, F1, F3, *pairs, *obs, *walls, O1),
+        "rows": ip(
+            F2,
+            F2,
+            F1,
+            f8,
+            f8,
+            F1,
+            F2,
+            F2,
+            I1,
+            I1,
+            f8,
+            F1,
+            I1,
+            F2,
+            F1,
+            F1,
+            I1,
+            F2,
+            F1,
+            F1,
+            O2,
+            O2,
+            O1,
+            O1,
+            O1,
+        ),
+    }
+
+
+def load() -> _Compiled:
+    """The kernels compiled with numba (once per process; raises ImportError without numba).
+
+    ``cache=True`` keeps the machine code in ``__pycache__`` beside this file (or numba's
+    user-wide cache directory when that is not writable); when no cache directory can be used
+    at all, the kernels are compiled in memory (each process then compiles them again)."""
+    global _LOADED
+    if _LOADED is not None:
+        return _LOADED
+    import numba
+    from numba import types
+
+    g = globals()
+    opts = {"nogil": True, "error_model": "numpy", "fastmath": False}
+    sigs = _signatures(types)
+    # the helpers are compiled into the kernels (numba looks them up in this module's globals
+    # at compile time: rebind them jitted)
+    for name in _HELPERS:
+        if not isinstance(g[name], numba.core.registry.CPUDispatcher):
+            g[name] = numba.njit(**opts)(g[name])
+    ns = _Compiled()
+    for name in _NAMES:
+        try:
+            fn = numba.njit(sigs[name], cache=_CACHE, **opts)(g[name])
+        except (RuntimeError, OSError) as exc:  # no usable cache directory for this file
+            warnings.warn(
+                f"formation.safety kernels: numba cannot cache ({exc}); compiling in memory",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            fn = numba.njit(sigs[name], cache=False, **opts)(g[name])
+        setattr(ns, name, fn)
+    _LOADED = ns
+    return ns
+
+
+#: the disk cache (``FORMATION_KERNELS_NO_CACHE=1`` turns it off, e.g. to time the compilation)
+_CACHE = os.environ.get("FORMATION_KERNELS_NO_CACHE", "") != "1"
+
+
+def resolve(choice: str):
+    """The kernels for ``SafetyFilter(kernels=choice)``: the compiled namespace, or None for the
+    numpy path.  ``"auto"`` falls back to numpy without numba; ``"numba"`` raises
+    :class:`KernelsUnavailableError` then."""
+    if choice == "numpy":
+        return None
+    try:
+        return load()
+    except ImportError as exc:
+        if choice == "numba":
+            raise KernelsUnavailableError(
+                f"kernels='numba' needs the numba package, which cannot be imported ({exc}); "
+                "install numba or pass kernels='auto' (numba when importable, else numpy) or "
+                "kernels='numpy'"
+            ) from None
+        return None

@@ -1,0 +1,319 @@
+"""The compiled kernels of the backup form (``SafetyFilter(kernels="numba")``) give the numpy
+path's numbers bit for bit: every output array of ``backup_input``, ``backup_rows`` and
+``ExactCheck`` on random and adversarial states (signed zeros included), and every call of the
+closed-loop filter against the frozen previous implementation (``_twin.Twin``).  Also the
+option's refusals and fallbacks: ``kernels="numba"`` without numba raises the named error,
+``"auto"`` falls back to numpy, and a machine without a usable cache directory still compiles.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation.errors import FormationError, HarnessError, RangeError
+from formation.safety import SafetyFilter, _kernels
+from formation.safety import backup as bk
+from formation.safety.arena import _NORMALS
+
+numba = pytest.importorskip("numba")
+
+
+def _load(name, file):
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+S = _load("_safety_scenarios", "_scenarios.py")
+T = _load("_safety_twin", "_twin.py")
+
+
+@pytest.fixture(scope="module")
+def kern():
+    return _kernels.load()
+
+
+def _same(a, b) -> bool:
+    """Bit equality of two arrays (NaN where NaN, the sign of every zero)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    if a.dtype.kind != "f":
+        return np.array_equal(a, b)
+    return a.tobytes() == b.tobytes() or (
+        np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
+    )
+
+
+def test_bit_comparison_sees_the_sign_of_zero_and_nan():
+    assert _same(np.array([0.0, np.nan]), np.array([0.0, np.nan]))
+    assert not _same(np.array([0.0]), np.array([-0.0]))
+    assert not _same(np.array([1.0]), np.array([np.nextafter(1.0, 2.0)]))
+
+
+def _state(rng, trial):
+    """A random backup-form state: 2-24 robots, 0-3 static obstacles, walls on every other
+    trial, all three integrator sets; adversarial variants: robots at rest (exact zeros and
+    negative zeros), velocities exactly tangent to a wall or an obstacle, robots overlapping
+    (h < 0), robots outside the arena, a robot on an obstacle's boundary."""
+    N = int(rng.integers(2, 25))
+    M = int(rng.integers(0, 4))
+    P = rng.uniform(-1.5, 1.5, (2, N))
+    V = rng.normal(0.0, 0.4, (2, N))
+    kind = trial % 7
+    if kind == 1:  # at rest, with signed zeros
+        V = np.where(rng.random((2, N)) < 0.5, -0.0, 0.0)
+    elif kind == 2:  # sliding along the walls / some components exactly zero
+        V[rng.random((2, N)) < 0.5] = -0.0
+    elif kind == 3:  # overlapping pairs (h < 0) and robots outside the box
+        P[:, 1] = P[:, 0] + 0.03
+        P[0, -1] = 2.0
+    C = rng.uniform(-1.0, 1.0, (2, M))
+    if M and kind == 4:  # a robot exactly on an obstacle's D and moving tangentially
+        P[:, 0] = C[:, 0] + np.array([0.245, 0.0])
+        V[:, 0] = (0.0, 0.3)
+    if kind == 5:  # a robot moving exactly along its direction to an obstacle/wall normal
+        V[1] = 0.0
+    beta = rng.choice([0.25, 0.5, 1.0], N)
+    dt = [0.01, 0.033, 0.002][(trial // 3) % 3]
+    i, j = np.triu_indices(N, 1)
+    if trial % 5 == 0:
+        i, j = i[:0], j[:0]
+    elif trial % 5 == 1:  # a subset (sensed pairs), as fresh writable arrays
+        keep = rng.random(i.size) < 0.4
+        i, j = i[keep].astype(np.intp), j[keep].astype(np.intp)
+    walls = None
+    if trial % 2:
+        w = np.tile(np.arange(4), N)
+        off = np.array([1.6, 1.6, 1.0, 1.0]) - 0.055
+        walls = (np.repeat(np.arange(N), 4), w, _NORMALS[:, w], off[w])
+    cs = [(0.5,), (1.0,), (0.5, 1.0)][trial % 3]
+    od = rng.uniform(0.2, 0.3, M)
+    return P, V, beta, dt, (i, j), C, od, np.arange(M), walls, cs
+
+
+def _inputs(rng, N):
+    """Inputs for the check: in the box, a stack, outside the box, exact zeros and -0.0."""
+    return (
+        rng.uniform(-1, 1, (2, N)),
+        rng.uniform(-1, 1, (7, 2, N)),
+        3 * rng.uniform(-1, 1, (2, N)),
+        np.full((2, N), -0.0),
+        rng.uniform(-1, 1, (2, 2 * N))[:, ::2],  # a strided view
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kernels_bit_equal_to_numpy_on_random_states(kern, seed):
+    rng = np.random.default_rng(seed)
+    for trial in range(150):
+        P, V, beta, dt, pairs, C, od, oi, walls, cs = _state(rng, trial)
+        N = P.shape[1]
+        U0 = None if trial % 4 == 0 else rng.uniform(-1.0, 1.0, (2, N))
+        if trial % 4 == 1:
+            U0 = np.zeros((2, N)) * -1.0
+        args = (P, V, beta, dt, 3.0, pairs, 0.15, C, od)
+        alpha = np.ones(N) if trial % 2 else None
+        ea = bk.ExactCheck(*args, walls, cs, alpha=alpha)
+        eb = bk.ExactCheck(*args, walls, cs, alpha=alpha, kernels=kern)
+        where = f"trial {trial}"
+        assert _same(ea.target, eb.target), where
+        assert _same(ea._PV, eb._PV), where
+        for x, y in zip(ea.h_rest, eb.h_rest):
+            assert (x is None) == (y is None), where
+            if x is not None:
+                assert _same(x, y), where
+        assert (ea._near is None) == (eb._near is None), where
+        if ea._near is not None:
+            for x, y in zip(ea._near, eb._near):
+                if isinstance(x, tuple):
+                    assert all(_same(p, q) for p, q in zip(x, y)), where
+                elif x is not None:
+                    assert _same(x, y), where
+        for U in _inputs(rng, N):
+            a, b = ea.margin(U), eb.margin(U)
+            assert type(a) is type(b) and _same(a, b), (where, U.shape)
+        assert _same(bk.backup_input(V, beta, dt), bk.backup_input(V, beta, dt, kern)), where
+        ra = bk.backup_rows(*args, oi, walls, cs, U0=U0)
+        hand = {"Ub": bk.backup_input(V, beta, dt), "h_rest": ea.h_rest}
+        for kw in ({}, hand):
+            rb = bk.backup_rows(*args, oi, walls, cs, U0=U0, kernels=kern, **kw)
+            assert set(ra) == set(rb), where
+            for key, a in ra.items():
+                if key != "_layout":
+                    assert _same(a, rb[key]), (where, key)
+            rows = pairs[0].size + N * C.shape[1] + 4 * N * (trial % 2)
+            assert rb["rhs"].size == len(cs) * rows
+
+
+def test_kernels_propagate_nan_like_numpy(kern):
+    """A non-finite state gives the same NaNs (the filter then names the row: no silent drop)."""
+    rng = np.random.default_rng(3)
+    P, V, beta, dt, pairs, C, od, oi, walls, cs = _state(rng, 1)
+    V = V.copy()
+    V[0, 0] = np.nan
+    args = (P, V, beta, dt, 3.0, pairs, 0.15, C, od)
+    ea = bk.ExactCheck(*args, walls, cs)
+    eb = bk.ExactCheck(*args, walls, cs, kernels=kern)
+    assert np.isnan(ea.target).any() and _same(ea.target, eb.target)
+    U = rng.uniform(-1, 1, (2, P.shape[1]))
+    assert np.isnan(ea.margin(U)) and np.isnan(eb.margin(U))
+    ra = bk.backup_rows(*args, oi, walls, cs)
+    rb = bk.backup_rows(*args, oi, walls, cs, kernels=kern)
+    for key in ("ca", "cb", "rhs", "rhs_safe", "h"):
+        assert _same(ra[key], rb[key]), key
+
+
+def test_coincident_robots_raise_the_same_error(kern):
+    P = np.array([[0.0, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    V = np.zeros((2, 3))
+    args = (P, V, np.full(3, 0.5), 0.01, 3.0, np.triu_indices(3, 1), 0.15, np.zeros((2, 0)))
+    with pytest.raises(FormationError) as a:
+        bk.backup_rows(*args, np.zeros(0), np.zeros(0, np.intp), None, (0.5,))
+    with pytest.raises(FormationError) as b:
+        bk.backup_rows(*args, np.zeros(0), np.zeros(0, np.intp), None, (0.5,), kernels=kern)
+    assert str(a.value) == str(b.value) and "robots 0 and 2" in str(a.value)
+
+
+CLOSED_LOOP = [
+    # (kind, n, steps, integrator, noise)
+    ("swap", 6, 200, "zoh", False),
+    ("swap_static", 6, 200, "euler", True),
+    ("random", 20, 80, "euler", False),
+]
+
+
+@pytest.mark.parametrize(("kind", "n", "steps", "integrator", "noise"), CLOSED_LOOP)
+def test_closed_loop_numba_filter_equals_previous_implementation(
+    kern, kind, n, steps, integrator, noise
+):
+    twins = []
+
+    def make(**options):
+        twins.append(T.Twin(kernels="numba", **options))
+        return twins[-1]
+
+    S.run(kind, n=n, steps=steps, integrator=integrator, noise=noise, make_filter=make)
+    (twin,) = twins
+    assert twin.new._kern is kern  # the compiled path was the one compared
+    assert twin.calls == steps and twin.bit_equal == twin.calls, (twin.max_du, twin.max_dh)
+    assert twin.statuses.get("optimal", 0) > 0, twin.statuses
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("kind", "n", "steps", "integ"), [("swap_static", 6, 800, "zoh"), ("random", 50, 100, "zoh")]
+)
+def test_closed_loop_numba_filter_long_runs(kern, kind, n, steps, integ):
+    twins = []
+
+    def make(**options):
+        twins.append(T.Twin(kernels="numba", **options))
+        return twins[-1]
+
+    S.run(kind, n=n, steps=steps, integrator=integ, make_filter=make)
+    assert twins[0].bit_equal == twins[0].calls == steps
+
+
+def test_kernels_option_is_checked():
+    with pytest.raises(RangeError, match="kernels must be one of 'auto', 'numba', 'numpy'"):
+        SafetyFilter(kernels="cython")
+    assert SafetyFilter().options["kernels"] == "auto"
+
+
+def test_numpy_choice_uses_no_kernels():
+    f = SafetyFilter(d_min=0.15, accel_max=1.0, kernels="numpy")
+    P0, goals = S.swap_start(4)
+    f.filter(P0, np.zeros_like(P0), S.nominal(P0, np.zeros_like(P0), goals))
+    assert f._kern is None
+
+
+def test_without_numba_numba_is_refused_and_auto_falls_back(monkeypatch):
+    monkeypatch.setattr(_kernels, "_LOADED", None)
+    monkeypatch.setitem(sys.modules, "numba", None)  # `import numba` raises ImportError
+    with pytest.raises(_kernels.KernelsUnavailableError, match=r"kernels='numba' needs") as e:
+        SafetyFilter(kernels="numba")
+    assert isinstance(e.value, HarnessError) and isinstance(e.value, ImportError)
+    P0, goals = S.swap_start(6)
+    V0 = np.zeros_like(P0)
+    U = S.nominal(P0, V0, goals)
+    auto = SafetyFilter(d_min=0.15, accel_max=1.0)
+    ref = SafetyFilter(d_min=0.15, accel_max=1.0, kernels="numpy")
+    a, b = auto.filter(P0, V0, U), ref.filter(P0, V0, U)
+    assert auto._kern is None
+    assert a.u.tobytes() == b.u.tobytes() and a.status == b.status
+
+
+def test_numba_is_not_imported_with_the_package():
+    code = (
+        "import sys, formation, formation.safety\n"
+        "from formation.safety import SafetyFilter\n"
+        "SafetyFilter(d_min=0.15)\n"
+        "print('numba' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert out.stdout.strip() == "False"
+
+
+@pytest.mark.slow
+def test_kernels_compile_without_any_cache_directory(tmp_path):
+    """No writable cache location at all (``__pycache__`` beside the module and the user-wide
+    cache both blocked by files of those names): the kernels compile in memory, with a
+    warning, and compute the numpy path's numbers."""
+    root = Path(__file__).resolve().parents[3]
+    pkg = tmp_path / "pkg" / "formation"
+    (pkg / "safety").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "safety" / "__init__.py").write_text("")
+    shutil.copy(root / "formation" / "errors.py", pkg / "errors.py")
+    shutil.copy(root / "formation" / "safety" / "_kernels.py", pkg / "safety" / "_kernels.py")
+    (pkg / "safety" / "__pycache__").write_text("a file, not a folder")
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / ".cache").write_text("a file, not a folder")
+    code = textwrap.dedent(
+        """
+        import warnings
+        import numpy as np
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            from formation.safety import _kernels
+            k = _kernels.load()
+        print(_kernels.__file__)
+        print(sum("cannot cache" in str(x.message) for x in w))
+        V = np.array([[0.3, -0.0], [0.4, 0.0]])
+        out = np.empty((2, 2))
+        k.backup_input(V, np.array([0.5, 0.5]), 0.01, out)
+        print(out.tolist())
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_") and k != "PYTHONPATH"}
+    env.update(HOME=str(home), XDG_CACHE_HOME=str(home / ".cache" / "x"))
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path / "pkg",
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == str(pkg / "safety" / "_kernels.py")  # the copy, not the project's
+    assert int(lines[1]) == len(_kernels._NAMES)
+    V = np.array([[0.3, -0.0], [0.4, 0.0]])
+    assert lines[2] == str(bk.backup_input(V, np.array([0.5, 0.5]), 0.01).tolist())
