@@ -130,9 +130,12 @@ def exact_setup(
         target[k] = _mn(h0[k], keep * h0[k] - delta)
 
 
-def within_reach(PV, V, beta, dt, alpha, grow, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff, tw):
-    """Masks of the rows of ``ExactCheck._within_reach`` (pairs, obstacles, walls) that can come
-    within 1e-6 m of failing for an input in the box ``|u| ≤ α``; ``grow`` = ``max(c)Δt²``."""
+def within_reach(
+    PV, V, beta, dt, alpha, grow, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff, tw, kp, ko, kw
+):
+    """Masks ``kp``, ``ko``, ``kw`` of the rows of ``ExactCheck._within_reach`` (pairs,
+    obstacles, walls) that can come within 1e-6 m of failing for an input in the box
+    ``|u| ≤ α``; ``grow`` = ``max(c)Δt²``.  Returns the number of rows kept."""
     N = PV.shape[1]
     lam = 0.5 * dt
     a = np.empty(N)
@@ -141,35 +144,48 @@ def within_reach(PV, V, beta, dt, alpha, grow, i, j, tp, d_min, ri, oc, od, to, 
         a[r] = math.sqrt(2.0) * alpha[r] * (1.0 + 1e-9)
         vx, vy = V[0, r], V[1, r]
         sbig[r] = _stop(math.sqrt(vx * vx + vy * vy) + a[r] * dt, beta[r], lam)
-    kp = np.empty(i.shape[0], np.bool_)
+    kept = 0
     for k in range(i.shape[0]):
         p, q = i[k], j[k]
         dx = PV[0, p] - PV[0, q]
         dy = PV[1, p] - PV[1, q]
         low = math.sqrt(dx * dx + dy * dy) - grow * (a[p] + a[q]) - d_min
         kp[k] = (low - sbig[p] - sbig[q] - tp[k]) <= 1e-6
-    ko = np.empty(ri.shape[0], np.bool_)
+        kept += kp[k]
     for k in range(ri.shape[0]):
         r = ri[k]
         dx = PV[0, r] - oc[0, k]
         dy = PV[1, r] - oc[1, k]
         low = math.sqrt(dx * dx + dy * dy) - grow * a[r] - od[k] - sbig[r]
         ko[k] = (low - to[k]) <= 1e-6
-    kw = np.empty(wi.shape[0], np.bool_)
+        kept += ko[k]
     for k in range(wi.shape[0]):
         r = wi[k]
         nn = math.sqrt(wn[0, k] * wn[0, k] + wn[1, k] * wn[1, k])
         low = woff[k] - (wn[0, k] * PV[0, r] + wn[1, k] * PV[1, r]) - nn * (grow * a[r] + sbig[r])
         kw[k] = (low - tw[k]) <= 1e-6
-    return kp, ko, kw
+        kept += kw[k]
+    return kept
 
 
-def margin(PV, V, beta, dt, cc, U, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff, tw, out):
+def margin(
+    PV, V, beta, dt, cc, U, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff, tw, ulim, kp, ko, kw,
+    out,
+):  # fmt: skip
     """``out[q]`` ← the smallest row value of ``ExactCheck.margin`` at ``U[q]`` (K, 2, N) over
     the integrator gains ``cc`` (``c Δt²``) and the rows (pairs ``(i, j, tp)``, obstacles
-    ``(ri, oc, od, to)``, walls ``(wi, wn, woff, tw)``); ``PV`` = ``P + VΔt``; NaN propagates."""
+    ``(ri, oc, od, to)``, walls ``(wi, wn, woff, tw)``); ``PV`` = ``P + VΔt``; NaN propagates.
+    With a box ``ulim`` (N,) (empty: none): while every ``|U| ≤ ulim``, only the rows of the
+    masks ``kp``, ``ko``, ``kw`` (those of :func:`within_reach`)."""
     N = PV.shape[1]
     lam = 0.5 * dt
+    near = ulim.shape[0] > 0
+    if near:
+        for q in range(U.shape[0]):
+            for x in range(2):
+                for r in range(N):
+                    if not abs(U[q, x, r]) <= ulim[r]:
+                        near = False
     s1 = np.empty(N)
     k1 = np.empty(N)
     V1 = np.empty((2, N))
@@ -187,12 +203,16 @@ def margin(PV, V, beta, dt, cc, U, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff
         worst = np.inf
         for c in cc:
             for k in range(i.shape[0]):
+                if near and not kp[k]:
+                    continue
                 a, b = i[k], j[k]
                 dx = (PV[0, a] + c * U[q, 0, a]) - (PV[0, b] + c * U[q, 0, b])
                 dy = (PV[1, a] + c * U[q, 1, a]) - (PV[1, b] + c * U[q, 1, b])
                 val = math.sqrt(dx * dx + dy * dy) - d_min - s1[a] - s1[b]
                 worst = _mn(worst, val - tp[k])
             for k in range(ri.shape[0]):
+                if near and not ko[k]:
+                    continue
                 r = ri[k]
                 dx = (PV[0, r] + c * U[q, 0, r]) - oc[0, k]
                 dy = (PV[1, r] + c * U[q, 1, r]) - oc[1, k]
@@ -200,6 +220,8 @@ def margin(PV, V, beta, dt, cc, U, i, j, tp, d_min, ri, oc, od, to, wi, wn, woff
                 phi = _mx(-dx / d * V1[0, r] + -dy / d * V1[1, r], 0.0) * k1[r]
                 worst = _mn(worst, d - od[k] - phi - to[k])
             for k in range(wi.shape[0]):
+                if near and not kw[k]:
+                    continue
                 r = wi[k]
                 phi = _mx(wn[0, k] * V1[0, r] + wn[1, k] * V1[1, r], 0.0) * k1[r]
                 val = (
@@ -384,15 +406,15 @@ def _signatures(types):
 
     F1, F2, F3, I1 = ro(f8, 1), ro(f8, 2), ro(f8, 3), ro(ip, 1)
     O1, O2 = types.Array(f8, 1, "C"), types.Array(f8, 2, "C")
-    B1 = types.Array(types.boolean, 1, "C")
+    B1, R1 = types.Array(types.boolean, 1, "C"), ro(types.boolean, 1)
     pairs, obs, walls = (I1, I1, F1, f8), (I1, F2, F1, F1), (I1, F2, F1, F1)
     return {
         "backup_input": types.void(F2, F1, f8, O2),
         "exact_setup": types.void(
             F2, F2, F1, f8, f8, f8, I1, I1, f8, I1, F2, F1, I1, F2, F1, O1, O1, O1, O2
         ),
-        "within_reach": types.UniTuple(B1, 3)(F2, F2, F1, f8, F1, f8, *pairs, *obs, *walls),
-        "margin": types.void(F2, F2, F1, f8, F1, F3, *pairs, *obs, *walls, O1),
+        "within_reach": ip(F2, F2, F1, f8, F1, f8, *pairs, *obs, *walls, B1, B1, B1),
+        "margin": types.void(F2, F2, F1, f8, F1, F3, *pairs, *obs, *walls, F1, R1, R1, R1, O1),
         "rows": ip(
             F2,
             F2,

@@ -368,8 +368,11 @@ def backup_rows(
 _EMPTY_I = np.zeros(0, np.intp)
 _EMPTY_F = np.zeros(0)
 _EMPTY_F2 = np.zeros((2, 0))
-for _x in (_EMPTY_I, _EMPTY_F, _EMPTY_F2):
+_EMPTY_B = np.zeros(0, bool)
+for _x in (_EMPTY_I, _EMPTY_F, _EMPTY_F2, _EMPTY_B):
     _x.setflags(write=False)
+#: the compiled check's (box, row masks) when it does not skip rows
+_NO_MASK = (_EMPTY_F, _EMPTY_B, _EMPTY_B, _EMPTY_B)
 _GAINS: dict = {}
 
 
@@ -602,7 +605,6 @@ class ExactCheck:
     ):
         #: the compiled kernels (:func:`formation.safety._kernels.load`), or None: numpy
         self._kern = kernels
-        self._knear = None
         if kernels is not None:
             self._setup_compiled(
                 kernels, P, V, beta, dt, gain, pairs, d_min, obs_centers, obs_dmin, walls, cs,
@@ -728,36 +730,33 @@ class ExactCheck:
         )  # fmt: skip
         self._kfull = (i, j, tp, ri, oc, od, to, wi, wn, woff, tw)
         self._near = None
+        self._kmask = _NO_MASK
         if alpha is not None and target.size:
             alpha = np.asarray(alpha, dtype=float) * np.ones(N)
-            self._ulim = alpha * (1.0 + 1e-12)
+            ulim = alpha * (1.0 + 1e-12)
             grow = max(cs) * dt * dt
-            kp, ko, kw = kern.within_reach(
+            masks = (
+                np.empty(npair, bool),
+                np.empty(nobs, bool),
+                np.empty(wi.size, bool),
+            )
+            kept = kern.within_reach(
                 self._PV, V, beta, float(dt), alpha, float(grow), i, j, tp, float(d_min), ri,
-                oc, od, to, wi, wn, woff, tw,
+                oc, od, to, wi, wn, woff, tw, *masks,
             )  # fmt: skip
-            kept = int(kp.sum()) + int(ko.sum()) + int(kw.sum())
             if 2 * kept <= target.size:  # worth the box test per call
-                near_w = None if walls is None else (wi[kw], walls[1][kw], wn[:, kw], woff[kw])
-                self._knear = (
-                    i[kp], j[kp], tp[kp], ri[ko], oc[:, ko], od[ko], to[ko],
-                    *(_wall_arrays(near_w)), tw[kw],
-                )  # fmt: skip
-                k = self._knear
-                self._near = (
-                    k[0], k[1], k[2], None if self.ri is None else k[3], k[4], k[5], k[6],
-                    near_w, k[10],
-                )  # fmt: skip
+                self._ulim = ulim
+                self._kmask = (ulim, *masks)
+                #: the rows kept (the numpy path's subsets; the kernels take the masks)
+                self._near = masks
 
     def _margin_compiled(self, U):
-        rows = self._kfull
-        if self._knear is not None and (np.abs(U) <= self._ulim).all():
-            rows = self._knear
         U3 = U[None] if U.ndim == 2 else U
         out = np.empty(U3.shape[0])
+        rows = self._kfull
         self._kern.margin(
             self._PV, self.V, self.beta, float(self.dt), _gains(self.cs, self.dt), U3,
-            *rows[:3], float(self.d_min), *rows[3:], out,
+            *rows[:3], float(self.d_min), *rows[3:], *self._kmask, out,
         )  # fmt: skip
         return float(out[0]) if U.ndim == 2 else out
 

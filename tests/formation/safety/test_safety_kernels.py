@@ -136,12 +136,17 @@ def test_kernels_bit_equal_to_numpy_on_random_states(kern, seed):
             if x is not None:
                 assert _same(x, y), where
         assert (ea._near is None) == (eb._near is None), where
-        if ea._near is not None:
-            for x, y in zip(ea._near, eb._near):
-                if isinstance(x, tuple):
-                    assert all(_same(p, q) for p, q in zip(x, y)), where
-                elif x is not None:
-                    assert _same(x, y), where
+        if ea._near is not None:  # the same rows kept (the kernels take them as masks)
+            kp, ko, kw = eb._near
+            i, j = pairs
+            assert _same(ea._near[0], i[kp]) and _same(ea._near[1], j[kp]), where
+            if i.size:
+                assert _same(ea._near[2], ea._t_pair[kp]), where
+            if ea._near[3] is not None:
+                assert _same(ea._near[3], ea.ri[ko]) and _same(ea._near[6], ea._t_obs[ko]), where
+            if walls is not None:
+                assert _same(ea._near[7][0], walls[0][kw]), where
+                assert _same(ea._near[8], ea._t_wall[kw]), where
         for U in _inputs(rng, N):
             a, b = ea.margin(U), eb.margin(U)
             assert type(a) is type(b) and _same(a, b), (where, U.shape)
