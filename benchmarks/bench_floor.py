@@ -7,6 +7,8 @@ the box ``lb ≤ x ≤ ub`` and the cost ``½ xᵀ P x + qᵀ x``. The rows time
 of one process (:func:`benchmarks.bench_sheet.alternating`):
 
 - ``filter call``: ``SafetyFilter.filter`` with the default solver (build + solve + checks);
+- ``filter call, kernels='numpy'``: the same filter on the numpy path instead of its compiled
+  kernels (``kernels="auto"`` is numba when it is installed): the same numbers bit for bit;
 - ``previous implementation``: the same call on the filter as it was at commit 614f3e6, before
   the preallocated row kernels and the cached row structure (``benchmarks/_baseline_safety``, a
   frozen copy), same QP rows, same decisions;
@@ -91,8 +93,11 @@ def run(quick: bool = False) -> list[dict]:
         ref = base.filter(*args)
         # the baseline is the same filter before its speed-ups: the same decisions (reported)
         du = float(np.abs(ref.u - res.u).max())
+        npy = SafetyFilter(**options, kernels="numpy")
+        assert npy.filter(*args).u.tobytes() == res.u.tobytes()  # bit for bit
         fns = {
             "filter call (default solver)": _bind(filt.filter, *args),
+            "filter call, kernels='numpy'": _bind(npy.filter, *args),
             "previous implementation (baseline)": _bind(base.filter, *args),
             "control cycle (controller + filter)": _cycle(SafetyFilter(**options), P, V, obstacles),
             "build only": _bind(filt.build, *args),
@@ -118,8 +123,10 @@ def run(quick: bool = False) -> list[dict]:
             stats["filter call (default solver)"]["median_us"],
             stats["previous implementation (baseline)"]["median_us"],
         )
+        kern = stats["filter call, kernels='numpy'"]["median_us"] / new
         case = (
-            f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline "
+            f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline, "
+            f"{kern:.2f}x numpy path (kernels {filt.kernels_in_use}) "
             f"(|Δu| {du:.2g}, baseline {ref.status})"
         )
         for impl, st in stats.items():

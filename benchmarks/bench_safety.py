@@ -8,7 +8,9 @@ Robotarium unicycle barrier certificate with boundary (``rps``, single-integrato
 unicycle, its own QP through cvxopt) for the same N, in the same run.
 
 The default form (``cbf_form="backup"``: stopping-ball rows, daqp, cutting planes and the exact
-discrete check) is timed beside its previous implementation (``benchmarks/_baseline_safety``:
+discrete check; its compiled kernels, ``kernels="auto"``) is timed beside the same filter on the
+numpy path (``kernels="numpy"``: the same numbers bit for bit, asserted), its previous
+implementation (``benchmarks/_baseline_safety``:
 a frozen copy of the filter modules at commit 614f3e6, before the preallocated row kernels and
 the cached row structure; the same decisions, checked step by step in
 ``tests/formation/safety/test_safety_equivalence.py``) and the
@@ -82,23 +84,28 @@ def _conflict_state(N: int, steps: int = 150):
 def _side_by_side(case, options, args, repeat, target):
     """New default, its previous implementation and the old default, alternating rounds."""
     new, base = SafetyFilter(**options), BaselineFilter(**options)
+    npy = SafetyFilter(**options, kernels="numpy")
     old = SafetyFilter(**options, **OLD_DEFAULT)
     r_new, r_base = new.filter(*args), base.filter(*args)
+    # the compiled kernels and the numpy path: the same numbers bit for bit (asserted)
+    r_npy = npy.filter(*args)
+    assert r_npy.u.tobytes() == r_new.u.tobytes() and r_npy.status == r_new.status
     # the baseline is the same filter before its speed-ups: the same decisions (reported)
     du = float(np.abs(r_new.u - r_base.u).max())
     fns = {
         "build+solve new default (backup, daqp)": _bind(new.filter, *args),
+        "build+solve new default, kernels='numpy'": _bind(npy.filter, *args),
         "build+solve previous implementation (baseline)": _bind(base.filter, *args),
         "build+solve old default (exact, piqp)": _bind(old.filter, *args),
     }
     stats = alternating(fns, repeat=repeat, warmup=5, rounds=5)
-    ratio = (
-        stats["build+solve previous implementation (baseline)"]["median_us"]
-        / stats["build+solve new default (backup, daqp)"]["median_us"]
-    )
+    t_new = stats["build+solve new default (backup, daqp)"]["median_us"]
+    ratio = stats["build+solve previous implementation (baseline)"]["median_us"] / t_new
+    r_kern = stats["build+solve new default, kernels='numpy'"]["median_us"] / t_new
     label = (
         f"{case} [{r_new.status}, θ {r_new.theta:.3g}; {ratio:.2f}x baseline, "
-        f"|Δu| {du:.2g} (baseline {r_base.status})]"
+        f"{r_kern:.2f}x numpy path (kernels {new.kernels_in_use}), |Δu| {du:.2g} "
+        f"(baseline {r_base.status})]"
     )
     return [
         row("safety", label, impl, st, target if impl.startswith("build+solve new") else None)

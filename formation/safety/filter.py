@@ -457,6 +457,12 @@ class SafetyFilter:
     def solver_name(self) -> str:
         return self._solver.name
 
+    @property
+    def kernels_in_use(self) -> str:
+        """``"numba"`` or ``"numpy"``: the path of the backup form's rows after the first call
+        (``kernels="auto"`` resolves there), ``"numpy"`` before it and for the other forms."""
+        return "numpy" if self._kern is None else "numba"
+
     def barriers(self, n_robots: int) -> list[Any]:
         """The barrier objects used for ``n_robots`` robots, in row order."""
         self._setup(n_robots)
