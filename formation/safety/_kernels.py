@@ -377,9 +377,87 @@ def rows(
     return bad
 
 
+def _body(P, C, x, r):
+    """Component ``r`` of body ``x`` of ``[robots | obstacles | origin]`` (the origin: 0.0)."""
+    N = P.shape[1]
+    if x < N:
+        return P[r, x]
+    if x < N + C.shape[1]:
+        return C[r, x - N]
+    return 0.0
+
+
+def pair_rows(
+    P, V, C, CV, a, b, c, wa, wb, sign, gain, A, D, amax, acc2, dt, dt3, dt4, h, coef, rhs
+):
+    """The sampled-form pair rows of :func:`formation.safety._pairs.evaluate` (the relative
+    states of the spec's bodies and :func:`formation.safety._braking.sampled_pair_rows`, less
+    the reserved obstacle acceleration ``acc2`` (2k,) (empty: none)) into ``h`` (2k,: twice),
+    ``coef`` (2, 2k), ``rhs`` (2k,); ``C``, ``CV`` (2, M) the obstacles' centres and
+    velocities; ``dt3``, ``dt4`` = ``dt**3``, ``dt**4``.  Returns the first row whose bodies
+    coincide (``d² < 1e-24``), or -1."""
+    k = a.shape[0]
+    half_dt = 2.0 * dt
+    k3c = 1.5 * dt
+    bad = -1
+    for q in range(k):
+        ia, ib, ic = a[q], b[q], c[q]
+        px = (_body(P, C, ia, 0) * wa[q] + _body(P, C, ib, 0) * wb[q]) - _body(P, C, ic, 0)
+        py = (_body(P, C, ia, 1) * wa[q] + _body(P, C, ib, 1) * wb[q]) - _body(P, C, ic, 1)
+        vx = (_body(V, CV, ia, 0) * wa[q] + _body(V, CV, ib, 0) * wb[q]) - _body(V, CV, ic, 0)
+        vy = (_body(V, CV, ia, 1) * wa[q] + _body(V, CV, ib, 1) * wb[q]) - _body(V, CV, ic, 1)
+        d2 = px * px + py * py
+        if bad < 0 and not d2 >= _TINY * _TINY:
+            bad = q
+        d = math.sqrt(d2)
+        vperp = (px * vx + py * vy) / d
+        tx = vx - px * (vperp / d)
+        ty = vy - py * (vperp / d)
+        vt2 = _mx(vx * vx + vy * vy - vperp * vperp, 0.0)
+        sg = sign[q]
+        x = sg * (d - D[q])
+        w = sg * vperp
+        Aq = A[q]
+        hq = 2.0 * Aq * x - w * w
+        k3 = k3c / d
+        vt = math.sqrt(vt2)
+        s = vt2 / d
+        av = abs(vperp)
+        am = amax[q]
+        jerk = 3.0 * (vt * am + av * s) / d
+        snap = (3.0 / d) * (
+            am * am + 2.0 * s * am + s * s + 4.0 * av * vt * am / d + 4.0 * av * av * s / d
+        )
+        margin = 2.0 * Aq * (jerk * dt3 / 12.0 + snap * dt4 / 24.0) + (
+            2.0 * av + 2.0 * (am + s) * dt
+        ) * (snap * dt3 / 6.0)
+        centre = (Aq * dt - 2.0 * w) / half_dt
+        e = Aq * dt + 2.0 * w
+        disc = e * e + (4.0 * gain[q] * dt) * hq - 4.0 * margin
+        half = math.sqrt(_mx(disc, 0.0)) / half_dt
+        lo = centre - half
+        hi = centre + half
+        cx = sg * (px / d + k3 * tx)
+        cy = sg * (py / d + k3 * ty)
+        off = sg * (vt2 / d) * (1.0 - k3 * vperp)
+        h[q] = hq
+        h[k + q] = hq
+        coef[0, q] = -cx
+        coef[1, q] = -cy
+        coef[0, k + q] = cx
+        coef[1, k + q] = cy
+        rhs[q] = off - lo
+        rhs[k + q] = hi - off
+    if acc2.shape[0]:
+        for q in range(2 * k):
+            x0, x1 = coef[0, q], coef[1, q]
+            rhs[q] = rhs[q] - acc2[q] * math.sqrt(x0 * x0 + x1 * x1)
+    return bad
+
+
 # --------------------------------------------------------------------------------------- loader
-_NAMES = ("backup_input", "exact_setup", "within_reach", "margin", "rows")
-_HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk")
+_NAMES = ("backup_input", "exact_setup", "within_reach", "margin", "rows", "pair_rows")
+_HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk", "_body")
 _LOADED = None
 
 
@@ -408,6 +486,8 @@ def _signatures(types):
     O1, O2 = types.Array(f8, 1, "C"), types.Array(f8, 2, "C")
     B1, R1 = types.Array(types.boolean, 1, "C"), ro(types.boolean, 1)
     pairs, obs, walls = (I1, I1, F1, f8), (I1, F2, F1, F1), (I1, F2, F1, F1)
+    rows = (F2, F2, F1, f8, f8, F1, F2, F2, I1, I1, f8, F1, I1, F2, F1, F1, I1, F2, F1, F1)
+    pair = (F2, F2, F2, F2, I1, I1, I1, F1, F1, F1, F1, F1, F1, F1, F1, f8, f8, f8)
     return {
         "backup_input": types.void(F2, F1, f8, O2),
         "exact_setup": types.void(
@@ -415,33 +495,8 @@ def _signatures(types):
         ),
         "within_reach": ip(F2, F2, F1, f8, F1, f8, *pairs, *obs, *walls, B1, B1, B1),
         "margin": types.void(F2, F2, F1, f8, F1, F3, *pairs, *obs, *walls, F1, R1, R1, R1, O1),
-        "rows": ip(
-            F2,
-            F2,
-            F1,
-            f8,
-            f8,
-            F1,
-            F2,
-            F2,
-            I1,
-            I1,
-            f8,
-            F1,
-            I1,
-            F2,
-            F1,
-            F1,
-            I1,
-            F2,
-            F1,
-            F1,
-            O2,
-            O2,
-            O1,
-            O1,
-            O1,
-        ),
+        "rows": ip(*rows, O2, O2, O1, O1, O1),
+        "pair_rows": ip(*pair, O1, O2, O1),
     }
 
 

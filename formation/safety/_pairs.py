@@ -173,6 +173,7 @@ def evaluate(
     what: str,
     obstacle_brake: np.ndarray | None = None,
     cache: bool = False,
+    kernels=None,
 ) -> BarrierRows:
     """Rows of every pair in ``spec`` (method-notes §A.2–A.4), in spec order.
 
@@ -182,8 +183,21 @@ def evaluate(
     robot pairs within the radius are found with a k-d tree before any pair is evaluated
     (:func:`_near_rows`: the same rows, without the N(N-1)/2 positions).  ``cache``: the caller
     passes the same ``spec``, ``brake``, ``box`` and ``obstacle_brake`` objects every call, so
-    their state-independent terms are computed once (:func:`_static_terms`).
+    their state-independent terms are computed once (:func:`_static_terms`).  ``kernels``: the
+    compiled kernels (:func:`formation.safety._kernels.load`) compute the sampled form's rows
+    (the same numbers bit for bit) when no sensing radius applies; None: numpy.
     """
+    if (
+        kernels is not None
+        and dt is not None
+        and (sensing_radius is None or not spec.sensed.any())
+        and spec.a.shape[0]
+    ):
+        rows = _compiled_sampled(
+            spec, P, V, brake, box, obs, dt, what, obstacle_brake, cache, kernels
+        )
+        if rows is not None:
+            return rows
     N = P.shape[1]
     X = np.concatenate([P, obs.centers, np.zeros((2, 1))], axis=1)
     XV = np.concatenate([V, obs.velocities, np.zeros((2, 1))], axis=1)
@@ -241,6 +255,46 @@ def evaluate(
         coef=coef,
         rhs=rhs,
         h=np.concatenate([h, h]),
+        scale=two["scale"],
+        other=two["other"],
+        nu=two["nu"],
+    )
+
+
+_NO_ACC = np.zeros(0)
+_NO_ACC.setflags(write=False)
+
+
+def _compiled_sampled(spec, P, V, brake, box, obs, dt, what, obstacle_brake, cache, kern):
+    """The sampled-form rows of :func:`evaluate` by the compiled kernel, or None where the numpy
+    path raises (coincident bodies, an obstacle acceleration bound above the braking bound):
+    it then raises its own error, in its own order."""
+    N = P.shape[1]
+    try:
+        st = _static_terms(spec, brake, box, obs, N, what, obstacle_brake, True, cache)
+    except FormationError:
+        return None
+    k = spec.a.shape[0]
+    h = np.empty(2 * k)
+    coef = np.empty((2, 2 * k))
+    rhs = np.empty(2 * k)
+    acc2 = _NO_ACC if st["acc"] is None else st["acc2"]
+    bad = kern.pair_rows(
+        P, V, obs.centers, obs.velocities, spec.a, spec.b, spec.c, spec.wa, spec.wb, spec.sign,
+        spec.gain, st["A"], st["D"], st["amax"], acc2, float(dt), dt**3, dt**4, h, coef, rhs,
+    )  # fmt: skip
+    if bad >= 0:
+        return None
+    two = st["two"]
+    return BarrierRows(
+        kind=two["kind"],
+        a=two["a"],
+        b=two["b"],
+        wa=two["wa"],
+        wb=two["wb"],
+        coef=coef,
+        rhs=rhs,
+        h=h,
         scale=two["scale"],
         other=two["other"],
         nu=two["nu"],

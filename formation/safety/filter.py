@@ -775,6 +775,7 @@ class SafetyFilter:
                     # the way
                     self._obs_brake if backup_form else None,
                     cache=True,
+                    kernels=self._kern,
                 )
             )
         blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)

@@ -192,6 +192,74 @@ def test_coincident_robots_raise_the_same_error(kern):
     assert str(a.value) == str(b.value) and "robots 0 and 2" in str(a.value)
 
 
+def _pair_case(rng, trial):
+    """A random filter set-up with sheet (virtual agents), overstretch and moving-obstacle pair
+    rows (the sampled pair rows of the default form), and a random state."""
+    from formation.safety import ObstacleSet
+    from formation.safety._pairs import PairSpec
+
+    N = int(rng.integers(3, 12))
+    M = int(rng.integers(0, 4))
+    f = SafetyFilter(
+        d_min=0.15,
+        d_max=0.9,
+        accel_max=rng.choice([0.5, 1.0]),
+        virtual_agents_per_edge=int(rng.integers(0, 5)),
+        sample_time=[0.01, 0.033][trial % 2],
+    )
+    f._setup(N)
+    P = rng.uniform(-1.0, 1.0, (2, N))
+    V = rng.normal(0.0, 0.3, (2, N))
+    if trial % 4 == 1:
+        V[:] = -0.0
+    C = rng.uniform(-1.2, 1.2, (2, M))
+    CV = rng.normal(0.0, 0.3, (2, M)) * (rng.random(M) < 0.7)
+    acc = rng.uniform(0.0, 0.2, M) * (trial % 3 != 0)
+    obs = ObstacleSet(C, CV, rng.uniform(0.1, 0.2, M), acc)
+    spec = PairSpec.concat([b.spec(N, M) for b in f._pair_barriers])
+    return f, spec, P, V, obs
+
+
+def test_pair_rows_kernel_bit_equal_to_numpy(kern):
+    """The sampled pair rows (robot–obstacle, virtual agent–obstacle, overstretch, with declared
+    obstacle accelerations): every field of the rows bit for bit, cached and not."""
+    from formation.safety._pairs import evaluate
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for trial in range(80):
+        f, spec, P, V, obs = _pair_case(rng, trial)
+        args = (spec, P, V, f._brake, f._alpha, obs, True, f.sample_time, None, "T", f._obs_brake)
+        for cache in (False, True):
+            a = evaluate(*args, cache=cache)
+            b = evaluate(*args, cache=cache, kernels=kern)
+            for name in a.__dataclass_fields__:
+                x, y = getattr(a, name), getattr(b, name)
+                assert _same(x, y), (trial, name)
+        checked += spec.a.size
+    assert checked > 500
+
+
+def test_pair_rows_kernel_raises_the_numpy_errors(kern):
+    from formation.safety import ObstacleSet
+    from formation.safety._pairs import evaluate
+
+    rng = np.random.default_rng(5)
+    f, spec, P, V, obs = _pair_case(rng, 2)
+    assert obs.size
+    # a robot at an obstacle's centre; an obstacle accelerating beyond the braking bound
+    bad_p = P.copy()
+    bad_p[:, 0] = obs.centers[:, 0]
+    fast = ObstacleSet(obs.centers, obs.velocities, obs.radii, np.full(obs.size, 5.0))
+    for P1, obs1 in ((bad_p, obs), (P, fast)):
+        args = (spec, P1, V, f._brake, f._alpha, obs1, True, f.sample_time, None, "T", f._obs_brake)
+        with pytest.raises(FormationError) as ea:
+            evaluate(*args)
+        with pytest.raises(FormationError) as eb:
+            evaluate(*args, kernels=kern)
+        assert str(ea.value) == str(eb.value)
+
+
 CLOSED_LOOP = [
     # (kind, n, steps, integrator, noise)
     ("swap", 6, 200, "zoh", False),
