@@ -377,19 +377,7 @@ def rows(
     return bad
 
 
-def _body(P, C, x, r):
-    """Component ``r`` of body ``x`` of ``[robots | obstacles | origin]`` (the origin: 0.0)."""
-    N = P.shape[1]
-    if x < N:
-        return P[r, x]
-    if x < N + C.shape[1]:
-        return C[r, x - N]
-    return 0.0
-
-
-def pair_rows(
-    P, V, C, CV, a, b, c, wa, wb, sign, gain, A, D, amax, acc2, dt, dt3, dt4, h, coef, rhs
-):
+def pair_rows(X, XV, a, b, c, wa, wb, sign, gain, A, D, amax, acc2, dt, dt3, dt4, h, coef, rhs):
     """The sampled-form pair rows of :func:`formation.safety._pairs.evaluate` (the relative
     states of the spec's bodies and :func:`formation.safety._braking.sampled_pair_rows`, less
     the reserved obstacle acceleration ``acc2`` (2k,) (empty: none)) into ``h`` (2k,: twice),
@@ -402,10 +390,10 @@ def pair_rows(
     bad = -1
     for q in range(k):
         ia, ib, ic = a[q], b[q], c[q]
-        px = (_body(P, C, ia, 0) * wa[q] + _body(P, C, ib, 0) * wb[q]) - _body(P, C, ic, 0)
-        py = (_body(P, C, ia, 1) * wa[q] + _body(P, C, ib, 1) * wb[q]) - _body(P, C, ic, 1)
-        vx = (_body(V, CV, ia, 0) * wa[q] + _body(V, CV, ib, 0) * wb[q]) - _body(V, CV, ic, 0)
-        vy = (_body(V, CV, ia, 1) * wa[q] + _body(V, CV, ib, 1) * wb[q]) - _body(V, CV, ic, 1)
+        px = (X[0, ia] * wa[q] + X[0, ib] * wb[q]) - X[0, ic]
+        py = (X[1, ia] * wa[q] + X[1, ib] * wb[q]) - X[1, ic]
+        vx = (XV[0, ia] * wa[q] + XV[0, ib] * wb[q]) - XV[0, ic]
+        vy = (XV[1, ia] * wa[q] + XV[1, ib] * wb[q]) - XV[1, ic]
         d2 = px * px + py * py
         if bad < 0 and not d2 >= _TINY * _TINY:
             bad = q
@@ -457,7 +445,7 @@ def pair_rows(
 
 # --------------------------------------------------------------------------------------- loader
 _NAMES = ("backup_input", "exact_setup", "within_reach", "margin", "rows", "pair_rows")
-_HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk", "_body")
+_HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk")
 _LOADED = None
 
 
@@ -487,7 +475,7 @@ def _signatures(types):
     B1, R1 = types.Array(types.boolean, 1, "C"), ro(types.boolean, 1)
     pairs, obs, walls = (I1, I1, F1, f8), (I1, F2, F1, F1), (I1, F2, F1, F1)
     rows = (F2, F2, F1, f8, f8, F1, F2, F2, I1, I1, f8, F1, I1, F2, F1, F1, I1, F2, F1, F1)
-    pair = (F2, F2, F2, F2, I1, I1, I1, F1, F1, F1, F1, F1, F1, F1, F1, f8, f8, f8)
+    pair = (F2, F2, I1, I1, I1, F1, F1, F1, F1, F1, F1, F1, F1, f8, f8, f8)
     return {
         "backup_input": types.void(F2, F1, f8, O2),
         "exact_setup": types.void(

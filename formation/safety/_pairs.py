@@ -262,7 +262,9 @@ def evaluate(
 
 
 _NO_ACC = np.zeros(0)
-_NO_ACC.setflags(write=False)
+_ORIGIN = np.zeros((2, 1))
+for _x in (_NO_ACC, _ORIGIN):
+    _x.setflags(write=False)
 
 
 def _compiled_sampled(spec, P, V, brake, box, obs, dt, what, obstacle_brake, cache, kern):
@@ -279,9 +281,12 @@ def _compiled_sampled(spec, P, V, brake, box, obs, dt, what, obstacle_brake, cac
     coef = np.empty((2, 2 * k))
     rhs = np.empty(2 * k)
     acc2 = _NO_ACC if st["acc"] is None else st["acc2"]
+    # the bodies [robots | obstacles | origin], as the numpy path indexes them
+    X = np.concatenate([P, obs.centers, _ORIGIN], axis=1)
+    XV = np.concatenate([V, obs.velocities, _ORIGIN], axis=1)
     bad = kern.pair_rows(
-        P, V, obs.centers, obs.velocities, spec.a, spec.b, spec.c, spec.wa, spec.wb, spec.sign,
-        spec.gain, st["A"], st["D"], st["amax"], acc2, float(dt), dt**3, dt**4, h, coef, rhs,
+        X, XV, spec.a, spec.b, spec.c, spec.wa, spec.wb, spec.sign, spec.gain, st["A"],
+        st["D"], st["amax"], acc2, float(dt), dt**3, dt**4, h, coef, rhs,
     )  # fmt: skip
     if bad >= 0:
         return None
