@@ -497,8 +497,11 @@ def load() -> _Compiled:
     global _LOADED
     if _LOADED is not None:
         return _LOADED
-    import numba
-    from numba import types
+    try:  # an optional back end: exported scripts run where numba is absent (numpy path)
+        import numba
+        from numba import types
+    except ImportError:
+        raise
 
     g = globals()
     opts = {"nogil": True, "error_model": "numpy", "fastmath": False}

@@ -80,10 +80,12 @@ def test_imports_are_only_server_stdlib_rps_or_local(exported):
             if not rec.optional:
                 assert rec.top_level not in ("harness", "experiments", "analysis", "piqp", "pymunk")
         # the only imports the server lacks are the safety filter's QP back ends, each lazy and
-        # guarded by `except ImportError` (never reached: the export plugs in the cvxopt solver)
+        # guarded by `except ImportError` (never reached: the export plugs in the cvxopt solver),
+        # and its compiled kernels' numba (kernels="auto" falls back to numpy without it)
         absent = [r for r in check_imports(files) if r.top_level not in allowed]
         assert all(r.optional for r in absent), [r for r in absent if not r.optional]
-        assert {r.top_level for r in absent} <= {"piqp", "qpsolvers", "proxsuite", "daqp"}
+        optional = {"piqp", "qpsolvers", "proxsuite", "daqp", "numba"}
+        assert {r.top_level for r in absent} <= optional
 
 
 def test_manifest_and_zip(exported):
