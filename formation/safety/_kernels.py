@@ -443,8 +443,31 @@ def pair_rows(X, XV, a, b, c, wa, wb, sign, gain, A, D, amax, acc2, dt, dt3, dt4
     return bad
 
 
+def candidates(ca, cb, alpha_a, alpha_b, rhs, hb, out):
+    """``out`` ← the rows that can bind in the box (``SafetyFilter._assemble``:
+    ``(|ca_x| + |ca_y|)α_a + (|cb_x| + |cb_y|)α_b > rhs``).  Returns the first row with a
+    non-finite bound or a NaN barrier value, or -1."""
+    bad = -1
+    for k in range(rhs.shape[0]):
+        reach = (abs(ca[0, k]) + abs(ca[1, k])) * alpha_a[k] + (
+            abs(cb[0, k]) + abs(cb[1, k])
+        ) * alpha_b[k]
+        out[k] = reach > rhs[k]
+        if bad < 0 and (not math.isfinite(rhs[k]) or hb[k] != hb[k]):
+            bad = k
+    return bad
+
+
 # --------------------------------------------------------------------------------------- loader
-_NAMES = ("backup_input", "exact_setup", "within_reach", "margin", "rows", "pair_rows")
+_NAMES = (
+    "backup_input",
+    "exact_setup",
+    "within_reach",
+    "margin",
+    "rows",
+    "pair_rows",
+    "candidates",
+)
 _HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk")
 _LOADED = None
 
@@ -485,6 +508,7 @@ def _signatures(types):
         "margin": types.void(F2, F2, F1, f8, F1, F3, *pairs, *obs, *walls, F1, R1, R1, R1, O1),
         "rows": ip(*rows, O2, O2, O1, O1, O1),
         "pair_rows": ip(*pair, O1, O2, O1),
+        "candidates": ip(F2, F2, F1, F1, F1, F1, B1),
     }
 
 

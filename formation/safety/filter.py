@@ -951,9 +951,15 @@ class SafetyFilter:
             robots = np.stack([a, zi], axis=1)
             alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
         # max over the box of each row's left side: rows that cannot bind are left to no solver
-        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
-            np.abs(cb[0]) + np.abs(cb[1])
-        ) * alpha_b
+        if self._kern is not None:  # the same comparisons, compiled (formation.safety._kernels)
+            candidate = np.empty(rhs.shape[0], bool)
+            if self._kern.candidates(ca, cb, alpha_a, alpha_b, rhs, hb, candidate) >= 0:
+                self._finite_rows(candidate, rhs, hb, kind, robots)  # raises, naming the row
+        else:
+            reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
+                np.abs(cb[0]) + np.abs(cb[1])
+            ) * alpha_b
+            candidate = self._finite_rows(reach > rhs, rhs, hb, kind, robots)
         rows_info = RowInfo(kind_code=kind, robots=robots, other=other, nu=nu)
         problem = SafetyProblem(
             n_robots=N,
@@ -965,7 +971,7 @@ class SafetyFilter:
             barrier=hb,
             scale=scale,
             rows=rows_info,
-            candidate=self._finite_rows(reach > rhs, rhs, hb, kind, robots),
+            candidate=candidate,
             _a=a,
             _b=b,
             _ca=ca,

@@ -260,6 +260,28 @@ def test_pair_rows_kernel_raises_the_numpy_errors(kern):
         assert str(ea.value) == str(eb.value)
 
 
+def test_candidate_rows_kernel_equals_numpy(kern):
+    """The rows that can bind in the box (``SafetyFilter._assemble``), with zeros of both signs,
+    infinite and NaN entries: the same mask, and the same first non-finite row."""
+    rng = np.random.default_rng(2)
+    for trial in range(60):
+        m = int(rng.integers(0, 40))
+        ca, cb = rng.normal(0, 1, (2, m)), rng.normal(0, 1, (2, m)) * (rng.random(m) < 0.5)
+        cb[:, rng.random(m) < 0.2] = -0.0
+        aa, ab = rng.uniform(0.2, 1.0, m), rng.uniform(0.2, 1.0, m)
+        rhs, hb = rng.normal(0, 1, m), rng.normal(0, 1, m)
+        if m and trial % 3 == 1:
+            rhs[rng.integers(m)] = [np.inf, -np.inf, np.nan][trial % 9 // 3]
+        if m and trial % 5 == 2:
+            hb[rng.integers(m)] = np.nan
+        reach = (np.abs(ca[0]) + np.abs(ca[1])) * aa + (np.abs(cb[0]) + np.abs(cb[1])) * ab
+        out = np.empty(m, bool)
+        bad = kern.candidates(ca, cb, aa, ab, rhs, hb, out)
+        assert np.array_equal(out, reach > rhs), trial
+        flags = np.flatnonzero(~np.isfinite(rhs) | np.isnan(hb))
+        assert bad == (flags[0] if flags.size else -1), trial
+
+
 CLOSED_LOOP = [
     # (kind, n, steps, integrator, noise)
     ("swap", 6, 200, "zoh", False),
