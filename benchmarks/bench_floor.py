@@ -35,7 +35,7 @@ from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import row
 from benchmarks.bench_safety import _bind, _scene  # the same ring scene as the filter bench
 from benchmarks.bench_sheet import alternating
-from formation.safety import SafetyFilter
+from formation.safety import SafetyFilter, _kernels
 
 SIZES = (6, 50, 100, 200)
 CYCLE_TARGET_US = {6: 100.0, 50: 500.0, 200: 3000.0}
@@ -79,6 +79,8 @@ def _cycle(filt, P, V, obstacles):
 
 
 def run(quick: bool = False) -> list[dict]:
+    # the steady state of a long run: kernels="auto" uses numba at once once it is loaded
+    _kernels.resolve("auto")
     rows: list[dict] = []
     repeat, warmup = (30, 5) if quick else (200, 20)
     sizes = (6, 50, 200) if quick else SIZES

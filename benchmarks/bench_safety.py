@@ -27,7 +27,7 @@ import numpy as np
 from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import measure, row
 from benchmarks.bench_sheet import alternating
-from formation.safety import SOLVERS, Obstacle, SafetyFilter
+from formation.safety import SOLVERS, Obstacle, SafetyFilter, _kernels
 
 SIZES = (4, 6, 10, 20, 50)
 TARGET_US = {6: 300.0, 50: 3000.0}
@@ -128,6 +128,8 @@ def _rps_case(N: int):
 
 
 def run(quick: bool = False) -> list[dict]:
+    # the steady state of a long run: kernels="auto" uses numba at once once it is loaded
+    _kernels.resolve("auto")
     rows: list[dict] = []
     sizes = (6, 50) if quick else SIZES
     solvers = ("piqp", "daqp") if quick else SOLVERS

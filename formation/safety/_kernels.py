@@ -555,6 +555,11 @@ def load() -> _Compiled:
 _CACHE = os.environ.get("FORMATION_KERNELS_NO_CACHE", "") != "1"
 
 
+def loaded():
+    """The compiled kernels if this process has loaded them already, else None (no import)."""
+    return _LOADED
+
+
 def resolve(choice: str):
     """The kernels for ``SafetyFilter(kernels=choice)``: the compiled namespace, or None for the
     numpy path.  ``"auto"`` falls back to numpy without numba; ``"numba"`` raises

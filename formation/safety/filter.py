@@ -124,6 +124,9 @@ _ADD_TOL = 1e-12
 _REACH_FROM = 20
 #: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
 _FULL_QP_SHARE = 0.5
+#: kernels="auto": calls of a filter on the numpy path before it loads numba (when the process
+#: has not loaded it yet): ≈ the calls that pay for the import and the cache load (≈ 1.5 s)
+_AUTO_KERNELS_AFTER = 1000
 #: the state-independent fields of a row part (kind, a, b, scale, other, nu, rob_b)
 _STATIC_FIELDS = (0, 1, 2, 7, 8, 9, 10)
 
@@ -249,10 +252,11 @@ class SafetyFilter:
     at least ``sensing_from`` (20) robots only robot pairs closer than this get collision rows
     (None: all pairs); ``velocity_limit`` [m/s] adds speed-limit rows (off by default);
     ``velocity_gain`` [1/s] of those rows; ``kernels`` ``"auto"`` (default: numba when it can be
-    imported, else numpy) | ``"numba"`` (required: :class:`~formation.safety._kernels.
-    KernelsUnavailableError` without it) | ``"numpy"``: how the backup form's stopping-ball
-    rows and exact check are computed; the compiled kernels give the same numbers bit for bit
-    (docs/safety.md, *Compiled kernels*).
+    imported — at once if the process has loaded the kernels, else from the 1001st call, so
+    short runs do not pay its import —, else numpy) | ``"numba"`` (required:
+    :class:`~formation.safety._kernels.KernelsUnavailableError` without it) | ``"numpy"``: how
+    the backup form's rows and exact check are computed; the compiled kernels give the same
+    numbers bit for bit (docs/safety.md, *Compiled kernels*).
 
     Default form ``cbf_form="backup"`` (docs/safety.md): stopping-ball barriers under the
     discrete condition ``h(x⁺) ≥ (1 - kΔt) h(x)`` for robot pairs, static obstacles and walls,
@@ -421,6 +425,8 @@ class SafetyFilter:
             _kernels.resolve("numba")  # the named error now, not at the first call
         #: the compiled kernels of the backup form (resolved at the first set-up), or None
         self._kern = None
+        #: "auto": backup-form calls left on the numpy path before numba is loaded (see _setup)
+        self._kern_wait: int | None = None
         self.events: list[dict[str, Any]] = []
         self.counts: dict[str, int] = dict.fromkeys(
             (
@@ -459,8 +465,8 @@ class SafetyFilter:
 
     @property
     def kernels_in_use(self) -> str:
-        """``"numba"`` or ``"numpy"``: the path of the backup form's rows after the first call
-        (``kernels="auto"`` resolves there), ``"numpy"`` before it and for the other forms."""
+        """``"numba"`` or ``"numpy"``: the path the backup form's rows take now (``"numpy"``
+        before the first call, for the other forms, and while ``kernels="auto"`` waits)."""
         return "numpy" if self._kern is None else "numba"
 
     def barriers(self, n_robots: int) -> list[Any]:
@@ -579,8 +585,16 @@ class SafetyFilter:
             else:
                 self._walls = None
             self._cs = _backup.INTEGRATOR_C[self.integrator]
-            # numba imported here, at the first call, not with the module or the options
-            self._kern = _kernels.resolve(self.kernels)
+            # numba imported here, not with the module or the options; "auto" uses it at once
+            # when this process has loaded it already, else after _AUTO_KERNELS_AFTER calls
+            # (the two paths give the same numbers bit for bit, so the switch changes nothing
+            # but the speed, and short runs do not pay the import and the cache load, ≈ 1.5 s)
+            self._kern = _kernels.loaded() if self.kernels == "auto" else None
+            self._kern_wait = None
+            if self.kernels == "numba":
+                self._kern = _kernels.resolve("numba")
+            elif self._kern is None and self.kernels == "auto":
+                self._kern_wait = _AUTO_KERNELS_AFTER
         self._specs: dict[int, PairSpec] = {}
         self._n = N
         self._last_u = None
@@ -671,6 +685,10 @@ class SafetyFilter:
         [m, m/s] and nominal accelerations ``U_nominal`` (2, N) [m/s²]."""
         t0 = time.perf_counter()
         P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
+        if self._kern_wait is not None:
+            self._kern_wait -= 1
+            if self._kern_wait < 0:  # kernels="auto": numba from this call on, if importable
+                self._kern, self._kern_wait = _kernels.resolve("auto"), None
         # backup form with one moving obstacle and no walls: every row in the obstacle's frame
         # (formation.safety.moving); the pair evaluation then leaves out all obstacle rows
         frame = (

@@ -336,6 +336,9 @@ def test_numpy_choice_uses_no_kernels():
 
 
 def test_without_numba_numba_is_refused_and_auto_falls_back(monkeypatch):
+    import formation.safety.filter as F
+
+    monkeypatch.setattr(F, "_AUTO_KERNELS_AFTER", 0)  # "auto" asks for numba at the first call
     monkeypatch.setattr(_kernels, "_LOADED", None)
     monkeypatch.setitem(sys.modules, "numba", None)  # `import numba` raises ImportError
     with pytest.raises(_kernels.KernelsUnavailableError, match=r"kernels='numba' needs") as e:
@@ -347,8 +350,39 @@ def test_without_numba_numba_is_refused_and_auto_falls_back(monkeypatch):
     auto = SafetyFilter(d_min=0.15, accel_max=1.0)
     ref = SafetyFilter(d_min=0.15, accel_max=1.0, kernels="numpy")
     a, b = auto.filter(P0, V0, U), ref.filter(P0, V0, U)
-    assert auto._kern is None
+    assert auto._kern is None and auto._kern_wait is None  # asked, fell back, not asking again
     assert a.u.tobytes() == b.u.tobytes() and a.status == b.status
+
+
+def test_auto_switches_to_the_kernels_after_its_calls_without_a_change(kern, monkeypatch):
+    """``kernels="auto"`` in a process without the kernels loaded: numpy for the first calls,
+    then numba; the closed loop stays bit for bit on the previous implementation's across the
+    switch.  With the kernels loaded already, it uses them at the first call."""
+    import formation.safety.filter as F
+
+    monkeypatch.setattr(F, "_AUTO_KERNELS_AFTER", 40)
+    monkeypatch.setattr(_kernels, "_LOADED", None)
+    monkeypatch.setattr(_kernels, "load", lambda: kern)  # loading = the compiled namespace
+    twins, seen = [], []
+
+    class Watch(T.Twin):
+        def filter(self, *a, **k):
+            out = super().filter(*a, **k)
+            seen.append(self.new.kernels_in_use)
+            return out
+
+    def make(**options):
+        twins.append(Watch(**options))
+        return twins[-1]
+
+    S.run("swap_static", n=6, steps=120, make_filter=make)
+    assert seen[:40] == ["numpy"] * 40 and seen[40:] == ["numba"] * 80
+    assert twins[0].bit_equal == twins[0].calls == 120
+    monkeypatch.setattr(_kernels, "_LOADED", kern)
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    P0, goals = S.swap_start(6)
+    f.filter(P0, np.zeros_like(P0), S.nominal(P0, np.zeros_like(P0), goals))
+    assert f.kernels_in_use == "numba"
 
 
 def test_numba_is_not_imported_with_the_package():
