@@ -562,9 +562,13 @@ def loaded():
 
 def resolve(choice: str):
     """The kernels for ``SafetyFilter(kernels=choice)``: the compiled namespace, or None for the
-    numpy path.  ``"auto"`` falls back to numpy without numba; ``"numba"`` raises
+    numpy path.  ``"auto"`` falls back to numpy without numba, or when numba fails to compile
+    the kernels (a ``RuntimeWarning``, once per process); ``"numba"`` raises
     :class:`KernelsUnavailableError` then."""
+    global _FAILED
     if choice == "numpy":
+        return None
+    if _FAILED is not None and choice == "auto":
         return None
     try:
         return load()
@@ -576,3 +580,21 @@ def resolve(choice: str):
                 "kernels='numpy'"
             ) from None
         return None
+    except Exception as exc:  # numba present but unable to compile them (version, platform)
+        if choice == "numba":
+            raise KernelsUnavailableError(
+                f"kernels='numba': numba cannot compile the safety filter's kernels "
+                f"({type(exc).__name__}: {str(exc)[:300]}); pass kernels='numpy'"
+            ) from exc
+        _FAILED = exc
+        warnings.warn(
+            f"formation.safety kernels: numba cannot compile them ({type(exc).__name__}: "
+            f"{str(exc)[:200]}); the safety filter uses its numpy path (the same numbers)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+
+
+#: the error of a failed compilation (kernels="auto" then stays on numpy in this process)
+_FAILED: Exception | None = None

@@ -354,6 +354,23 @@ def test_without_numba_numba_is_refused_and_auto_falls_back(monkeypatch):
     assert a.u.tobytes() == b.u.tobytes() and a.status == b.status
 
 
+def test_a_failed_compilation_is_named_or_falls_back(monkeypatch):
+    """numba importable but unable to compile (another version, a platform problem): "numba"
+    names it, "auto" warns once and keeps the numpy path."""
+
+    def broken():
+        raise RuntimeError("no code generation here")
+
+    monkeypatch.setattr(_kernels, "_LOADED", None)
+    monkeypatch.setattr(_kernels, "_FAILED", None)
+    monkeypatch.setattr(_kernels, "load", broken)
+    with pytest.raises(_kernels.KernelsUnavailableError, match="cannot compile"):
+        _kernels.resolve("numba")
+    with pytest.warns(RuntimeWarning, match="uses its numpy path"):
+        assert _kernels.resolve("auto") is None
+    assert _kernels.resolve("auto") is None  # no second attempt, no second warning
+
+
 def test_auto_switches_to_the_kernels_after_its_calls_without_a_change(kern, monkeypatch):
     """``kernels="auto"`` in a process without the kernels loaded: numpy for the first calls,
     then numba; the closed loop stays bit for bit on the previous implementation's across the
