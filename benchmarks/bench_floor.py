@@ -121,11 +121,12 @@ def run(quick: bool = False) -> list[dict]:
         stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5)
         medians["filter call"][N] = stats["filter call (default solver)"]["median_us"]
         medians["control cycle"][N] = stats["control cycle (controller + filter)"]["median_us"]
+        # ratios of the CPU-time medians (the wall medians of a loaded machine mix in the others)
         new, old = (
-            stats["filter call (default solver)"]["median_us"],
-            stats["previous implementation (baseline)"]["median_us"],
+            stats["filter call (default solver)"]["cpu_median_us"],
+            stats["previous implementation (baseline)"]["cpu_median_us"],
         )
-        kern = stats["filter call, kernels='numpy'"]["median_us"] / new
+        kern = stats["filter call, kernels='numpy'"]["cpu_median_us"] / new
         case = (
             f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline, "
             f"{kern:.2f}x numpy path (kernels {filt.kernels_in_use}) "

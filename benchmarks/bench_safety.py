@@ -16,8 +16,8 @@ the cached row structure; the same decisions, checked step by step in
 ``tests/formation/safety/test_safety_equivalence.py``) and the
 former default (``cbf_form="exact"``, piqp), in alternating rounds of one process, on the same
 scene and on states taken from the issue's conflict scenarios (six robots swapping through the
-centre; 50 robots with random goals in the arena), mid-run.  The case label gives the ratio
-baseline / new of the same run.
+centre; 50 robots with random goals in the arena), mid-run.  The case label gives the ratios
+baseline / new and numpy path / new of the same run (CPU-time medians).
 """
 
 from __future__ import annotations
@@ -99,9 +99,10 @@ def _side_by_side(case, options, args, repeat, target):
         "build+solve old default (exact, piqp)": _bind(old.filter, *args),
     }
     stats = alternating(fns, repeat=repeat, warmup=5, rounds=5)
-    t_new = stats["build+solve new default (backup, daqp)"]["median_us"]
-    ratio = stats["build+solve previous implementation (baseline)"]["median_us"] / t_new
-    r_kern = stats["build+solve new default, kernels='numpy'"]["median_us"] / t_new
+    # ratios of the CPU-time medians (the wall medians of a loaded machine mix in the others)
+    t_new = stats["build+solve new default (backup, daqp)"]["cpu_median_us"]
+    ratio = stats["build+solve previous implementation (baseline)"]["cpu_median_us"] / t_new
+    r_kern = stats["build+solve new default, kernels='numpy'"]["cpu_median_us"] / t_new
     label = (
         f"{case} [{r_new.status}, θ {r_new.theta:.3g}; {ratio:.2f}x baseline, "
         f"{r_kern:.2f}x numpy path (kernels {new.kernels_in_use}), |Δu| {du:.2g} "
