@@ -416,10 +416,11 @@ def test_numba_is_not_imported_with_the_package():
 
 
 @pytest.mark.slow
-def test_kernels_compile_without_any_cache_directory(tmp_path):
-    """No writable cache location at all (``__pycache__`` beside the module and the user-wide
-    cache both blocked by files of those names): the kernels compile in memory, with a
-    warning, and compute the numpy path's numbers."""
+@pytest.mark.parametrize("blocked", ["tree", "all"])
+def test_kernels_compile_without_a_writable_cache_beside_them(tmp_path, blocked):
+    """``__pycache__`` beside the module unusable (a file of that name): numba caches in the
+    user-wide cache instead, silently; with that blocked too (``all``), the kernels compile in
+    memory with one warning per kernel.  Either way they compute the numpy path's numbers."""
     root = Path(__file__).resolve().parents[3]
     pkg = tmp_path / "pkg" / "formation"
     (pkg / "safety").mkdir(parents=True)
@@ -430,7 +431,8 @@ def test_kernels_compile_without_any_cache_directory(tmp_path):
     (pkg / "safety" / "__pycache__").write_text("a file, not a folder")
     home = tmp_path / "home"
     home.mkdir()
-    (home / ".cache").write_text("a file, not a folder")
+    if blocked == "all":
+        (home / ".cache").write_text("a file, not a folder")
     code = textwrap.dedent(
         """
         import warnings
@@ -460,6 +462,10 @@ def test_kernels_compile_without_any_cache_directory(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     lines = out.stdout.strip().splitlines()
     assert lines[0] == str(pkg / "safety" / "_kernels.py")  # the copy, not the project's
-    assert int(lines[1]) == len(_kernels._NAMES)
+    if blocked == "all":
+        assert int(lines[1]) == len(_kernels._NAMES)
+    else:
+        assert int(lines[1]) == 0
+        assert list((home / ".cache" / "x").rglob("*.nbi")), "nothing cached user-wide"
     V = np.array([[0.3, -0.0], [0.4, 0.0]])
     assert lines[2] == str(bk.backup_input(V, np.array([0.5, 0.5]), 0.01).tolist())
