@@ -322,6 +322,20 @@ def test_closed_loop_numba_filter_long_runs(kern, kind, n, steps, integ):
     assert twins[0].bit_equal == twins[0].calls == steps
 
 
+def test_a_filter_using_the_kernels_copies_and_pickles(kern):
+    import copy
+    import pickle
+
+    f = SafetyFilter(d_min=0.15, accel_max=1.0, kernels="numba")
+    P0, goals = S.swap_start(6)
+    U = S.nominal(P0, np.zeros_like(P0), goals)
+    f.filter(P0, np.zeros_like(P0), U)
+    for g in (copy.deepcopy(f), pickle.loads(pickle.dumps(f))):
+        assert g._kern is kern
+        a, b = g.filter(P0, np.zeros_like(P0), U), f.filter(P0, np.zeros_like(P0), U)
+        assert a.u.tobytes() == b.u.tobytes()
+
+
 def test_kernels_option_is_checked():
     with pytest.raises(RangeError, match="kernels must be one of 'auto', 'numba', 'numpy'"):
         SafetyFilter(kernels="cython")
