@@ -5,7 +5,8 @@ The functions below are the loops of :func:`formation.safety.backup.backup_rows`
 written out element by element.  :func:`load` compiles them with numba (``nopython``, no
 ``fastmath``, ``error_model="numpy"``: IEEE division, no exceptions) and caches the machine code
 on disk.  Every floating-point expression keeps the operands and their order of the numpy code
-(each sum here is over two components, as there: no pairwise summation to imitate), ``max`` and
+(each sum here is over two components, as there: no pairwise summation to imitate, but numpy's
+reduction starts from ``+0.0``, which :func:`_s2` keeps for the signed sums), ``max`` and
 ``min`` are numpy's (``np.maximum(x, y)`` is ``x`` if ``x > y`` or ``x`` is NaN, else ``y``:
 NaN propagates and ``max(-0.0, 0.0)`` is ``0.0``), a product with a boolean mask is a product
 with 1.0 or 0.0: so every output is bit for bit the numpy path's (checked by
@@ -52,6 +53,13 @@ def _mn(x, y):
     if x < y or x != x:
         return x
     return y
+
+
+def _s2(x0, x1):
+    """numpy's sum of two components along an axis (``(x * y).sum(axis=0)`` and the like): the
+    reduction starts from the identity ``+0.0``, so ``-0.0 + -0.0`` sums to ``+0.0`` (the
+    value is ``x0 + x1`` otherwise; sums of squares need no care)."""
+    return (0.0 + x0) + x1
 
 
 def _stop(speed, beta, lam):
@@ -118,13 +126,13 @@ def exact_setup(
             dx = P[0, r] - oc[0, k]
             dy = P[1, r] - oc[1, k]
             d = math.sqrt(dx * dx + dy * dy)
-            a = -dx / d * V[0, r] + -dy / d * V[1, r]
+            a = _s2(-dx / d * V[0, r], -dy / d * V[1, r])
             h0[npair + k] = d - od[k] - _mx(a, 0.0) * k0[r]
         for k in range(wi.shape[0]):
             r = wi[k]
-            a = wn[0, k] * V[0, r] + wn[1, k] * V[1, r]
+            a = _s2(wn[0, k] * V[0, r], wn[1, k] * V[1, r])
             h0[npair + nobs + k] = (
-                woff[k] - (wn[0, k] * P[0, r] + wn[1, k] * P[1, r]) - _mx(a, 0.0) * k0[r]
+                woff[k] - _s2(wn[0, k] * P[0, r], wn[1, k] * P[1, r]) - _mx(a, 0.0) * k0[r]
             )
     for k in range(h0.shape[0]):
         target[k] = _mn(h0[k], keep * h0[k] - delta)
@@ -162,7 +170,7 @@ def within_reach(
     for k in range(wi.shape[0]):
         r = wi[k]
         nn = math.sqrt(wn[0, k] * wn[0, k] + wn[1, k] * wn[1, k])
-        low = woff[k] - (wn[0, k] * PV[0, r] + wn[1, k] * PV[1, r]) - nn * (grow * a[r] + sbig[r])
+        low = woff[k] - _s2(wn[0, k] * PV[0, r], wn[1, k] * PV[1, r]) - nn * (grow * a[r] + sbig[r])
         kw[k] = (low - tw[k]) <= 1e-6
         kept += kw[k]
     return kept
@@ -217,18 +225,18 @@ def margin(
                 dx = (PV[0, r] + c * U[q, 0, r]) - oc[0, k]
                 dy = (PV[1, r] + c * U[q, 1, r]) - oc[1, k]
                 d = math.sqrt(dx * dx + dy * dy)
-                phi = _mx(-dx / d * V1[0, r] + -dy / d * V1[1, r], 0.0) * k1[r]
+                phi = _mx(_s2(-dx / d * V1[0, r], -dy / d * V1[1, r]), 0.0) * k1[r]
                 worst = _mn(worst, d - od[k] - phi - to[k])
             for k in range(wi.shape[0]):
                 if near and not kw[k]:
                     continue
                 r = wi[k]
-                phi = _mx(wn[0, k] * V1[0, r] + wn[1, k] * V1[1, r], 0.0) * k1[r]
+                phi = _mx(_s2(wn[0, k] * V1[0, r], wn[1, k] * V1[1, r]), 0.0) * k1[r]
                 val = (
                     woff[k]
-                    - (
-                        wn[0, k] * (PV[0, r] + c * U[q, 0, r])
-                        + wn[1, k] * (PV[1, r] + c * U[q, 1, r])
+                    - _s2(
+                        wn[0, k] * (PV[0, r] + c * U[q, 0, r]),
+                        wn[1, k] * (PV[1, r] + c * U[q, 1, r]),
                     )
                     - phi
                 )
@@ -267,7 +275,7 @@ def rows(
         gy = dt * (v0y / beta[r] + lam * v0y / root)
         grad[0, r] = gx
         grad[1, r] = gy
-        sb[r] = _stop(sp, beta[r], lam) - (gx * U0[0, r] + gy * U0[1, r])
+        sb[r] = _stop(sp, beta[r], lam) - _s2(gx * U0[0, r], gy * U0[1, r])
         PVt[0, r] = P[0, r] + V[0, r] * dt
         PVt[1, r] = P[1, r] + V[1, r] * dt
         vbx = V[0, r] + Ub[0, r] * dt
@@ -306,7 +314,7 @@ def rows(
                 - d_min
                 - sb[a]
                 - sb[b]
-                - (lx * (Ub[0, a] - Ub[0, b]) + ly * (Ub[1, a] - Ub[1, b]))
+                - _s2(lx * (Ub[0, a] - Ub[0, b]), ly * (Ub[1, a] - Ub[1, b]))
             )
             ca[0, row] = -(lx - grad[0, a])
             ca[1, row] = -(ly - grad[1, a])
@@ -326,14 +334,14 @@ def rows(
             dm = _mx(dn, _TINY)
             nx = bx / dm
             ny = by / dm
-            a = -nx * Vb[0, r] + -ny * Vb[1, r]
+            a = _s2(-nx * Vb[0, r], -ny * Vb[1, r])
             kr = kb[r]
             phi = _mx(a, 0.0) * kr
             on = 1.0 if a > 0.0 else 0.0
             adk = a * dkb[r]
             ax = c * nx - dt * ((-nx * kr + vh[0, r] * adk) * on)
             ay = c * ny - dt * ((-ny * kr + vh[1, r] * adk) * on)
-            K = dn - od[k] - phi - (ax * Ub[0, r] + ay * Ub[1, r])
+            K = dn - od[k] - phi - _s2(ax * Ub[0, r], ay * Ub[1, r])
             ca[0, row] = -ax
             ca[1, row] = -ay
             cb[0, row] = ax * 0.0
@@ -347,7 +355,7 @@ def rows(
             r = wi[k]
             t = keep * hw[k]
             kw = kb[r]
-            a = wn[0, k] * Vb[0, r] + wn[1, k] * Vb[1, r]
+            a = _s2(wn[0, k] * Vb[0, r], wn[1, k] * Vb[1, r])
             phi = _mx(a, 0.0) * kw
             on = 1.0 if a > 0.0 else 0.0
             adk = a * dkb[r]
@@ -355,7 +363,12 @@ def rows(
             ay = -c * wn[1, k] - dt * ((wn[1, k] * kw + vh[1, r] * adk) * on)
             pbx = PVt[0, r] + c * Ub[0, r]
             pby = PVt[1, r] + c * Ub[1, r]
-            K = woff[k] - (wn[0, k] * pbx + wn[1, k] * pby) - phi - (ax * Ub[0, r] + ay * Ub[1, r])
+            K = (
+                woff[k]
+                - _s2(wn[0, k] * pbx, wn[1, k] * pby)
+                - phi
+                - _s2(ax * Ub[0, r], ay * Ub[1, r])
+            )
             ca[0, row] = -ax
             ca[1, row] = -ay
             cb[0, row] = ax * 0.0
@@ -468,7 +481,7 @@ _NAMES = (
     "pair_rows",
     "candidates",
 )
-_HELPERS = ("_mx", "_mn", "_stop", "_kk", "_kdk")
+_HELPERS = ("_mx", "_mn", "_s2", "_stop", "_kk", "_kdk")
 _LOADED = None
 
 

@@ -163,6 +163,29 @@ def test_kernels_bit_equal_to_numpy_on_random_states(kern, seed):
             assert rb["rhs"].size == len(cs) * rows
 
 
+def test_signed_zero_sums_follow_numpy_reduction(kern):
+    """numpy's axis sums start from +0.0 (``[-0.0, -0.0]`` sums to +0.0): a wall with offset
+    -0.0 and a robot at rest at (-0.0, -0.0) gives the wall row ``h = -0.0`` there, where a
+    plain ``x0 + x1`` would give +0.0; the kernels follow numpy."""
+    P = np.array([[-0.0, 0.5], [-0.0, 0.3]])
+    V = np.zeros((2, 2))
+    wn = np.array([[1.0, 1.0], [0.0, 0.0]])
+    walls = (np.array([0, 1]), np.array([0, 0]), wn, np.array([-0.0, 1.0]))
+    none = np.zeros(0, np.intp)
+    args = (P, V, np.full(2, 0.5), 0.01, 3.0, (none, none), 0.15, np.zeros((2, 0)), np.zeros(0))
+    ea = bk.ExactCheck(*args, walls, (0.5, 1.0))
+    eb = bk.ExactCheck(*args, walls, (0.5, 1.0), kernels=kern)
+    assert np.signbit(ea.h_rest[1][0])  # the case is the one that tells the two sums apart
+    assert _same(ea.h_rest[1], eb.h_rest[1]) and _same(ea.target, eb.target)
+    for U in (np.zeros((2, 2)), np.full((2, 2), -0.0)):
+        assert _same(ea.margin(U), eb.margin(U))
+    for U0 in (None, np.full((2, 2), -0.0)):
+        ra = bk.backup_rows(*args, none, walls, (0.5, 1.0), U0=U0)
+        rb = bk.backup_rows(*args, none, walls, (0.5, 1.0), U0=U0, kernels=kern)
+        for key in ("ca", "cb", "rhs", "rhs_safe", "h"):
+            assert _same(ra[key], rb[key]), key
+
+
 def test_kernels_propagate_nan_like_numpy(kern):
     """A non-finite state gives the same NaNs (the filter then names the row: no silent drop)."""
     rng = np.random.default_rng(3)
