@@ -7,6 +7,8 @@ the box ``lb ≤ x ≤ ub`` and the cost ``½ xᵀ P x + qᵀ x``. The rows time
 of one process (:func:`benchmarks.bench_sheet.alternating`):
 
 - ``filter call``: ``SafetyFilter.filter`` with the default solver (build + solve + checks);
+- ``filter call, kernels='numpy'``: the same filter on the numpy path instead of its compiled
+  kernels (``kernels="auto"`` is numba when it is installed): the same numbers bit for bit;
 - ``previous implementation``: the same call on the filter as it was at commit 614f3e6, before
   the preallocated row kernels and the cached row structure (``benchmarks/_baseline_safety``, a
   frozen copy), same QP rows, same decisions;
@@ -33,7 +35,7 @@ from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import row
 from benchmarks.bench_safety import _bind, _scene  # the same ring scene as the filter bench
 from benchmarks.bench_sheet import alternating
-from formation.safety import SafetyFilter
+from formation.safety import SafetyFilter, _kernels
 
 SIZES = (6, 50, 100, 200)
 CYCLE_TARGET_US = {6: 100.0, 50: 500.0, 200: 3000.0}
@@ -77,6 +79,8 @@ def _cycle(filt, P, V, obstacles):
 
 
 def run(quick: bool = False) -> list[dict]:
+    # the steady state of a long run: kernels="auto" uses numba at once once it is loaded
+    _kernels.resolve("auto")
     rows: list[dict] = []
     repeat, warmup = (30, 5) if quick else (200, 20)
     sizes = (6, 50, 200) if quick else SIZES
@@ -91,8 +95,11 @@ def run(quick: bool = False) -> list[dict]:
         ref = base.filter(*args)
         # the baseline is the same filter before its speed-ups: the same decisions (reported)
         du = float(np.abs(ref.u - res.u).max())
+        npy = SafetyFilter(**options, kernels="numpy")
+        assert npy.filter(*args).u.tobytes() == res.u.tobytes()  # bit for bit
         fns = {
             "filter call (default solver)": _bind(filt.filter, *args),
+            "filter call, kernels='numpy'": _bind(npy.filter, *args),
             "previous implementation (baseline)": _bind(base.filter, *args),
             "control cycle (controller + filter)": _cycle(SafetyFilter(**options), P, V, obstacles),
             "build only": _bind(filt.build, *args),
@@ -114,12 +121,15 @@ def run(quick: bool = False) -> list[dict]:
         stats = alternating(fns, repeat=rep, warmup=warmup, rounds=5)
         medians["filter call"][N] = stats["filter call (default solver)"]["median_us"]
         medians["control cycle"][N] = stats["control cycle (controller + filter)"]["median_us"]
+        # ratios of the CPU-time medians (the wall medians of a loaded machine mix in the others)
         new, old = (
-            stats["filter call (default solver)"]["median_us"],
-            stats["previous implementation (baseline)"]["median_us"],
+            stats["filter call (default solver)"]["cpu_median_us"],
+            stats["previous implementation (baseline)"]["cpu_median_us"],
         )
+        kern = stats["filter call, kernels='numpy'"]["cpu_median_us"] / new
         case = (
-            f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline "
+            f"N={N}, status {res.status}, {problem.h.size} rows, {old / new:.2f}x baseline, "
+            f"{kern:.2f}x numpy path (kernels {filt.kernels_in_use}) "
             f"(|Δu| {du:.2g}, baseline {ref.status})"
         )
         for impl, st in stats.items():

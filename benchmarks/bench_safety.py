@@ -8,7 +8,9 @@ Robotarium unicycle barrier certificate with boundary (``rps``, single-integrato
 unicycle, its own QP through cvxopt) for the same N, in the same run.
 
 The default form (``cbf_form="backup"``: stopping-ball rows, daqp, cutting planes and the exact
-discrete check) is timed beside its previous implementation (``benchmarks/_baseline_safety``:
+discrete check; its compiled kernels, ``kernels="auto"``) is timed beside the same filter on the
+numpy path (``kernels="numpy"``: the same numbers bit for bit, asserted), its previous
+implementation (``benchmarks/_baseline_safety``:
 a frozen copy of the filter modules at commit 614f3e6, before the preallocated row kernels and
 the cached row structure; the same decisions, checked step by step in
 ``tests/formation/safety/test_safety_equivalence.py``) and the
@@ -16,7 +18,7 @@ former default (``cbf_form="exact"``, piqp), in alternating rounds of one proces
 scene and on states taken from the issue's conflict scenarios (six robots swapping through the
 centre, without and with an obstacle moving through it — the moving obstacle's frame form of
 ``formation.safety.moving``; 50 robots with random goals in the arena), mid-run.  The case label
-gives the ratio baseline / new of the same run.
+gives the ratios baseline / new and numpy path / new of the same run (CPU-time medians).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 from benchmarks._baseline_safety import SafetyFilter as BaselineFilter
 from benchmarks._timing import measure, row
 from benchmarks.bench_sheet import alternating
-from formation.safety import SOLVERS, Obstacle, SafetyFilter
+from formation.safety import SOLVERS, Obstacle, SafetyFilter, _kernels
 
 SIZES = (4, 6, 10, 20, 50)
 TARGET_US = {6: 300.0, 50: 3000.0}
@@ -106,23 +108,29 @@ def _moving_state(N: int = 6, steps: int = 150):
 def _side_by_side(case, options, args, repeat, target):
     """New default, its previous implementation and the old default, alternating rounds."""
     new, base = SafetyFilter(**options), BaselineFilter(**options)
+    npy = SafetyFilter(**options, kernels="numpy")
     old = SafetyFilter(**options, **OLD_DEFAULT)
     r_new, r_base = new.filter(*args), base.filter(*args)
+    # the compiled kernels and the numpy path: the same numbers bit for bit (asserted)
+    r_npy = npy.filter(*args)
+    assert r_npy.u.tobytes() == r_new.u.tobytes() and r_npy.status == r_new.status
     # the baseline is the same filter before its speed-ups: the same decisions (reported)
     du = float(np.abs(r_new.u - r_base.u).max())
     fns = {
         "build+solve new default (backup, daqp)": _bind(new.filter, *args),
+        "build+solve new default, kernels='numpy'": _bind(npy.filter, *args),
         "build+solve previous implementation (baseline)": _bind(base.filter, *args),
         "build+solve old default (exact, piqp)": _bind(old.filter, *args),
     }
     stats = alternating(fns, repeat=repeat, warmup=5, rounds=5)
-    ratio = (
-        stats["build+solve previous implementation (baseline)"]["median_us"]
-        / stats["build+solve new default (backup, daqp)"]["median_us"]
-    )
+    # ratios of the CPU-time medians (the wall medians of a loaded machine mix in the others)
+    t_new = stats["build+solve new default (backup, daqp)"]["cpu_median_us"]
+    ratio = stats["build+solve previous implementation (baseline)"]["cpu_median_us"] / t_new
+    r_kern = stats["build+solve new default, kernels='numpy'"]["cpu_median_us"] / t_new
     label = (
         f"{case} [{r_new.status}, θ {r_new.theta:.3g}; {ratio:.2f}x baseline, "
-        f"|Δu| {du:.2g} (baseline {r_base.status})]"
+        f"{r_kern:.2f}x numpy path (kernels {new.kernels_in_use}), |Δu| {du:.2g} "
+        f"(baseline {r_base.status})]"
     )
     return [
         row("safety", label, impl, st, target if impl.startswith("build+solve new") else None)
@@ -145,6 +153,8 @@ def _rps_case(N: int):
 
 
 def run(quick: bool = False) -> list[dict]:
+    # the steady state of a long run: kernels="auto" uses numba at once once it is loaded
+    _kernels.resolve("auto")
     rows: list[dict] = []
     sizes = (6, 50) if quick else SIZES
     solvers = ("piqp", "daqp") if quick else SOLVERS

@@ -7,6 +7,7 @@ that satisfies every barrier row and the box ``|u_i| ≤ α_i``.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterable
@@ -23,6 +24,7 @@ from formation.errors import (
     RobotIdError,
     ShapeError,
 )
+from formation.safety import _kernels
 from formation.safety import backup as _backup
 from formation.safety import moving as _moving
 from formation.safety._pairs import PairSpec
@@ -97,6 +99,7 @@ DEFAULTS: dict[str, Any] = {
     "sensing_from": 20,
     "velocity_limit": None,
     "velocity_gain": 10.0,
+    "kernels": "auto",
 }
 
 POLICIES = ("relax", "raise", "brake", "keep_last")
@@ -121,6 +124,9 @@ _ADD_TOL = 1e-12
 _REACH_FROM = 20
 #: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
 _FULL_QP_SHARE = 0.5
+#: kernels="auto": calls of a filter on the numpy path before it loads numba (when the process
+#: has not loaded it yet): ≈ the calls that pay for the import and the cache load (≈ 1.5 s)
+_AUTO_KERNELS_AFTER = 1000
 #: the state-independent fields of a row part (kind, a, b, scale, other, nu, rob_b)
 _STATIC_FIELDS = (0, 1, 2, 7, 8, 9, 10)
 
@@ -245,7 +251,12 @@ class SafetyFilter:
     ``on_infeasible`` ``"raise"`` | ``"brake"`` | ``"keep_last"``; ``sensing_radius`` [m]: with
     at least ``sensing_from`` (20) robots only robot pairs closer than this get collision rows
     (None: all pairs); ``velocity_limit`` [m/s] adds speed-limit rows (off by default);
-    ``velocity_gain`` [1/s] of those rows.
+    ``velocity_gain`` [1/s] of those rows; ``kernels`` ``"auto"`` (default: numba when it can be
+    imported — at once if the process has loaded the kernels, else from the 1001st call, so
+    short runs do not pay its import —, else numpy) | ``"numba"`` (required:
+    :class:`~formation.safety._kernels.KernelsUnavailableError` without it) | ``"numpy"``: how
+    the backup form's rows and exact check are computed; the compiled kernels give the same
+    numbers bit for bit (docs/safety.md, *Compiled kernels*).
 
     Default form ``cbf_form="backup"`` (docs/safety.md): stopping-ball barriers under the
     discrete condition ``h(x⁺) ≥ (1 - kΔt) h(x)`` for robot pairs, static obstacles and walls,
@@ -409,6 +420,13 @@ class SafetyFilter:
         self.velocity_gain = check_scalar(
             "velocity_gain", cfg["velocity_gain"], low=0.0, low_open=True
         )
+        self.kernels = check_choice("kernels", cfg["kernels"], _kernels.KERNEL_CHOICES)
+        if self.kernels == "numba":
+            _kernels.resolve("numba")  # the named error now, not at the first call
+        #: the compiled kernels of the backup form (resolved at the first set-up), or None
+        self._kern = None
+        #: "auto": backup-form calls left on the numpy path before numba is loaded (see _setup)
+        self._kern_wait: int | None = None
         self.events: list[dict[str, Any]] = []
         self.counts: dict[str, int] = dict.fromkeys(
             (
@@ -444,6 +462,12 @@ class SafetyFilter:
     @property
     def solver_name(self) -> str:
         return self._solver.name
+
+    @property
+    def kernels_in_use(self) -> str:
+        """``"numba"`` or ``"numpy"``: the path the backup form's rows take now (``"numpy"``
+        before the first call, for the other forms, and while ``kernels="auto"`` waits)."""
+        return "numpy" if self._kern is None else "numba"
 
     def barriers(self, n_robots: int) -> list[Any]:
         """The barrier objects used for ``n_robots`` robots, in row order."""
@@ -561,6 +585,16 @@ class SafetyFilter:
             else:
                 self._walls = None
             self._cs = _backup.INTEGRATOR_C[self.integrator]
+            # numba imported here, not with the module or the options; "auto" uses it at once
+            # when this process has loaded it already, else after _AUTO_KERNELS_AFTER calls
+            # (the two paths give the same numbers bit for bit, so the switch changes nothing
+            # but the speed, and short runs do not pay the import and the cache load, ≈ 1.5 s)
+            self._kern = _kernels.loaded() if self.kernels == "auto" else None
+            self._kern_wait = None
+            if self.kernels == "numba":
+                self._kern = _kernels.resolve("numba")
+            elif self._kern is None and self.kernels == "auto":
+                self._kern_wait = _AUTO_KERNELS_AFTER
         self._specs: dict[int, PairSpec] = {}
         self._n = N
         self._last_u = None
@@ -651,6 +685,10 @@ class SafetyFilter:
         [m, m/s] and nominal accelerations ``U_nominal`` (2, N) [m/s²]."""
         t0 = time.perf_counter()
         P, V, Uf, obs = self._inputs(P, V, U_nominal, obstacles)
+        if self._kern_wait is not None:
+            self._kern_wait -= 1
+            if self._kern_wait < 0:  # kernels="auto": numba from this call on, if importable
+                self._kern, self._kern_wait = _kernels.resolve("auto"), None
         # backup form with one moving obstacle and no walls: every row in the obstacle's frame
         # (formation.safety.moving); the pair evaluation then leaves out all obstacle rows
         frame = (
@@ -755,6 +793,7 @@ class SafetyFilter:
                     # the way
                     self._obs_brake if backup_form else None,
                     cache=True,
+                    kernels=self._kern,
                 )
             )
         blocks.extend(b.rows(P, V, self._brake, obs, alpha) for b in self._row_barriers)
@@ -806,7 +845,8 @@ class SafetyFilter:
         else:
             odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
         d_min = self.d_min if self.d_min is not None else 0.0
-        Ub = _backup.backup_input(V, self._brake, self._dt)
+        kern = self._kern
+        Ub = _backup.backup_input(V, self._brake, self._dt, kern)
         args = (
             P,
             V,
@@ -835,8 +875,9 @@ class SafetyFilter:
             self._cs,
             # the box lets the check skip rows out of reach: worth its set-up cost with many rows
             alpha=self._alpha if N >= _REACH_FROM else None,
+            kernels=kern,
         )
-        return {
+        out = {
             "exact": exact,
             "pairs": pairs,
             "d_min": d_min,
@@ -847,13 +888,20 @@ class SafetyFilter:
             "backup": Ub,
             "count": len(self._cs) * int(exact.target.size),
         }
+        if kern is not None:  # the cuts by the same kernels (the same rows as backup_rows')
+            out["rows_fn"] = functools.partial(
+                _backup.backup_rows, Ub=Ub, h_rest=exact.h_rest, kernels=kern
+            )
+        return out
 
     def _backup_part(self, bd: dict, Uf: np.ndarray) -> tuple:
         """The stopping-ball rows linearized at the last input (or the clipped nominal one)."""
         last = self._last_u
         alpha = self._alpha
         U0 = last if last is not None and last.shape == Uf.shape else np.clip(Uf, -alpha, alpha)
-        rows = _backup.backup_rows(*bd["args"], U0=U0, Ub=bd["backup"], h_rest=bd["exact"].h_rest)
+        rows = _backup.backup_rows(
+            *bd["args"], U0=U0, Ub=bd["backup"], h_rest=bd["exact"].h_rest, kernels=self._kern
+        )
         # the certified targets, where the recovery targets of h < 0 rows differ
         bd["rhs_safe"] = rows["rhs_safe"] if (rows["h"] < 0.0).any() else None
         return _backup.rows_part(rows)
@@ -921,9 +969,15 @@ class SafetyFilter:
             robots = np.stack([a, zi], axis=1)
             alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
         # max over the box of each row's left side: rows that cannot bind are left to no solver
-        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
-            np.abs(cb[0]) + np.abs(cb[1])
-        ) * alpha_b
+        if self._kern is not None:  # the same comparisons, compiled (formation.safety._kernels)
+            candidate = np.empty(rhs.shape[0], bool)
+            if self._kern.candidates(ca, cb, alpha_a, alpha_b, rhs, hb, candidate) >= 0:
+                self._finite_rows(candidate, rhs, hb, kind, robots)  # raises, naming the row
+        else:
+            reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
+                np.abs(cb[0]) + np.abs(cb[1])
+            ) * alpha_b
+            candidate = self._finite_rows(reach > rhs, rhs, hb, kind, robots)
         rows_info = RowInfo(kind_code=kind, robots=robots, other=other, nu=nu)
         problem = SafetyProblem(
             n_robots=N,
@@ -935,7 +989,7 @@ class SafetyFilter:
             barrier=hb,
             scale=scale,
             rows=rows_info,
-            candidate=self._finite_rows(reach > rhs, rhs, hb, kind, robots),
+            candidate=candidate,
             _a=a,
             _b=b,
             _ca=ca,
