@@ -211,6 +211,54 @@ def _index_pairs(name: str, value: Any) -> np.ndarray:
     return arr.astype(np.intp)
 
 
+def _row_values(a, b, ca, cb, X: np.ndarray) -> np.ndarray:
+    """Row values ``ca·x_a + cb·x_b`` at an input ``X`` (2, N), the compact rows ``(a, b, ca,
+    cb)`` (the same expression as :meth:`SafetyProblem.lhs`)."""
+    Xa = X[:, a]
+    Xb = X[:, b]
+    return ca[0] * Xa[0] + ca[1] * Xa[1] + cb[0] * Xb[0] + cb[1] * Xb[1]
+
+
+def _columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(4, m) columns of the coefficients ``[ca; cb]`` in ``x``: ``2a, 2a + 1, 2b, 2b + 1``."""
+    cols = np.empty((4, a.shape[0]), dtype=np.intp)
+    np.multiply(a, 2, out=cols[0])
+    np.add(cols[0], 1, out=cols[1])
+    np.multiply(b, 2, out=cols[2])
+    np.add(cols[2], 1, out=cols[3])
+    return cols
+
+
+def _dense_all(n: int, pos: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """(k, n) dense rows from the stacked coefficients ``C`` (4, k) at the flat positions
+    ``pos`` (4, k) (row r: ``r·n`` + its columns): ``ca`` set, then ``cb`` added on the rows
+    whose ``cb`` is not zero (the same matrix as :func:`_dense` with ``skip_zero``)."""
+    k = C.shape[1]
+    G = np.zeros(k * n)
+    G[pos[:2]] = C[:2]
+    two = C[2] != 0.0
+    two |= C[3] != 0.0
+    G[pos[2:, two]] += C[2:, two]
+    return G.reshape(k, n)
+
+
+def _dense(n: int, pa, pb, ca, cb, skip_zero: bool) -> np.ndarray:
+    """(k, n) dense rows of the compact rows: ``ca[:, r]`` at columns ``pa[r], pa[r] + 1``, then
+    ``cb[:, r]`` added at ``pb[r], pb[r] + 1``; with ``skip_zero`` not on rows whose ``cb`` is
+    zero (a single-robot row keeps its ``ca`` entries, zeros with their sign)."""
+    k = pa.shape[0]
+    G = np.zeros((k, n))
+    r = np.arange(k)
+    G[r, pa] = ca[0]
+    G[r, pa + 1] = ca[1]
+    if skip_zero:
+        two = (cb[0] != 0.0) | (cb[1] != 0.0)
+        r, pb, cb = r[two], pb[two], cb[:, two]
+    G[r, pb] += cb[0]
+    G[r, pb + 1] += cb[1]
+    return G
+
+
 class SafetyFilter:
     """CBF safety filter for N double-integrator robots ([22] Sect. IV, method-notes §A).
 
@@ -881,6 +929,7 @@ class SafetyFilter:
             "other": other,
             "nu": nu,
             "robots": np.stack([a, rob_b], axis=1),
+            "cols": _columns(a, b),
             "alpha_a": alpha[a],
             "alpha_b": alpha[b],
             "soft": ~_HARD_CODES[kind],
@@ -904,6 +953,7 @@ class SafetyFilter:
                 st[k] for k in ("kind", "a", "b", "scale", "other", "nu")
             )
             robots, alpha_a, alpha_b, soft = st["robots"], st["alpha_a"], st["alpha_b"], st["soft"]
+            cols = st["cols"]
             if len(parts) == 1:
                 ca, cb, rhs, hb = parts[0][3], parts[0][4], parts[0][5], parts[0][6]
             else:
@@ -920,10 +970,12 @@ class SafetyFilter:
             ca = cb = np.zeros((2, 0))
             robots = np.stack([a, zi], axis=1)
             alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
+            cols = _columns(a, b)
+        C = np.concatenate((ca, cb))  # (4, m): [ca; cb]
         # max over the box of each row's left side: rows that cannot bind are left to no solver
-        reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
-            np.abs(cb[0]) + np.abs(cb[1])
-        ) * alpha_b
+        # (|ca_x| + |ca_y|) α_a + (|cb_x| + |cb_y|) α_b
+        mag = np.abs(C)
+        reach = (mag[0] + mag[1]) * alpha_a + (mag[2] + mag[3]) * alpha_b
         rows_info = RowInfo(kind_code=kind, robots=robots, other=other, nu=nu)
         problem = SafetyProblem(
             n_robots=N,
@@ -946,6 +998,8 @@ class SafetyFilter:
             backup=bd["backup"] if bd is not None else None,
             position=P,
             _check=bd,
+            _C=C,
+            _cols=cols,
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
@@ -1066,7 +1120,9 @@ class SafetyFilter:
             return None, f"inaccurate ({status})"
         return x.clip(problem.lb, problem.ub), "optimal"
 
-    def _subqp(self, solver, problem: SafetyProblem, a, b, ca, cb, rhs):
+    def _subqp(
+        self, solver, problem: SafetyProblem, a, b, ca, cb, rhs, lhs0=None, C=None, cols=None
+    ):
         """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
         constraint generation on the sub-QP of the robots in violated rows.
 
@@ -1077,7 +1133,9 @@ class SafetyFilter:
         ends, and its answer satisfies every row: it is the answer of the full QP (a relaxation
         whose minimizer is feasible for the full problem is its minimizer, the QP being strictly
         convex), and an infeasible working set makes the full QP infeasible.  When the rows
-        involve more than half of the robots, the full QP is solved at once instead.  Returns
+        involve more than half of the robots, the full QP is solved at once instead.  ``lhs0``:
+        the row values at the clipped nominal input, and ``C``, ``cols`` the stacked
+        coefficients ``[ca; cb]`` and their columns (:func:`_columns`), if known.  Returns
         ``(x | None, status, row values at x)``."""
         N = problem.n_robots
         lb, ub = problem.lb, problem.ub
@@ -1086,21 +1144,16 @@ class SafetyFilter:
         used[b] = True
         if np.count_nonzero(used) > _FULL_QP_SHARE * N:
             # rows on most robots: one solve of the full QP (every row, every robot)
-            k = rhs.shape[0]
-            G = np.zeros((k, 2 * N))
-            r = np.arange(k)
-            G[r, 2 * a] = ca[0]
-            G[r, 2 * a + 1] = ca[1]
-            two = (cb[0] != 0.0) | (cb[1] != 0.0)
-            G[r[two], 2 * b[two]] += cb[0, two]
-            G[r[two], 2 * b[two] + 1] += cb[1, two]
+            if C is None:
+                C = np.concatenate((ca, cb))
+            G = _dense_all(2 * N, self._positions(2 * N, a, b, cols), C)
             if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
                 solver = self._large_solver
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
-        x = (-problem.q).clip(lb, ub)
-        X = x.reshape(N, 2).T
-        lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+        x0 = (-problem.q).clip(lb, ub)
+        x = x0
+        lhs = lhs0 if lhs0 is not None else _row_values(a, b, ca, cb, x0.reshape(N, 2).T)
         tol = _ADD_TOL * (1.0 + np.abs(rhs))
         new = lhs - rhs > tol
         work = np.zeros(rhs.shape[0], dtype=bool)
@@ -1116,26 +1169,31 @@ class SafetyFilter:
             cols = np.empty(2 * R, dtype=np.intp)
             cols[0::2] = 2 * robots
             cols[1::2] = 2 * robots + 1
-            k = w.shape[0]
-            G = np.zeros((k, 2 * R))
-            r = np.arange(k)
-            pa, pb = 2 * pos[aw], 2 * pos[bw]
-            G[r, pa] = ca[0, w]
-            G[r, pa + 1] = ca[1, w]
-            G[r, pb] += cb[0, w]
-            G[r, pb + 1] += cb[1, w]
+            G = _dense(2 * R, 2 * pos[aw], 2 * pos[bw], ca[:, w], cb[:, w], False)
             use = solver
             if self._large_solver is not None and 2 * R >= LARGE_QP_VARS:
                 use = self._large_solver
             xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
             if xs is None:
                 return None, status, lhs
-            x = (-problem.q).clip(lb, ub)
+            x = x0.copy()
             x[cols] = xs
-            X = x.reshape(N, 2).T
-            lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+            lhs = _row_values(a, b, ca, cb, x.reshape(N, 2).T)
             new = (lhs - rhs > tol) & ~work
         return x, status, lhs
+
+    def _positions(self, n: int, a, b, cols) -> np.ndarray:
+        """(4, k) flat positions in a (k, n) matrix of the coefficients ``[ca; cb]`` of the rows
+        ``(a, b)`` (columns ``cols`` if known), kept for the same ``cols`` array (the cached row
+        structure)."""
+        hit = self.__dict__.get("_pos_cache")  # set on first use
+        if hit is not None and cols is not None and hit[0] is cols and hit[1] == n:
+            return hit[2]
+        c = _columns(a, b) if cols is None else cols
+        pos = c + np.arange(0, c.shape[1] * n, n)
+        if cols is not None and not cols.flags.writeable:  # a cached (read-only) structure
+            self._pos_cache = (cols, n, pos)
+        return pos
 
     def _eye(self, n: int) -> np.ndarray:
         eye = self._eyes.get(n)
@@ -1143,30 +1201,49 @@ class SafetyFilter:
             eye = self._eyes[n] = np.eye(n)
         return eye
 
-    def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None):
-        """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables."""
+    @staticmethod
+    def _compact(problem: SafetyProblem, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The rows ``idx`` as compact ``(a, b, ca, cb, C, cols)`` (the arrays themselves for
+        every row; ``C``, ``cols`` of :class:`SafetyProblem` only then, else None)."""
+        if idx.shape[0] == problem.h.shape[0]:  # idx = 0 .. m-1
+            return problem._a, problem._b, problem._ca, problem._cb, problem._C, problem._cols
+        return (
+            problem._a[idx],
+            problem._b[idx],
+            problem._ca[:, idx],
+            problem._cb[:, idx],
+            None,
+            None,
+        )
+
+    def _box_tol(self, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(lb - _FEAS_TOL, ub + _FEAS_TOL)``, kept while the box arrays are the same."""
+        hit = self.__dict__.get("_box_tols")  # set on first use (per box arrays)
+        if hit is None or hit[0] is not lb or hit[1] is not ub:
+            hit = self._box_tols = (lb, ub, lb - _FEAS_TOL, ub + _FEAS_TOL)
+        return hit[2], hit[3]
+
+    def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None, rows=None, lhs0=None):
+        """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables.
+        ``rows``: the compact rows ``idx`` (:meth:`_compact`) and ``lhs0`` their values at the
+        clipped nominal input, if already known (backup form)."""
         N = problem.n_robots
         n = 2 * N
         uf = -problem.q
         lb, ub = problem.lb, problem.ub
-        hc = problem.h[idx]
+        hc = problem.h if idx.shape[0] == problem.h.shape[0] else problem.h[idx]
         if soft_idx is None and problem._check is not None:
             # backup form: the sub-QP of the robots in violated rows (constraint generation)
-            x, status, lhs = self._subqp(
-                self._solver,
-                problem,
-                problem._a[idx],
-                problem._b[idx],
-                problem._ca[:, idx],
-                problem._cb[:, idx],
-                hc,
-            )
+            if rows is None:
+                rows = self._compact(problem, idx)
+            x, status, lhs = self._subqp(self._solver, problem, *rows[:4], hc, lhs0, *rows[4:])
             if x is None:
                 return None, status
+            lbt, ubt = self._box_tol(lb, ub)
             if (
                 (lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc))).any()
-                or (x < lb - _FEAS_TOL).any()
-                or (x > ub + _FEAS_TOL).any()
+                or (x < lbt).any()
+                or (x > ubt).any()
             ):
                 return None, f"inaccurate ({status})"
             return x.clip(lb, ub), "optimal"
@@ -1225,24 +1302,30 @@ class SafetyFilter:
         self.counts["cycles"] += 1
         hard_ok = True
         certified_ok = False
+        lhs_uf = None  # every row's value at u_f, when the nominal check computed them
+        rows = lhs0 = None
+        if idx.size:
+            rows = self._compact(problem, idx)
+        every = idx.shape[0] == problem.h.shape[0]
+        if idx.size and (uf >= lb).all() and (uf <= ub).all():
+            # the candidate rows at u_f (= the clipped u_f, as it is in the box)
+            lhs0 = problem.values(uf) if every else _row_values(*rows[:4], uf.reshape(N, 2).T)
         if idx.size == 0:
             x = uf.clip(lb, ub)
-            status = "nominal" if np.array_equal(x, uf) else "box"
-        elif (
-            (uf >= lb).all()
-            and (uf <= ub).all()
-            and (problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx]).all()
-        ):
+            status = "nominal" if (x == uf).all() else "box"
+        elif lhs0 is not None and (lhs0 <= (problem.h if every else problem.h[idx])).all():
             x, status = uf, "nominal"
+            if every:
+                lhs_uf = lhs0
         else:
-            x, status = self._solve_rows(problem, idx)
+            x, status = self._solve_rows(problem, idx, rows=rows, lhs0=lhs0)
             safe = problem._check.get("rhs_safe") if problem._check is not None else None
             if x is None and safe is not None:
                 # rows outside the safe set asked for recovery and cannot all get it: the
                 # certified targets ("no worse"), which the backup meets
                 problem.h = np.concatenate([problem.h[: -safe.size], safe])
                 problem._check["used_safe"] = True
-                x, status = self._solve_rows(problem, idx)
+                x, status = self._solve_rows(problem, idx, rows=rows, lhs0=lhs0)
             if x is None and self.on_infeasible == "relax":
                 soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
                 x2, st2 = (None, status)
@@ -1294,7 +1377,8 @@ class SafetyFilter:
             self._streak += 1
             self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
         U = x.reshape(N, 2).T.copy()
-        slack = problem.h - problem.lhs(U)
+        # the nominal input returned as it is: its row values are the nominal check's
+        slack = problem.h - (lhs_uf if lhs_uf is not None and x is uf else problem.values(x))
         active = (slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h))).nonzero()[0]
         self._last_u = U
         self._last_kept = fallback == "keep_last"

@@ -175,6 +175,10 @@ class SafetyProblem:
     position: np.ndarray | None = None
     #: private data of the exact discrete check (backup form).
     _check: dict | None = field(default=None, repr=False)
+    #: (4, m) the stacked coefficients ``[ca; cb]`` and (4, m) their columns in ``x``
+    #: ``[2a, 2a + 1, 2b, 2b + 1]`` (set by the filter; :meth:`values`).
+    _C: np.ndarray | None = field(default=None, repr=False)
+    _cols: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def hard(self) -> np.ndarray:
@@ -222,6 +226,18 @@ class SafetyProblem:
         Ua = U[:, a]
         Ub = U[:, b]
         return ca[0] * Ua[0] + ca[1] * Ua[1] + cb[0] * Ub[0] + cb[1] * Ub[1]
+
+    def values(self, x: np.ndarray) -> np.ndarray:
+        """Row values ``G x`` of every row for a stacked input ``x`` (2N,) (``x =
+        U.ravel(order="F")``): the same numbers as :meth:`lhs` (the same products, summed in
+        the same order), from one gather of ``x``."""
+        if self._C is None or self._cols is None:
+            return self.lhs(x.reshape(self.n_robots, 2).T)
+        t = self._C * x[self._cols]
+        out = t[0] + t[1]
+        out += t[2]
+        out += t[3]
+        return out
 
     def arrays(self, only_candidates: bool = True) -> tuple[np.ndarray, ...]:
         """``(P, q, G, h, lb, ub)`` for a solver call (candidate rows only by default)."""

@@ -262,7 +262,9 @@ class _Daqp:
         from ctypes import c_int
 
         self._solve = daqp.solve
-        self._c_int = c_int
+        # the ctypes int as a numpy dtype once (converting the ctypes type costs more than the
+        # array it types)
+        self._sense_dtype = np.dtype(c_int)
         self._options = dict(options)
 
     def __call__(self, P, q, G, h, lb, ub):
@@ -270,10 +272,11 @@ class _Daqp:
         bupper = np.empty(n + m)
         bupper[:n] = ub
         bupper[n:] = h
-        blower = np.full(n + m, -1e30)
+        blower = np.empty(n + m)
         blower[:n] = lb
+        blower[n:] = -1e30
         A = G if m else np.zeros((0, n))
-        sense = np.zeros(n + m, dtype=self._c_int)
+        sense = np.zeros(n + m, dtype=self._sense_dtype)
         try:
             x, _obj, exitflag, _info = self._solve(
                 P, q, A, bupper, blower, sense, primal_start=None, **self._options
@@ -384,12 +387,13 @@ class QPSolver:
             ) from None
         if x is None:
             return None, str(status)
-        x = np.asarray(x, dtype=float).reshape(-1)
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
+            x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape[0] != q.shape[0]:
             raise SolverError(
                 f"solver {self.name!r} returned x of length {x.shape[0]}, expected {q.shape[0]}"
             )
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             return None, "non_finite_solution"
         if self.polish and status == "optimal":
             xp = polish(P, q, G, h, lb, ub, x)
