@@ -31,7 +31,7 @@ from formation.safety.arena import _NORMALS, ArenaBarrier, check_arena_room
 from formation.safety.collision import RobotCollisionBarrier
 from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
-from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
+from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem, stacked_values
 from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
 from formation.safety.solvers import LARGE_QP_VARS, QPSolver, check_solver_name
 from formation.safety.velocity import VelocityLimitBarrier
@@ -211,14 +211,6 @@ def _index_pairs(name: str, value: Any) -> np.ndarray:
     return arr.astype(np.intp)
 
 
-def _row_values(a, b, ca, cb, X: np.ndarray) -> np.ndarray:
-    """Row values ``ca·x_a + cb·x_b`` at an input ``X`` (2, N), the compact rows ``(a, b, ca,
-    cb)`` (the same expression as :meth:`SafetyProblem.lhs`)."""
-    Xa = X[:, a]
-    Xb = X[:, b]
-    return ca[0] * Xa[0] + ca[1] * Xa[1] + cb[0] * Xb[0] + cb[1] * Xb[1]
-
-
 def _columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(4, m) columns of the coefficients ``[ca; cb]`` in ``x``: ``2a, 2a + 1, 2b, 2b + 1``."""
     cols = np.empty((4, a.shape[0]), dtype=np.intp)
@@ -232,28 +224,28 @@ def _columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _dense_all(n: int, pos: np.ndarray, C: np.ndarray) -> np.ndarray:
     """(k, n) dense rows from the stacked coefficients ``C`` (4, k) at the flat positions
     ``pos`` (4, k) (row r: ``r·n`` + its columns): ``ca`` set, then ``cb`` added on the rows
-    whose ``cb`` is not zero (the same matrix as :func:`_dense` with ``skip_zero``)."""
+    whose ``cb`` is not zero (a single-robot row keeps its ``ca`` entries, zeros with their
+    sign)."""
     k = C.shape[1]
     G = np.zeros(k * n)
     G[pos[:2]] = C[:2]
     two = C[2] != 0.0
     two |= C[3] != 0.0
-    G[pos[2:, two]] += C[2:, two]
+    if two.all():  # robot pairs only
+        G[pos[2:]] += C[2:]
+    else:
+        G[pos[2:, two]] += C[2:, two]
     return G.reshape(k, n)
 
 
-def _dense(n: int, pa, pb, ca, cb, skip_zero: bool) -> np.ndarray:
+def _dense(n: int, pa, pb, ca, cb) -> np.ndarray:
     """(k, n) dense rows of the compact rows: ``ca[:, r]`` at columns ``pa[r], pa[r] + 1``, then
-    ``cb[:, r]`` added at ``pb[r], pb[r] + 1``; with ``skip_zero`` not on rows whose ``cb`` is
-    zero (a single-robot row keeps its ``ca`` entries, zeros with their sign)."""
+    ``cb[:, r]`` added at ``pb[r], pb[r] + 1`` on every row (the sub-QP's matrix)."""
     k = pa.shape[0]
     G = np.zeros((k, n))
     r = np.arange(k)
     G[r, pa] = ca[0]
     G[r, pa + 1] = ca[1]
-    if skip_zero:
-        two = (cb[0] != 0.0) | (cb[1] != 0.0)
-        r, pb, cb = r[two], pb[two], cb[:, two]
     G[r, pb] += cb[0]
     G[r, pb + 1] += cb[1]
     return G
@@ -1139,21 +1131,20 @@ class SafetyFilter:
         ``(x | None, status, row values at x)``."""
         N = problem.n_robots
         lb, ub = problem.lb, problem.ub
-        used = np.zeros(N, dtype=bool)
-        used[a] = True
-        used[b] = True
-        if np.count_nonzero(used) > _FULL_QP_SHARE * N:
+        if C is None:
+            C = np.concatenate((ca, cb))
+        if cols is None:
+            cols = _columns(a, b)
+        if self._robot_count(N, a, b) > _FULL_QP_SHARE * N:
             # rows on most robots: one solve of the full QP (every row, every robot)
-            if C is None:
-                C = np.concatenate((ca, cb))
-            G = _dense_all(2 * N, self._positions(2 * N, a, b, cols), C)
+            G = _dense_all(2 * N, self._positions(2 * N, cols), C)
             if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
                 solver = self._large_solver
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
         x0 = (-problem.q).clip(lb, ub)
         x = x0
-        lhs = lhs0 if lhs0 is not None else _row_values(a, b, ca, cb, x0.reshape(N, 2).T)
+        lhs = lhs0 if lhs0 is not None else stacked_values(C, cols, x0)
         tol = _ADD_TOL * (1.0 + np.abs(rhs))
         new = lhs - rhs > tol
         work = np.zeros(rhs.shape[0], dtype=bool)
@@ -1166,32 +1157,45 @@ class SafetyFilter:
             robots = np.unique(np.concatenate([aw, bw]))
             R = robots.shape[0]
             pos[robots] = np.arange(R)
-            cols = np.empty(2 * R, dtype=np.intp)
-            cols[0::2] = 2 * robots
-            cols[1::2] = 2 * robots + 1
-            G = _dense(2 * R, 2 * pos[aw], 2 * pos[bw], ca[:, w], cb[:, w], False)
+            sub = np.empty(2 * R, dtype=np.intp)
+            sub[0::2] = 2 * robots
+            sub[1::2] = 2 * robots + 1
+            G = _dense(2 * R, 2 * pos[aw], 2 * pos[bw], ca[:, w], cb[:, w])
             use = solver
             if self._large_solver is not None and 2 * R >= LARGE_QP_VARS:
                 use = self._large_solver
-            xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
+            xs, status = use(self._eye(2 * R), problem.q[sub], G, rhs[w], lb[sub], ub[sub])
             if xs is None:
                 return None, status, lhs
             x = x0.copy()
-            x[cols] = xs
-            lhs = _row_values(a, b, ca, cb, x.reshape(N, 2).T)
+            x[sub] = xs
+            lhs = stacked_values(C, cols, x)
             new = (lhs - rhs > tol) & ~work
         return x, status, lhs
 
-    def _positions(self, n: int, a, b, cols) -> np.ndarray:
-        """(4, k) flat positions in a (k, n) matrix of the coefficients ``[ca; cb]`` of the rows
-        ``(a, b)`` (columns ``cols`` if known), kept for the same ``cols`` array (the cached row
+    def _robot_count(self, N: int, a: np.ndarray, b: np.ndarray) -> int:
+        """How many of the ``N`` robots appear in the rows ``(a, b)``; kept for the same
+        read-only ``a``, ``b`` (the cached row structure)."""
+        hit = self.__dict__.get("_count_cache")  # set on first use
+        if hit is not None and hit[0] is a and hit[1] is b and hit[2] == N:
+            return hit[3]
+        used = np.zeros(N, dtype=bool)
+        used[a] = True
+        used[b] = True
+        count = int(np.count_nonzero(used))
+        if not (a.flags.writeable or b.flags.writeable):
+            self._count_cache = (a, b, N, count)
+        return count
+
+    def _positions(self, n: int, cols: np.ndarray) -> np.ndarray:
+        """(4, k) flat positions in a (k, n) matrix of the coefficients at the columns ``cols``
+        (row r: ``r·n + cols[:, r]``), kept for the same read-only ``cols`` (the cached row
         structure)."""
         hit = self.__dict__.get("_pos_cache")  # set on first use
-        if hit is not None and cols is not None and hit[0] is cols and hit[1] == n:
+        if hit is not None and hit[0] is cols and hit[1] == n:
             return hit[2]
-        c = _columns(a, b) if cols is None else cols
-        pos = c + np.arange(0, c.shape[1] * n, n)
-        if cols is not None and not cols.flags.writeable:  # a cached (read-only) structure
+        pos = cols + np.arange(0, cols.shape[1] * n, n)
+        if not cols.flags.writeable:
             self._pos_cache = (cols, n, pos)
         return pos
 
@@ -1203,18 +1207,12 @@ class SafetyFilter:
 
     @staticmethod
     def _compact(problem: SafetyProblem, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The rows ``idx`` as compact ``(a, b, ca, cb, C, cols)`` (the arrays themselves for
-        every row; ``C``, ``cols`` of :class:`SafetyProblem` only then, else None)."""
+        """The rows ``idx`` as compact ``(a, b, ca, cb, C, cols)`` (``C = [ca; cb]`` and
+        ``cols`` of :class:`SafetyProblem`; the arrays themselves for every row)."""
         if idx.shape[0] == problem.h.shape[0]:  # idx = 0 .. m-1
             return problem._a, problem._b, problem._ca, problem._cb, problem._C, problem._cols
-        return (
-            problem._a[idx],
-            problem._b[idx],
-            problem._ca[:, idx],
-            problem._cb[:, idx],
-            None,
-            None,
-        )
+        C = problem._C[:, idx]
+        return problem._a[idx], problem._b[idx], C[:2], C[2:], C, problem._cols[:, idx]
 
     def _box_tol(self, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(lb - _FEAS_TOL, ub + _FEAS_TOL)``, kept while the box arrays are the same."""
@@ -1229,7 +1227,6 @@ class SafetyFilter:
         clipped nominal input, if already known (backup form)."""
         N = problem.n_robots
         n = 2 * N
-        uf = -problem.q
         lb, ub = problem.lb, problem.ub
         hc = problem.h if idx.shape[0] == problem.h.shape[0] else problem.h[idx]
         if soft_idx is None and problem._check is not None:
@@ -1240,13 +1237,12 @@ class SafetyFilter:
             if x is None:
                 return None, status
             lbt, ubt = self._box_tol(lb, ub)
-            if (
-                (lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc))).any()
-                or (x < lbt).any()
-                or (x > ubt).any()
-            ):
+            tol = _FEAS_TOL * (1.0 + np.abs(hc))
+            self._row_tol = (hc, tol)  # the same tolerance marks the active rows (solve)
+            if (lhs - hc > tol).any() or (x < lbt).any() or (x > ubt).any():
                 return None, f"inaccurate ({status})"
             return x.clip(lb, ub), "optimal"
+        uf = -problem.q
         G = problem.dense_rows(idx)
         if soft_idx is None:
             x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
@@ -1299,6 +1295,7 @@ class SafetyFilter:
         idx = problem.candidate.nonzero()[0]
         fallback = None
         theta = 1.0
+        self._row_tol = None
         self.counts["cycles"] += 1
         hard_ok = True
         certified_ok = False
@@ -1307,12 +1304,14 @@ class SafetyFilter:
         if idx.size:
             rows = self._compact(problem, idx)
         every = idx.shape[0] == problem.h.shape[0]
-        if idx.size and (uf >= lb).all() and (uf <= ub).all():
+        xc = uf.clip(lb, ub)
+        inbox = bool((xc == uf).all())  # lb ≤ u_f ≤ ub
+        if idx.size and inbox:
             # the candidate rows at u_f (= the clipped u_f, as it is in the box)
-            lhs0 = problem.values(uf) if every else _row_values(*rows[:4], uf.reshape(N, 2).T)
+            lhs0 = stacked_values(rows[4], rows[5], uf)
         if idx.size == 0:
-            x = uf.clip(lb, ub)
-            status = "nominal" if (x == uf).all() else "box"
+            x = xc
+            status = "nominal" if inbox else "box"
         elif lhs0 is not None and (lhs0 <= (problem.h if every else problem.h[idx])).all():
             x, status = uf, "nominal"
             if every:
@@ -1379,7 +1378,10 @@ class SafetyFilter:
         U = x.reshape(N, 2).T.copy()
         # the nominal input returned as it is: its row values are the nominal check's
         slack = problem.h - (lhs_uf if lhs_uf is not None and x is uf else problem.values(x))
-        active = (slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h))).nonzero()[0]
+        tol = self._row_tol  # the sub-QP's check on every row: its tolerances (_ACTIVE_TOL)
+        if tol is None or tol[0] is not problem.h or _ACTIVE_TOL != _FEAS_TOL:
+            tol = (None, _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+        active = (slack <= tol[1]).nonzero()[0]
         self._last_u = U
         self._last_kept = fallback == "keep_last"
         return SafetyResult(

@@ -28,6 +28,18 @@ def _vec(value, k: int) -> np.ndarray:
     return np.full(k, float(value))
 
 
+def stacked_values(C: np.ndarray, cols: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Row values ``ca·x_a + cb·x_b`` from the stacked coefficients ``C = [ca; cb]`` (4, m), their
+    columns ``cols`` (4, m) in the stacked input ``x`` (2N,): the products
+    ``ca_x x_a,x + ca_y x_a,y + cb_x x_b,x + cb_y x_b,y`` summed left to right, as
+    :meth:`SafetyProblem.lhs` sums them (the same numbers bit for bit)."""
+    t = C * x[cols]
+    out = t[0] + t[1]
+    out += t[2]
+    out += t[3]
+    return out
+
+
 @dataclass(frozen=True)
 class BarrierRows:
     """Rows ``(wa·c)ᵀ u_a + (wb·c)ᵀ u_b ≤ rhs`` contributed by one barrier (k rows).
@@ -233,11 +245,7 @@ class SafetyProblem:
         the same order), from one gather of ``x``."""
         if self._C is None or self._cols is None:
             return self.lhs(x.reshape(self.n_robots, 2).T)
-        t = self._C * x[self._cols]
-        out = t[0] + t[1]
-        out += t[2]
-        out += t[3]
-        return out
+        return stacked_values(self._C, self._cols, x)
 
     def arrays(self, only_candidates: bool = True) -> tuple[np.ndarray, ...]:
         """``(P, q, G, h, lb, ub)`` for a solver call (candidate rows only by default)."""
