@@ -1035,8 +1035,8 @@ class SafetyFilter:
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
         # answer and solve again; the backup stays feasible for all of them.
         idx = problem.candidate.nonzero()[0]
-        base = (problem._a[idx], problem._b[idx], problem._ca[:, idx], problem._cb[:, idx])
-        cuts = [(*base, problem.h[idx])]
+        hc = problem.h if idx.shape[0] == problem.h.shape[0] else problem.h[idx]
+        cuts = [(*self._compact(problem, idx)[:4], hc)]
         best = (Ub + theta * (U - Ub), theta)
         for _ in range(_SQP_STEPS):
             cuts.append(self._cut_rows(problem, U))

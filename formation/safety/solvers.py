@@ -265,16 +265,16 @@ class _Daqp:
         # the ctypes int as a numpy dtype once (converting the ctypes type costs more than the
         # array it types)
         self._sense_dtype = np.dtype(c_int)
+        self._low = np.full(0, -1e30)
         self._options = dict(options)
 
     def __call__(self, P, q, G, h, lb, ub):
         n, m = q.shape[0], G.shape[0]
-        bupper = np.empty(n + m)
-        bupper[:n] = ub
-        bupper[n:] = h
-        blower = np.empty(n + m)
-        blower[:n] = lb
-        blower[n:] = -1e30
+        bupper = np.concatenate((ub, h))
+        low = self._low
+        if low.shape[0] < m:  # -1e30 below every row, kept for the largest row count seen
+            low = self._low = np.full(m, -1e30)
+        blower = np.concatenate((lb, low[:m]))
         A = G if m else np.zeros((0, n))
         sense = np.zeros(n + m, dtype=self._sense_dtype)
         try:
