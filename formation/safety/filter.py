@@ -8,6 +8,7 @@ that satisfies every barrier row and the box ``|u_i| ≤ α_i``.
 from __future__ import annotations
 
 import math
+import operator
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -902,12 +903,10 @@ class SafetyFilter:
         """The concatenated state-independent fields of the row parts (kind, robots, scale,
         other, nu, and the box bound per row), cached while every part hands back the same
         read-only arrays (a cached row structure); the same values as concatenating them."""
-        key = tuple(id(p[k]) for p in parts for k in _STATIC_FIELDS)
+        refs = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
+        key = tuple(map(id, refs))
         hit = self._rows_cache.get(key)
-        if hit is not None and all(
-            x is p[k]
-            for x, (p, k) in zip(hit["_refs"], ((p, k) for p in parts for k in _STATIC_FIELDS))
-        ):
+        if hit is not None and all(map(operator.is_, hit["_refs"], refs)):
             return hit
         alpha = self._alpha
         cat = np.concatenate
@@ -932,7 +931,7 @@ class SafetyFilter:
             x.setflags(write=False)
         if len(self._rows_cache) > 8:
             self._rows_cache.clear()
-        out["_refs"] = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
+        out["_refs"] = refs
         self._rows_cache[key] = out
         return out
 
@@ -948,10 +947,13 @@ class SafetyFilter:
             cols = st["cols"]
             if len(parts) == 1:
                 ca, cb, rhs, hb = parts[0][3], parts[0][4], parts[0][5], parts[0][6]
+                C = np.concatenate((ca, cb))  # (4, m): [ca; cb]
             else:
                 cat = np.concatenate
-                ca = cat([p[3] for p in parts], axis=-1)
-                cb = cat([p[4] for p in parts], axis=-1)
+                C = np.empty((4, sum(p[5].shape[0] for p in parts)))
+                ca, cb = C[:2], C[2:]
+                cat([p[3] for p in parts], axis=-1, out=ca)
+                cat([p[4] for p in parts], axis=-1, out=cb)
                 rhs = cat([p[5] for p in parts])
                 hb = cat([p[6] for p in parts])
         else:
@@ -963,7 +965,7 @@ class SafetyFilter:
             robots = np.stack([a, zi], axis=1)
             alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
             cols = _columns(a, b)
-        C = np.concatenate((ca, cb))  # (4, m): [ca; cb]
+            C = np.zeros((4, 0))
         # max over the box of each row's left side: rows that cannot bind are left to no solver
         # (|ca_x| + |ca_y|) α_a + (|cb_x| + |cb_y|) α_b
         mag = np.abs(C)
