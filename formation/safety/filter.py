@@ -1156,7 +1156,10 @@ class SafetyFilter:
             work |= new
             w = work.nonzero()[0]
             aw, bw = a[w], b[w]
-            robots = np.unique(np.concatenate([aw, bw]))
+            mark = np.zeros(N, dtype=bool)
+            mark[aw] = True
+            mark[bw] = True
+            robots = mark.nonzero()[0]  # = np.unique of aw, bw (sorted)
             R = robots.shape[0]
             pos[robots] = np.arange(R)
             sub = np.empty(2 * R, dtype=np.intp)
