@@ -37,8 +37,6 @@ import math
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import eigh, lapack
-from scipy.sparse.csgraph import reverse_cuthill_mckee
-from scipy.sparse.linalg import splu
 
 try:  # the kernel behind ``csr_matrix @ vector``, without its ~10 µs of Python dispatch
     from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
@@ -48,7 +46,8 @@ except ImportError:  # pragma: no cover - a scipy without it: the public product
 from formation.errors import DivergenceError
 from formation.validation import as_array, check_choice, check_int, check_scalar
 
-from ._base import _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
+from . import _kernels
+from ._base import _band_cholesky, _DenseProduct, _incidence, _rigid_fit_2d, _SheetBase
 from .mesh import SheetMesh
 
 __all__ = ["ArapSheet", "arap_weights", "best_rotations"]
@@ -513,6 +512,11 @@ class ArapSheet(_SheetBase):
         (``"rigid"``: a rigid motion of the robots then moves the sheet rigidly in one iteration).
     grasp_height : float, default 0.0
         Height z of the handles [m].
+    kernels : {"auto", "numba", "numpy"}, default "auto"
+        The closed-form local step compiled by numba (:mod:`robot_models.sheet._kernels`;
+        the same rotations as the numpy code, bit for bit) or numpy. ``"auto"``: numba when the
+        process has already imported it (the safety filter's kernels do), so the sheet never
+        pays numba's import itself; ``"numba"`` imports it (an error if it is not installed).
 
     Notes
     -----
@@ -542,8 +546,11 @@ class ArapSheet(_SheetBase):
         rotation_steps: int = 1,
         warm_start: str = "rigid",
         grasp_height: float = 0.0,
+        kernels: str = "auto",
     ) -> None:
         self._init_grasp(mesh, n_robots, grasp, grasp_height)
+        self.kernels = check_choice("kernels", kernels, _kernels.KERNEL_CHOICES)
+        _kernels.resolve("numpy" if self.kernels == "auto" else self.kernels)  # the error now
         self.sag = check_scalar("sag", sag, low=0.0)
         self.weights = check_choice("weights", weights, _WEIGHTS)
         self.iterations = check_int("iterations", iterations, low=1)
@@ -677,32 +684,22 @@ class ArapSheet(_SheetBase):
         """
         free = self._free
         l_ff = lap[free][:, free].tocsc()
-        l_ff.eliminate_zeros()
-        n_free = l_ff.shape[0]
         self._band = None
         self._lu = None
-        if n_free == 0:
+        if l_ff.shape[0] == 0:
             return free
         try:
-            lu = splu(l_ff)
+            order, band, lu = _band_cholesky(l_ff, self._BAND_FILL, natural_order=False)
         except RuntimeError as exc:  # singular: a free part of the mesh not tied to a handle
             raise DivergenceError(
                 f"ArapSheet: the global system is singular ({exc}); every part of the mesh must "
                 "be connected to a grasp node by edges of non-zero weight"
             ) from None
-        order = reverse_cuthill_mckee(l_ff.tocsr(), symmetric_mode=True).astype(np.intp)
-        lp = l_ff[order][:, order].tocoo()
-        upper = lp.row <= lp.col
-        bw = int(np.max(lp.col[upper] - lp.row[upper]))
-        if (bw + 1) * n_free <= self._BAND_FILL * (lu.L.nnz + lu.U.nnz):
-            ab = np.zeros((bw + 1, n_free))  # LAPACK upper band storage: ab[bw + i − j, j]
-            ab[bw + lp.row[upper] - lp.col[upper], lp.col[upper]] = lp.data[upper]
-            band, info = lapack.dpbtrf(ab, lower=0)
-            if info == 0:
-                self._band = band
-                return free[order]
-        self._lu = lu  # the band is too wide (or not positive definite): sparse LU
-        return free
+        if band is None:  # the band is too wide (or not positive definite): sparse LU
+            self._lu = lu
+            return free
+        self._band = band
+        return free[order]
 
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
         """``L_ff⁻¹ rhs`` for ``rhs (3, F)`` (C order, overwritten when banded); returns (3, F)."""
@@ -845,15 +842,22 @@ class ArapSheet(_SheetBase):
                 a_h = np.zeros(self._cov_f.shape[0])
                 neg_rhs_h = -self._load.ravel()
             band, dpbtrs = self._band, lapack.dpbtrs
+            kern = _kernels.resolve(self.kernels) if planar else None
             # _planar_core's flagged cells (s = 0) divide by zero; one errstate per update
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 for k in range(1, self.iterations + 1):  # noqa: B007 (k is reported after the loop)
                     a = self._cov_f.add_to(xf.ravel(), a_h.copy())
                     if planar:
                         a2 = a.reshape(2, 3, -1)
-                        r2, bad = _planar_core(a2)
-                        if bad is not None:
-                            self._svd_planar(a2, bad, r2)
+                        r2 = None
+                        if kern is not None:  # compiled; a weak cell: the numpy path below
+                            r2 = np.empty_like(a2)
+                            if not kern.planar_core(a2, r2, _GRAM_SQRT_RCOND):
+                                r2 = None
+                        if r2 is None:
+                            r2, bad = _planar_core(a2)
+                            if bad is not None:
+                                self._svd_planar(a2, bad, r2)
                         r_vec = r2.ravel()
                     else:
                         a9 = a.reshape(9, -1)
@@ -872,8 +876,11 @@ class ArapSheet(_SheetBase):
                         xn = grid.solve(b, xg)
                     else:
                         xn = self._solve(b)
-                    xf -= xn
-                    change = float(np.abs(xf, out=xf).max())
+                    if kern is not None:
+                        change = kern.max_abs_diff(xf, xn)
+                    else:
+                        xf -= xn
+                        change = float(np.abs(xf, out=xf).max())
                     xf = xn
                     if change <= self.tol:
                         break
