@@ -8,7 +8,6 @@ that satisfies every barrier row and the box ``|u_i| ≤ α_i``.
 from __future__ import annotations
 
 import math
-import operator
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -906,7 +905,7 @@ class SafetyFilter:
         refs = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
         key = tuple(map(id, refs))
         hit = self._rows_cache.get(key)
-        if hit is not None and all(map(operator.is_, hit["_refs"], refs)):
+        if hit is not None and all(x is y for x, y in zip(hit["_refs"], refs)):
             return hit
         alpha = self._alpha
         cat = np.concatenate
