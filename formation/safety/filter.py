@@ -33,7 +33,7 @@ from formation.safety.arena import _NORMALS, ArenaBarrier, check_arena_room
 from formation.safety.collision import RobotCollisionBarrier
 from formation.safety.obstacle import ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
-from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem
+from formation.safety.problem import KINDS, BarrierRows, RowInfo, SafetyProblem, stacked_values
 from formation.safety.sheet_obstacle import SheetObstacleBarrier, contour_edges
 from formation.safety.solvers import LARGE_QP_VARS, QPSolver, check_solver_name
 from formation.safety.velocity import VelocityLimitBarrier
@@ -215,6 +215,46 @@ def _index_pairs(name: str, value: Any) -> np.ndarray:
     if (arr < 0).any():
         raise RobotIdError(f"{name} has a negative robot index {int(arr.min())}")
     return arr.astype(np.intp)
+
+
+def _columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(4, m) columns of the coefficients ``[ca; cb]`` in ``x``: ``2a, 2a + 1, 2b, 2b + 1``."""
+    cols = np.empty((4, a.shape[0]), dtype=np.intp)
+    np.multiply(a, 2, out=cols[0])
+    np.add(cols[0], 1, out=cols[1])
+    np.multiply(b, 2, out=cols[2])
+    np.add(cols[2], 1, out=cols[3])
+    return cols
+
+
+def _dense_all(n: int, pos: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """(k, n) dense rows from the stacked coefficients ``C`` (4, k) at the flat positions
+    ``pos`` (4, k) (row r: ``r·n`` + its columns): ``ca`` set, then ``cb`` added on the rows
+    whose ``cb`` is not zero (a single-robot row keeps its ``ca`` entries, zeros with their
+    sign)."""
+    k = C.shape[1]
+    G = np.zeros(k * n)
+    G[pos[:2]] = C[:2]
+    two = C[2] != 0.0
+    two |= C[3] != 0.0
+    if two.all():  # robot pairs only
+        G[pos[2:]] += C[2:]
+    else:
+        G[pos[2:, two]] += C[2:, two]
+    return G.reshape(k, n)
+
+
+def _dense(n: int, pa, pb, ca, cb) -> np.ndarray:
+    """(k, n) dense rows of the compact rows: ``ca[:, r]`` at columns ``pa[r], pa[r] + 1``, then
+    ``cb[:, r]`` added at ``pb[r], pb[r] + 1`` on every row (the sub-QP's matrix)."""
+    k = pa.shape[0]
+    G = np.zeros((k, n))
+    r = np.arange(k)
+    G[r, pa] = ca[0]
+    G[r, pa + 1] = ca[1]
+    G[r, pb] += cb[0]
+    G[r, pb + 1] += cb[1]
+    return G
 
 
 class SafetyFilter:
@@ -910,12 +950,10 @@ class SafetyFilter:
         """The concatenated state-independent fields of the row parts (kind, robots, scale,
         other, nu, and the box bound per row), cached while every part hands back the same
         read-only arrays (a cached row structure); the same values as concatenating them."""
-        key = tuple(id(p[k]) for p in parts for k in _STATIC_FIELDS)
+        refs = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
+        key = tuple(map(id, refs))
         hit = self._rows_cache.get(key)
-        if hit is not None and all(
-            x is p[k]
-            for x, (p, k) in zip(hit["_refs"], ((p, k) for p in parts for k in _STATIC_FIELDS))
-        ):
+        if hit is not None and all(x is y for x, y in zip(hit["_refs"], refs)):
             return hit
         alpha = self._alpha
         cat = np.concatenate
@@ -929,6 +967,7 @@ class SafetyFilter:
             "other": other,
             "nu": nu,
             "robots": np.stack([a, rob_b], axis=1),
+            "cols": _columns(a, b),
             "alpha_a": alpha[a],
             "alpha_b": alpha[b],
             "soft": ~_HARD_CODES[kind],
@@ -939,7 +978,7 @@ class SafetyFilter:
             x.setflags(write=False)
         if len(self._rows_cache) > 8:
             self._rows_cache.clear()
-        out["_refs"] = tuple(p[k] for p in parts for k in _STATIC_FIELDS)
+        out["_refs"] = refs
         self._rows_cache[key] = out
         return out
 
@@ -952,12 +991,16 @@ class SafetyFilter:
                 st[k] for k in ("kind", "a", "b", "scale", "other", "nu")
             )
             robots, alpha_a, alpha_b, soft = st["robots"], st["alpha_a"], st["alpha_b"], st["soft"]
+            cols = st["cols"]
             if len(parts) == 1:
                 ca, cb, rhs, hb = parts[0][3], parts[0][4], parts[0][5], parts[0][6]
+                C = np.concatenate((ca, cb))  # (4, m): [ca; cb]
             else:
                 cat = np.concatenate
-                ca = cat([p[3] for p in parts], axis=-1)
-                cb = cat([p[4] for p in parts], axis=-1)
+                C = np.empty((4, sum(p[5].shape[0] for p in parts)))
+                ca, cb = C[:2], C[2:]
+                cat([p[3] for p in parts], axis=-1, out=ca)
+                cat([p[4] for p in parts], axis=-1, out=cb)
                 rhs = cat([p[5] for p in parts])
                 hb = cat([p[6] for p in parts])
         else:
@@ -968,15 +1011,17 @@ class SafetyFilter:
             ca = cb = np.zeros((2, 0))
             robots = np.stack([a, zi], axis=1)
             alpha_a, alpha_b, soft = alpha[a], alpha[b], ~_HARD_CODES[kind]
+            cols = _columns(a, b)
+            C = np.zeros((4, 0))
         # max over the box of each row's left side: rows that cannot bind are left to no solver
         if self._kern is not None:  # the same comparisons, compiled (formation.safety._kernels)
             candidate = np.empty(rhs.shape[0], bool)
             if self._kern.candidates(ca, cb, alpha_a, alpha_b, rhs, hb, candidate) >= 0:
                 self._finite_rows(candidate, rhs, hb, kind, robots)  # raises, naming the row
         else:
-            reach = (np.abs(ca[0]) + np.abs(ca[1])) * alpha_a + (
-                np.abs(cb[0]) + np.abs(cb[1])
-            ) * alpha_b
+            # (|ca_x| + |ca_y|) α_a + (|cb_x| + |cb_y|) α_b
+            mag = np.abs(C)
+            reach = (mag[0] + mag[1]) * alpha_a + (mag[2] + mag[3]) * alpha_b
             candidate = self._finite_rows(reach > rhs, rhs, hb, kind, robots)
         rows_info = RowInfo(kind_code=kind, robots=robots, other=other, nu=nu)
         problem = SafetyProblem(
@@ -1000,6 +1045,8 @@ class SafetyFilter:
             backup=bd["backup"] if bd is not None else None,
             position=P,
             _check=bd,
+            _C=C,
+            _cols=cols,
         )
         problem.build_time_s = time.perf_counter() - t0
         return problem
@@ -1043,8 +1090,8 @@ class SafetyFilter:
         # tangent of the convex stopping distance gives a valid outer cut.  Add the cuts at the
         # answer and solve again; the backup stays feasible for all of them.
         idx = problem.candidate.nonzero()[0]
-        base = (problem._a[idx], problem._b[idx], problem._ca[:, idx], problem._cb[:, idx])
-        cuts = [(*base, problem.h[idx])]
+        hc = problem.h if idx.shape[0] == problem.h.shape[0] else problem.h[idx]
+        cuts = [(*self._compact(problem, idx)[:4], hc)]
         best = (Ub + theta * (U - Ub), theta)
         for _ in range(_SQP_STEPS):
             cuts.append(self._cut_rows(problem, U))
@@ -1120,7 +1167,9 @@ class SafetyFilter:
             return None, f"inaccurate ({status})"
         return x.clip(problem.lb, problem.ub), "optimal"
 
-    def _subqp(self, solver, problem: SafetyProblem, a, b, ca, cb, rhs):
+    def _subqp(
+        self, solver, problem: SafetyProblem, a, b, ca, cb, rhs, lhs0=None, C=None, cols=None
+    ):
         """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
         constraint generation on the sub-QP of the robots in violated rows.
 
@@ -1131,30 +1180,26 @@ class SafetyFilter:
         ends, and its answer satisfies every row: it is the answer of the full QP (a relaxation
         whose minimizer is feasible for the full problem is its minimizer, the QP being strictly
         convex), and an infeasible working set makes the full QP infeasible.  When the rows
-        involve more than half of the robots, the full QP is solved at once instead.  Returns
+        involve more than half of the robots, the full QP is solved at once instead.  ``lhs0``:
+        the row values at the clipped nominal input, and ``C``, ``cols`` the stacked
+        coefficients ``[ca; cb]`` and their columns (:func:`_columns`), if known.  Returns
         ``(x | None, status, row values at x)``."""
         N = problem.n_robots
         lb, ub = problem.lb, problem.ub
-        used = np.zeros(N, dtype=bool)
-        used[a] = True
-        used[b] = True
-        if np.count_nonzero(used) > _FULL_QP_SHARE * N:
+        if C is None:
+            C = np.concatenate((ca, cb))
+        if cols is None:
+            cols = _columns(a, b)
+        if self._robot_count(N, a, b) > _FULL_QP_SHARE * N:
             # rows on most robots: one solve of the full QP (every row, every robot)
-            k = rhs.shape[0]
-            G = np.zeros((k, 2 * N))
-            r = np.arange(k)
-            G[r, 2 * a] = ca[0]
-            G[r, 2 * a + 1] = ca[1]
-            two = (cb[0] != 0.0) | (cb[1] != 0.0)
-            G[r[two], 2 * b[two]] += cb[0, two]
-            G[r[two], 2 * b[two] + 1] += cb[1, two]
+            G = _dense_all(2 * N, self._positions(2 * N, cols), C)
             if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
                 solver = self._large_solver
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
-        x = (-problem.q).clip(lb, ub)
-        X = x.reshape(N, 2).T
-        lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+        x0 = (-problem.q).clip(lb, ub)
+        x = x0
+        lhs = lhs0 if lhs0 is not None else stacked_values(C, cols, x0)
         tol = _ADD_TOL * (1.0 + np.abs(rhs))
         new = lhs - rhs > tol
         work = np.zeros(rhs.shape[0], dtype=bool)
@@ -1164,32 +1209,53 @@ class SafetyFilter:
             work |= new
             w = work.nonzero()[0]
             aw, bw = a[w], b[w]
-            robots = np.unique(np.concatenate([aw, bw]))
+            mark = np.zeros(N, dtype=bool)
+            mark[aw] = True
+            mark[bw] = True
+            robots = mark.nonzero()[0]  # = np.unique of aw, bw (sorted)
             R = robots.shape[0]
             pos[robots] = np.arange(R)
-            cols = np.empty(2 * R, dtype=np.intp)
-            cols[0::2] = 2 * robots
-            cols[1::2] = 2 * robots + 1
-            k = w.shape[0]
-            G = np.zeros((k, 2 * R))
-            r = np.arange(k)
-            pa, pb = 2 * pos[aw], 2 * pos[bw]
-            G[r, pa] = ca[0, w]
-            G[r, pa + 1] = ca[1, w]
-            G[r, pb] += cb[0, w]
-            G[r, pb + 1] += cb[1, w]
+            sub = np.empty(2 * R, dtype=np.intp)
+            sub[0::2] = 2 * robots
+            sub[1::2] = 2 * robots + 1
+            G = _dense(2 * R, 2 * pos[aw], 2 * pos[bw], ca[:, w], cb[:, w])
             use = solver
             if self._large_solver is not None and 2 * R >= LARGE_QP_VARS:
                 use = self._large_solver
-            xs, status = use(self._eye(2 * R), problem.q[cols], G, rhs[w], lb[cols], ub[cols])
+            xs, status = use(self._eye(2 * R), problem.q[sub], G, rhs[w], lb[sub], ub[sub])
             if xs is None:
                 return None, status, lhs
-            x = (-problem.q).clip(lb, ub)
-            x[cols] = xs
-            X = x.reshape(N, 2).T
-            lhs = ca[0] * X[0, a] + ca[1] * X[1, a] + cb[0] * X[0, b] + cb[1] * X[1, b]
+            x = x0.copy()
+            x[sub] = xs
+            lhs = stacked_values(C, cols, x)
             new = (lhs - rhs > tol) & ~work
         return x, status, lhs
+
+    def _robot_count(self, N: int, a: np.ndarray, b: np.ndarray) -> int:
+        """How many of the ``N`` robots appear in the rows ``(a, b)``; kept for the same
+        read-only ``a``, ``b`` (the cached row structure)."""
+        hit = self.__dict__.get("_count_cache")  # set on first use
+        if hit is not None and hit[0] is a and hit[1] is b and hit[2] == N:
+            return hit[3]
+        used = np.zeros(N, dtype=bool)
+        used[a] = True
+        used[b] = True
+        count = int(np.count_nonzero(used))
+        if not (a.flags.writeable or b.flags.writeable):
+            self._count_cache = (a, b, N, count)
+        return count
+
+    def _positions(self, n: int, cols: np.ndarray) -> np.ndarray:
+        """(4, k) flat positions in a (k, n) matrix of the coefficients at the columns ``cols``
+        (row r: ``r·n + cols[:, r]``), kept for the same read-only ``cols`` (the cached row
+        structure)."""
+        hit = self.__dict__.get("_pos_cache")  # set on first use
+        if hit is not None and hit[0] is cols and hit[1] == n:
+            return hit[2]
+        pos = cols + np.arange(0, cols.shape[1] * n, n)
+        if not cols.flags.writeable:
+            self._pos_cache = (cols, n, pos)
+        return pos
 
     def _eye(self, n: int) -> np.ndarray:
         eye = self._eyes.get(n)
@@ -1197,33 +1263,44 @@ class SafetyFilter:
             eye = self._eyes[n] = np.eye(n)
         return eye
 
-    def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None):
-        """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables."""
+    @staticmethod
+    def _compact(problem: SafetyProblem, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The rows ``idx`` as compact ``(a, b, ca, cb, C, cols)`` (``C = [ca; cb]`` and
+        ``cols`` of :class:`SafetyProblem`; the arrays themselves for every row)."""
+        if idx.shape[0] == problem.h.shape[0]:  # idx = 0 .. m-1
+            return problem._a, problem._b, problem._ca, problem._cb, problem._C, problem._cols
+        C = problem._C[:, idx]
+        return problem._a[idx], problem._b[idx], C[:2], C[2:], C, problem._cols[:, idx]
+
+    def _box_tol(self, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(lb - _FEAS_TOL, ub + _FEAS_TOL)``, kept while the box arrays are the same."""
+        hit = self.__dict__.get("_box_tols")  # set on first use (per box arrays)
+        if hit is None or hit[0] is not lb or hit[1] is not ub:
+            hit = self._box_tols = (lb, ub, lb - _FEAS_TOL, ub + _FEAS_TOL)
+        return hit[2], hit[3]
+
+    def _solve_rows(self, problem, idx, soft_idx=None, hard_weight=None, rows=None, lhs0=None):
+        """QP over the candidate rows ``idx``; rows in ``soft_idx`` get slack variables.
+        ``rows``: the compact rows ``idx`` (:meth:`_compact`) and ``lhs0`` their values at the
+        clipped nominal input, if already known (backup form)."""
         N = problem.n_robots
         n = 2 * N
-        uf = -problem.q
         lb, ub = problem.lb, problem.ub
-        hc = problem.h[idx]
+        hc = problem.h if idx.shape[0] == problem.h.shape[0] else problem.h[idx]
         if soft_idx is None and problem._check is not None:
             # backup form: the sub-QP of the robots in violated rows (constraint generation)
-            x, status, lhs = self._subqp(
-                self._solver,
-                problem,
-                problem._a[idx],
-                problem._b[idx],
-                problem._ca[:, idx],
-                problem._cb[:, idx],
-                hc,
-            )
+            if rows is None:
+                rows = self._compact(problem, idx)
+            x, status, lhs = self._subqp(self._solver, problem, *rows[:4], hc, lhs0, *rows[4:])
             if x is None:
                 return None, status
-            if (
-                (lhs - hc > _FEAS_TOL * (1.0 + np.abs(hc))).any()
-                or (x < lb - _FEAS_TOL).any()
-                or (x > ub + _FEAS_TOL).any()
-            ):
+            lbt, ubt = self._box_tol(lb, ub)
+            tol = _FEAS_TOL * (1.0 + np.abs(hc))
+            self._row_tol = (hc, tol)  # the same tolerance marks the active rows (solve)
+            if (lhs - hc > tol).any() or (x < lbt).any() or (x > ubt).any():
                 return None, f"inaccurate ({status})"
             return x.clip(lb, ub), "optimal"
+        uf = -problem.q
         G = problem.dense_rows(idx)
         if soft_idx is None:
             x, status = self._solver(problem.P, problem.q, G, hc, lb, ub)
@@ -1276,27 +1353,36 @@ class SafetyFilter:
         idx = problem.candidate.nonzero()[0]
         fallback = None
         theta = 1.0
+        self._row_tol = None
         self.counts["cycles"] += 1
         hard_ok = True
         certified_ok = False
+        lhs_uf = None  # every row's value at u_f, when the nominal check computed them
+        rows = lhs0 = None
+        if idx.size:
+            rows = self._compact(problem, idx)
+        every = idx.shape[0] == problem.h.shape[0]
+        xc = uf.clip(lb, ub)
+        inbox = bool((xc == uf).all())  # lb ≤ u_f ≤ ub
+        if idx.size and inbox:
+            # the candidate rows at u_f (= the clipped u_f, as it is in the box)
+            lhs0 = stacked_values(rows[4], rows[5], uf)
         if idx.size == 0:
-            x = uf.clip(lb, ub)
-            status = "nominal" if np.array_equal(x, uf) else "box"
-        elif (
-            (uf >= lb).all()
-            and (uf <= ub).all()
-            and (problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx]).all()
-        ):
+            x = xc
+            status = "nominal" if inbox else "box"
+        elif lhs0 is not None and (lhs0 <= (problem.h if every else problem.h[idx])).all():
             x, status = uf, "nominal"
+            if every:
+                lhs_uf = lhs0
         else:
-            x, status = self._solve_rows(problem, idx)
+            x, status = self._solve_rows(problem, idx, rows=rows, lhs0=lhs0)
             safe = problem._check.get("rhs_safe") if problem._check is not None else None
             if x is None and safe is not None:
                 # rows outside the safe set asked for recovery and cannot all get it: the
                 # certified targets ("no worse"), which the backup meets
                 problem.h = np.concatenate([problem.h[: -safe.size], safe])
                 problem._check["used_safe"] = True
-                x, status = self._solve_rows(problem, idx)
+                x, status = self._solve_rows(problem, idx, rows=rows, lhs0=lhs0)
             if x is None and self.on_infeasible == "relax":
                 soft = problem.soft[idx] if problem.soft is not None else np.zeros(idx.size, bool)
                 x2, st2 = (None, status)
@@ -1348,8 +1434,12 @@ class SafetyFilter:
             self._streak += 1
             self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
         U = x.reshape(N, 2).T.copy()
-        slack = problem.h - problem.lhs(U)
-        active = (slack <= _ACTIVE_TOL * (1.0 + np.abs(problem.h))).nonzero()[0]
+        # the nominal input returned as it is: its row values are the nominal check's
+        slack = problem.h - (lhs_uf if lhs_uf is not None and x is uf else problem.values(x))
+        tol = self._row_tol  # the sub-QP's check on every row: its tolerances (_ACTIVE_TOL)
+        if tol is None or tol[0] is not problem.h or _ACTIVE_TOL != _FEAS_TOL:
+            tol = (None, _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+        active = (slack <= tol[1]).nonzero()[0]
         self._last_u = U
         self._last_kept = fallback == "keep_last"
         return SafetyResult(
