@@ -522,6 +522,7 @@ class FrameCheck:
         cs,
         delta=CHECK_DELTA,
         state: FrameState | None = None,
+        kernels=None,
     ):
         if state is None:
             state = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, 0, cs)
@@ -535,6 +536,15 @@ class FrameCheck:
         self._tp = np.minimum(self.h_pair, (1.0 - g) * self.h_pair - delta)
         self._to = np.minimum(self.h_obs, (1.0 - g) * self.h_obs - delta)
         self.target = np.concatenate([self._tp, self._to])
+        #: the compiled frame kernels (:func:`formation.safety._frame_kernels.load`), or None
+        self._kern = kernels
+        if kernels is not None:
+            self._kargs = (
+                st._PV, st.V, st._cc.reshape(-1), st._cn.reshape(-1), st.v_o, st.kappa,
+                st._kc, st._aodt, st._halfD, st._half_ao, st.floor, st._lam, st.a_o, st.dt,
+                st.D, st.d_min, st._2bp, st._eps, st._eps2, st._4bp2, st._bpm, st.i, st.j,
+                self._tp, self._to,
+            )  # fmt: skip
 
     def next_h(self, U: np.ndarray, c: float | None = None):
         """Worst-case next barrier values (pairs (C, ..., K), obstacle (C, ..., N)) for input
@@ -561,7 +571,15 @@ class FrameCheck:
 
     def margin(self, U: np.ndarray) -> float | np.ndarray:
         """The worst margin of the exact conditions at ``U`` (2, N) (a float) or at each input
-        of a stack (K, 2, N) (a (K,) array); a NaN counts as failed (-inf)."""
+        of a stack (K, 2, N) (a (K,) array); a NaN counts as failed (-inf).  With the compiled
+        kernels the same numbers by :func:`formation.safety._frame_kernels.frame_margin` (the
+        next-state terms are then not kept for the cutting planes, which recompute them)."""
+        if self._kern is not None:
+            Us = U if U.ndim == 3 else U[None]
+            out = np.empty(Us.shape[0])
+            self._kern.frame_margin(*self._kargs[:2], Us, *self._kargs[2:], out)
+            self.state._memo = None
+            return float(out[0]) if U.ndim == 2 else out
         hp, ho = self.next_h(U)
         worst = _MIN(ho - self._to, -1)
         if hp is not None:
@@ -634,9 +652,27 @@ def frame_problem(filt, P, V, obs, k: int, parts: list) -> tuple[dict, np.ndarra
     rows = st.rows(U0)
     m = rows["rhs"].size
     parts.append(rows_part(rows))
+    fk = None
+    if filt._kern is not None:  # the filter's kernels resolved to numba: the frame's too
+        from formation.safety import _frame_kernels
+
+        fk = _frame_kernels.load()
     check = {
         "exact": FrameCheck(
-            P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, filt._cs, state=st
+            P,
+            V,
+            beta,
+            dt,
+            gain,
+            pairs,
+            d_min,
+            center,
+            v_o,
+            a_o,
+            D,
+            filt._cs,
+            state=st,
+            kernels=fk,
         ),
         "args": (),
         "rows_fn": functools.partial(st.rows, cut=True),

@@ -1,0 +1,136 @@
+"""The compiled kernel of the moving-obstacle frame's exact check
+(``formation.safety._frame_kernels``, used when ``SafetyFilter(kernels=...)`` resolves to numba)
+gives the numpy path's margins bit for bit: one input and stacks, in and outside the box, NaN
+inputs, states at rest, ``a_o = 0``, no pairs; and the closed-loop filter with
+``kernels="numba"`` on the moving-obstacle scenes decides exactly as the frozen previous
+implementation at every call (``_twin.Twin``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation.safety import moving as mv
+
+numba = pytest.importorskip("numba")
+
+
+def _load(name, file):
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+S = _load("_safety_scenarios", "_scenarios.py")
+T = _load("_safety_twin", "_twin.py")
+E = _load("_safety_equivalence_cases", "test_safety_equivalence.py")
+
+
+@pytest.fixture(scope="module")
+def fk():
+    from formation.safety import _frame_kernels
+
+    return _frame_kernels.load()
+
+
+def _same(a, b) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return (
+        a.shape == b.shape
+        and np.array_equal(a, b, equal_nan=True)
+        and np.array_equal(np.signbit(a), np.signbit(b))
+    )
+
+
+def _checks(args, fk):
+    P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
+    common = (P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs)
+    ref = mv.FrameCheck(*common, state=mv.FrameState(*args))
+    new = mv.FrameCheck(*common, state=mv.FrameState(*args), kernels=fk)
+    return ref, new
+
+
+def test_frame_margin_kernel_bit_equal_to_numpy(fk):
+    rng = np.random.default_rng(23)
+    for trial in range(300):
+        args = E._frame_case(rng, trial)
+        ref, new = _checks(args, fk)
+        N = args[0].shape[1]
+        scale = (0.3, 1.0, 3.0)[trial % 3]  # well inside, at and outside the box
+        Us = scale * rng.uniform(-1.0, 1.0, (7, 2, N))
+        if trial % 4 == 0:
+            Us[0] = 0.0  # signed zeros and robots at rest in the frame
+            Us[1] = -0.0
+        if trial % 6 == 1:
+            Us[2] = new.state.Ub  # the backup (rest in the obstacle's frame)
+        a, b = ref.margin(Us), new.margin(Us)
+        assert b.shape == (7,) and _same(a, b), (trial, a, b)
+        for k in range(7):
+            x, y = ref.margin(Us[k]), new.margin(Us[k])
+            assert isinstance(y, float) and _same(x, y), (trial, k, x, y)
+            assert y == b[k]  # one input = its row of the stack
+
+
+def test_frame_margin_kernel_nan_and_views(fk):
+    """A NaN fails its own input only (-inf); strided and read-only inputs give the same."""
+    rng = np.random.default_rng(4)
+    args = E._frame_case(rng, 2)
+    ref, new = _checks(args, fk)
+    N = args[0].shape[1]
+    Us = rng.uniform(-0.5, 0.5, (4, 2, N))
+    Us[1, 1, -1] = np.nan
+    Us[3, 0, 0] = np.inf
+    with np.errstate(invalid="ignore"):
+        a = ref.margin(Us)
+    b = new.margin(Us)
+    assert _same(a, b) and b[1] == -np.inf and np.isfinite(b[[0, 2]]).all()
+    big = np.zeros((4, 2, 2 * N))
+    big[:, :, ::2] = Us
+    view = big[:, :, ::2]
+    assert _same(new.margin(view), a)
+    Us.setflags(write=False)
+    assert _same(new.margin(Us), a) and _same(new.margin(Us[2]), a[2])
+
+
+def test_frame_margin_kernel_sees_a_changed_expression(fk, monkeypatch):
+    """The comparison above can fail: the rows' targets changed in their last bit change the
+    margins."""
+    rng = np.random.default_rng(7)
+    args = E._frame_case(rng, 4)
+    ref, new = _checks(args, fk)
+    Us = rng.uniform(-1.0, 1.0, (7, 2, args[0].shape[1]))
+    kargs = list(new._kargs)
+    kargs[-2:] = [np.nextafter(x, np.inf) for x in kargs[-2:]]  # t_p, t_o one ulp up
+    new._kargs = tuple(kargs)
+    assert not _same(ref.margin(Us), new.margin(Us))
+
+
+MOVING = [
+    ("swap_moving", 6, 200, "zoh"),
+    ("swap_chase", 6, 150, "zoh"),
+    pytest.param("swap_moving", 6, 500, "euler", marks=pytest.mark.slow),
+    pytest.param("swap_moving", 50, 60, "zoh", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize(("kind", "n", "steps", "integ"), MOVING)
+def test_closed_loop_moving_numba_equals_previous_implementation(fk, kind, n, steps, integ):
+    twins = []
+
+    def make(**options):
+        twins.append(T.Twin(kernels="numba", **options))
+        return twins[-1]
+
+    S.run(kind, n=n, steps=steps, integrator=integ, make_filter=make)
+    (twin,) = twins
+    assert twin.new.kernels_in_use == "numba"
+    assert twin.calls == steps and twin.bit_equal == twin.calls, (twin.max_du, twin.max_dh)
+    assert twin.statuses.get("optimal", 0) > 0, twin.statuses
