@@ -169,8 +169,12 @@ class FrameState:
     in the same order, as in the per-call form (so the rows and margins are bit for bit those of
     evaluating each call from the state)."""
 
-    def __init__(self, P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, index, cs):
+    def __init__(
+        self, P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, index, cs, kernels=None
+    ):
         bp, kappa, floor = params(beta, a_o, dt, D)
+        #: the compiled frame kernels (:func:`formation.safety._frame_kernels.load`), or None
+        self._kern = kernels
         self.bp, self.kappa, self.floor = bp, kappa, floor
         self.P, self.V, self.dt, self.a_o, self.D, self.d_min = P, V, dt, a_o, D, d_min
         self.center, self.v_o, self.index, self.cs = center, v_o, index, tuple(cs)
@@ -311,6 +315,8 @@ class FrameState:
         if U0 is None:
             U0 = self.Ub
         Ud = U0 if cut else self.Ub
+        if self._kern is not None:
+            return self._rows_compiled(U0, Ud)
         dt, a_o, D, kappa, floor = self.dt, self.a_o, self.D, self.kappa, self.floor
         i, j = self.i, self.j
         cc = self._cc
@@ -393,6 +399,22 @@ class FrameState:
         res["ca"] = ca / norm
         res["cb"] = cb / norm
         res["rhs"] = rhs.reshape(-1) / norm
+        return res
+
+    def _rows_compiled(self, U0, Ud):
+        """:meth:`rows` by :func:`formation.safety._frame_kernels.frame_rows` (the same
+        numbers)."""
+        M = len(self.cs) * (self.i.size + Ud.shape[1])
+        ca, cb, rhs = np.empty((2, M)), np.empty((2, M)), np.empty(M)
+        self._kern.frame_rows(
+            self._PV, self.V, U0, Ud, self._cc.reshape(-1), self._cn.reshape(-1), self.v_o,
+            self.kappa, self._kc, self._aodt, self._halfD, self._half_ao, self.floor, self._lam,
+            self.a_o, self.dt, self.D, self.d_min, self.bp, self._2bp, self._eps, self._eps2,
+            self._4bp2, self._2bp2, self._bpm, self.i, self.j, self.use2, self._any2, self.t_p,
+            self.t_o, ca, cb, rhs,
+        )  # fmt: skip
+        res = dict(self.layout())
+        res["ca"], res["cb"], res["rhs"] = ca, cb, rhs
         return res
 
     def layout(self) -> dict[str, np.ndarray]:
@@ -648,15 +670,16 @@ def frame_problem(filt, P, V, obs, k: int, parts: list) -> tuple[dict, np.ndarra
     last = filt._last_u
     U0 = last if last is not None and last.shape == V.shape else None
     gain = filt.collision_gain
-    st = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, k, filt._cs)
-    rows = st.rows(U0)
-    m = rows["rhs"].size
-    parts.append(rows_part(rows))
     fk = None
     if filt._kern is not None:  # the filter's kernels resolved to numba: the frame's too
         from formation.safety import _frame_kernels
 
         fk = _frame_kernels.load()
+    cs = filt._cs
+    st = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, k, cs, kernels=fk)
+    rows = st.rows(U0)
+    m = rows["rhs"].size
+    parts.append(rows_part(rows))
     check = {
         "exact": FrameCheck(
             P,

@@ -50,6 +50,13 @@ def _same(a, b) -> bool:
     )
 
 
+def _same_rows(ra, rb, where):
+    assert set(ra) == set(rb), where
+    for key, a in ra.items():
+        if isinstance(a, np.ndarray):
+            assert a.dtype == rb[key].dtype and _same(a, rb[key]), (where, key)
+
+
 def _checks(args, fk):
     P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
     common = (P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs)
@@ -77,6 +84,27 @@ def test_frame_margin_kernel_bit_equal_to_numpy(fk):
             x, y = ref.margin(Us[k]), new.margin(Us[k])
             assert isinstance(y, float) and _same(x, y), (trial, k, x, y)
             assert y == b[k]  # one input = its row of the stack
+
+
+def test_frame_rows_kernel_bit_equal_to_numpy(fk):
+    """The rows (every array, the sign of zeros included) at the backup, at a linearization
+    point, as cutting planes (also at the backup itself, robots at rest, zero inputs) and after
+    the exact check evaluated the same input (the numpy path then reuses its terms)."""
+    rng = np.random.default_rng(31)
+    for trial in range(300):
+        args = E._frame_case(rng, trial)
+        N = args[0].shape[1]
+        ref, new = mv.FrameState(*args), mv.FrameState(*args, kernels=fk)
+        U0 = (0.3, 1.0, 3.0)[trial % 3] * rng.uniform(-1.0, 1.0, (2, N))
+        if trial % 4 == 0:
+            U0[:, : N // 2] = (0.0, -0.0)[trial % 8 // 4]
+        points = [{}, {"U0": U0}, {"U0": U0, "cut": True}, {"U0": ref.Ub, "cut": True}]
+        for kw in points:
+            _same_rows(ref.rows(**kw), new.rows(**kw), (trial, kw))
+        # the numpy path's memo: check, then cut at the same input
+        check = mv.FrameCheck(*args[:11], args[12], state=ref)
+        check.margin(U0)
+        _same_rows(ref.rows(U0, cut=True), new.rows(U0, cut=True), (trial, "memo"))
 
 
 def test_frame_margin_kernel_nan_and_views(fk):
