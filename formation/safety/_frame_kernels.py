@@ -263,7 +263,67 @@ def frame_rows(
         rhs[q] = rhs[q] / nm
 
 
-_NAMES = ("frame_margin", "frame_rows")
+def frame_state(
+    P, V, center, vo, kappa, D, d_min, a_o, floor, lam, dt, keep, bp, b2, eps, eps2, b4, bpm,
+    i, j, W, h_o, t_o, h_p, t_p, B2, ss, use2, hyp,
+):  # fmt: skip
+    """``FrameState``'s state terms: ``W`` (2, N) ``w̃``, the obstacle barriers ``h_o`` and
+    the pair barriers ``h_p`` with their targets ``t_o``, ``t_p`` (``keep`` = ``1 - γ``), the
+    co-moving bounds ``B2``, ``ss = s̄_i + s̄_j``, ``use2 = B2 < ss`` and the hypot distances
+    ``hyp`` of the pairs ``(i, j)``.  Returns the first pair at distance < 1e-12 m, or -1
+    (the numpy path raises its error then)."""
+    N = P.shape[1]
+    sig = np.empty(N)
+    s = np.empty(N)
+    for r in range(N):
+        dx = P[0, r] - center[0]
+        dy = P[1, r] - center[1]
+        d = math.sqrt(_s2(dx * dx, dy * dy))
+        dm = _mx(d, _TINY)
+        mx = dx / dm
+        my = dy / dm
+        wx = V[0, r] - vo[0] - kappa * mx
+        wy = V[1, r] - vo[1] - kappa * my
+        W[0, r] = wx
+        W[1, r] = wy
+        sg0 = math.sqrt(_s2(wx * wx, wy * wy))
+        sig[r] = sg0
+        x = _mx(sg0, floor)
+        s[r] = x * x / b2[r] + lam * (math.sqrt(x * x + eps2[r]) - eps[r])
+        a = -_s2(mx * wx, my * wy) + 0.0 + 0.0
+        g = _mx(sg0 + 0.0, floor)
+        x = _mx(g, floor)
+        k = (x * x / b2[r] + lam * (math.sqrt(x * x + eps2[r]) - eps[r])) / _mx(g, _TINY)
+        mu = a_o * g * g / b4[r]
+        h = d - D - (_mx(a, 0.0) * k + mu)
+        h_o[r] = h
+        t_o[r] = keep * h if h >= 0.0 else h
+    bad = -1
+    for p in range(i.shape[0]):
+        a, b = i[p], j[p]
+        dx = P[0, a] - P[0, b]
+        dy = P[1, a] - P[1, b]
+        d = math.sqrt(_s2(dx * dx, dy * dy))
+        if bad < 0 and d < _TINY:
+            bad = p
+        drx = W[0, a] - W[0, b]
+        dry = W[1, a] - W[1, b]
+        nr = math.sqrt(_s2(drx * drx, dry * dry))
+        T = _mx(_mx(sig[a], floor), _mx(sig[b], floor)) / bpm[p] + dt
+        rho = kappa * (s[a] + s[b]) / D
+        bb = (nr + rho) * T
+        sp = s[a] + s[b]
+        B2[p] = bb
+        ss[p] = sp
+        use2[p] = bb < sp
+        h = d - d_min - _mn(sp, bb)
+        h_p[p] = h
+        t_p[p] = keep * h if h >= 0.0 else h
+        hyp[p] = math.hypot(dx, dy)
+    return bad
+
+
+_NAMES = ("frame_margin", "frame_rows", "frame_state")
 _LOADED = None
 
 
@@ -284,6 +344,25 @@ def _signatures(types):
     return {
         "frame_margin": types.void(
             F2, F2, F3, F1, F1, F1, *scal, F1, F1, F1, F1, F1, I1, I1, F1, F1, O1
+        ),
+        "frame_state": types.intp(
+            F2,
+            F2,
+            F1,
+            F1,
+            *(f8,) * 8,
+            *(F1,) * 6,
+            I1,
+            I1,
+            O2,
+            O1,
+            O1,
+            O1,
+            O1,
+            O1,
+            O1,
+            types.Array(types.boolean, 1, "C"),
+            O1,
         ),
         "frame_rows": types.void(
             F2,

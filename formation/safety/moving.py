@@ -186,6 +186,56 @@ class FrameState:
         self._eps, self._eps2, self._lam = eps, eps * eps, 0.5 * dt
         self._2bp, self._4bp2, self._2bp2 = 2.0 * bp, 4.0 * bp * bp, 2.0 * bp * bp
         self._bpm = np.minimum(bp[i], bp[j])
+        if kernels is not None and self._state_compiled(P, V, beta, dt, center, v_o) < 0:
+            pass  # the state terms by the compiled kernel (a coincident pair: numpy, its error)
+        else:
+            self._state_numpy(P, V, beta, dt, center, v_o, d_min)
+        # per-cycle constants of the next states (integrator gains on a leading axis)
+        self._PV = P + V * dt
+        self._cn = (center + v_o * dt)[:, None]
+        self._vo = v_o[:, None]
+        self._kc = kappa * a_o * dt * dt
+        self._aodt = a_o * dt
+        self._halfD = 0.5 * D
+        self._half_ao = 0.5 * a_o * dt * dt
+        gains = [c * dt * dt for c in self.cs]
+        self._cc = np.array(gains).reshape(1, -1, 1)  # (1, C, 1)
+        self._ncc = np.array([-c for c in gains]).reshape(1, -1, 1)
+        self._cc4 = self._cc.reshape(1, -1, 1, 1)
+        self._crow = np.arange(len(gains))[:, None]  # the integrator index, against (C, pairs)
+        self._any2 = bool(self.use2.any())
+        self._layout = None
+        self._full: dict = {}  # the per-robot constants broadcast to an evaluation's shape
+        self._memo = None  # (U, a copy of U, next-state terms) of the last single check
+
+    def _state_compiled(self, P, V, beta, dt, center, v_o) -> int:
+        """The state terms of :meth:`_state_numpy` by
+        :func:`formation.safety._frame_kernels.frame_state` (the same numbers; the backup by
+        the backup form's compiled kernel); returns its coincident-pair index (-1: none)."""
+        from formation.safety import _kernels
+
+        N, R = P.shape[1], self.i.size
+        W = np.empty((2, N))
+        h_o, t_o = np.empty(N), np.empty(N)
+        h_p, t_p, b2, ss, hyp = (np.empty(R) for _ in range(5))
+        use2 = np.empty(R, bool)
+        bad = self._kern.frame_state(
+            P, V, center, v_o, self.kappa, self.D, self.d_min, self.a_o, self.floor, self._lam,
+            dt, 1.0 - self.g, self.bp, self._2bp, self._eps, self._eps2, self._4bp2, self._bpm,
+            self.i, self.j, W, h_o, t_o, h_p, t_p, b2, ss, use2, hyp,
+        )  # fmt: skip
+        if bad >= 0:
+            return bad
+        self.W, self.h_o, self.t_o = W, h_o, t_o
+        self.Ub = backup_input(W, beta, dt, kernels=_kernels.load())
+        self.use2, self._ss, self.b2, self.h_p, self.t_p, self._hyp = use2, ss, b2, h_p, t_p, hyp
+        return -1
+
+    def _state_numpy(self, P, V, beta, dt, center, v_o, d_min):
+        """``w̃``, the backup, the obstacle and pair barriers with their targets, the co-moving
+        bounds and the exact check's pair distances (numpy; the reference)."""
+        bp, kappa, floor, a_o, D = self.bp, self.kappa, self.floor, self.a_o, self.D
+        i, j = self.i, self.j
         xh, d_o = _unit(P - center[:, None])  # m̂ of relative(), and the centre distance
         W = V - v_o[:, None] - kappa * xh
         self.W = W
@@ -207,23 +257,6 @@ class FrameState:
         else:
             self.use2 = np.zeros(0, bool)
             self.b2 = self.h_p = self.t_p = self._hyp = self._ss = np.zeros(0)
-        # per-cycle constants of the next states (integrator gains on a leading axis)
-        self._PV = P + V * dt
-        self._cn = (center + v_o * dt)[:, None]
-        self._vo = v_o[:, None]
-        self._kc = kappa * a_o * dt * dt
-        self._aodt = a_o * dt
-        self._halfD = 0.5 * D
-        self._half_ao = 0.5 * a_o * dt * dt
-        gains = [c * dt * dt for c in self.cs]
-        self._cc = np.array(gains).reshape(1, -1, 1)  # (1, C, 1)
-        self._ncc = np.array([-c for c in gains]).reshape(1, -1, 1)
-        self._cc4 = self._cc.reshape(1, -1, 1, 1)
-        self._crow = np.arange(len(gains))[:, None]  # the integrator index, against (C, pairs)
-        self._any2 = bool(self.use2.any())
-        self._layout = None
-        self._full: dict = {}  # the per-robot constants broadcast to an evaluation's shape
-        self._memo = None  # (U, a copy of U, next-state terms) of the last single check
 
     def _target(self, h):
         return np.where(h >= 0.0, (1.0 - self.g) * h, h)

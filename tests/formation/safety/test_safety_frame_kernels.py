@@ -86,6 +86,36 @@ def test_frame_margin_kernel_bit_equal_to_numpy(fk):
             assert y == b[k]  # one input = its row of the stack
 
 
+STATE = ("W", "Ub", "h_o", "t_o", "h_p", "t_p", "b2", "use2", "_ss", "_hyp", "_any2")
+
+
+def test_frame_state_kernel_bit_equal_to_numpy(fk):
+    """The per-cycle state terms (``w̃``, backup, barriers, targets, co-moving bounds, the
+    check's pair distances) and the exact check's targets built on them."""
+    rng = np.random.default_rng(37)
+    for trial in range(300):
+        args = E._frame_case(rng, trial)
+        if trial % 9 == 4:  # a robot exactly at the obstacle's centre, one at rest in its frame
+            args[0][:, 0] = args[7]
+            args[1][:, -1] = args[8]
+        ref, new = mv.FrameState(*args), mv.FrameState(*args, kernels=fk)
+        for name in STATE:
+            a, b = getattr(ref, name), getattr(new, name)
+            assert np.asarray(a).dtype == np.asarray(b).dtype and _same(a, b), (trial, name)
+        ca, cb = _checks(args, fk)
+        assert _same(ca.target, cb.target) and _same(ca.h_pair, cb.h_pair), trial
+
+
+def test_frame_state_kernel_refuses_coincident_robots(fk):
+    """Two robots at one point: the numpy path's named error, with the kernels too."""
+    from formation.errors import FormationError
+
+    args = E._frame_case(np.random.default_rng(3), 1)
+    args[0][:, 1] = args[0][:, 0]
+    with pytest.raises(FormationError, match="robots 0 and 1 are at the same position"):
+        mv.FrameState(*args, kernels=fk)
+
+
 def test_frame_rows_kernel_bit_equal_to_numpy(fk):
     """The rows (every array, the sign of zeros included) at the backup, at a linearization
     point, as cutting planes (also at the backup itself, robots at rest, zero inputs) and after
