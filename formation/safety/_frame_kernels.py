@@ -394,8 +394,11 @@ def load() -> _Compiled:
     if _LOADED is not None:
         return _LOADED
     _kernels.load()  # imports numba (ImportError without it) and compiles the shared helpers
-    import numba
-    from numba import types
+    try:  # an optional back end: exported scripts run where numba is absent (numpy path)
+        import numba
+        from numba import types
+    except ImportError:
+        raise
 
     _mx, _mn = _kernels._mx, _kernels._mn  # the compiled helpers, inlined at compile time
     g = globals()
