@@ -328,7 +328,17 @@ _LOADED = None
 
 
 class _Compiled:
-    """The compiled frame kernels (attributes named as the functions above)."""
+    """The compiled frame kernels (attributes named as the functions above); one per process,
+    so a copy is the same object and a pickle loads them again where it is read."""
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __reduce__(self):
+        return (load, ())
 
 
 def _signatures(types):

@@ -192,3 +192,16 @@ def test_closed_loop_moving_numba_equals_previous_implementation(fk, kind, n, st
     assert twin.new.kernels_in_use == "numba"
     assert twin.calls == steps and twin.bit_equal == twin.calls, (twin.max_du, twin.max_dh)
     assert twin.statuses.get("optimal", 0) > 0, twin.statuses
+
+
+def test_frame_kernels_copy_as_themselves_and_pickle_as_a_reload(fk):
+    """A frame state holding the kernels can be deep-copied and pickled (the kernels are one
+    object per process)."""
+    import copy
+    import pickle
+
+    assert copy.copy(fk) is fk and copy.deepcopy(fk) is fk
+    assert pickle.loads(pickle.dumps(fk)) is fk
+    args = E._frame_case(np.random.default_rng(1), 1)
+    st = pickle.loads(pickle.dumps(mv.FrameState(*args, kernels=fk)))
+    assert st._kern is fk and _same(st.h_p, mv.FrameState(*args).h_p)
