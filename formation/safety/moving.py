@@ -169,8 +169,12 @@ class FrameState:
     in the same order, as in the per-call form (so the rows and margins are bit for bit those of
     evaluating each call from the state)."""
 
-    def __init__(self, P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, index, cs):
+    def __init__(
+        self, P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, index, cs, kernels=None
+    ):
         bp, kappa, floor = params(beta, a_o, dt, D)
+        #: the compiled frame kernels (:func:`formation.safety._frame_kernels.load`), or None
+        self._kern = kernels
         self.bp, self.kappa, self.floor = bp, kappa, floor
         self.P, self.V, self.dt, self.a_o, self.D, self.d_min = P, V, dt, a_o, D, d_min
         self.center, self.v_o, self.index, self.cs = center, v_o, index, tuple(cs)
@@ -182,6 +186,56 @@ class FrameState:
         self._eps, self._eps2, self._lam = eps, eps * eps, 0.5 * dt
         self._2bp, self._4bp2, self._2bp2 = 2.0 * bp, 4.0 * bp * bp, 2.0 * bp * bp
         self._bpm = np.minimum(bp[i], bp[j])
+        if kernels is not None and self._state_compiled(P, V, beta, dt, center, v_o) < 0:
+            pass  # the state terms by the compiled kernel (a coincident pair: numpy, its error)
+        else:
+            self._state_numpy(P, V, beta, dt, center, v_o, d_min)
+        # per-cycle constants of the next states (integrator gains on a leading axis)
+        self._PV = P + V * dt
+        self._cn = (center + v_o * dt)[:, None]
+        self._vo = v_o[:, None]
+        self._kc = kappa * a_o * dt * dt
+        self._aodt = a_o * dt
+        self._halfD = 0.5 * D
+        self._half_ao = 0.5 * a_o * dt * dt
+        gains = [c * dt * dt for c in self.cs]
+        self._cc = np.array(gains).reshape(1, -1, 1)  # (1, C, 1)
+        self._ncc = np.array([-c for c in gains]).reshape(1, -1, 1)
+        self._cc4 = self._cc.reshape(1, -1, 1, 1)
+        self._crow = np.arange(len(gains))[:, None]  # the integrator index, against (C, pairs)
+        self._any2 = bool(self.use2.any())
+        self._layout = None
+        self._full: dict = {}  # the per-robot constants broadcast to an evaluation's shape
+        self._memo = None  # (U, a copy of U, next-state terms) of the last single check
+
+    def _state_compiled(self, P, V, beta, dt, center, v_o) -> int:
+        """The state terms of :meth:`_state_numpy` by
+        :func:`formation.safety._frame_kernels.frame_state` (the same numbers; the backup by
+        the backup form's compiled kernel); returns its coincident-pair index (-1: none)."""
+        from formation.safety import _kernels
+
+        N, R = P.shape[1], self.i.size
+        W = np.empty((2, N))
+        h_o, t_o = np.empty(N), np.empty(N)
+        h_p, t_p, b2, ss, hyp = (np.empty(R) for _ in range(5))
+        use2 = np.empty(R, bool)
+        bad = self._kern.frame_state(
+            P, V, center, v_o, self.kappa, self.D, self.d_min, self.a_o, self.floor, self._lam,
+            dt, 1.0 - self.g, self.bp, self._2bp, self._eps, self._eps2, self._4bp2, self._bpm,
+            self.i, self.j, W, h_o, t_o, h_p, t_p, b2, ss, use2, hyp,
+        )  # fmt: skip
+        if bad >= 0:
+            return bad
+        self.W, self.h_o, self.t_o = W, h_o, t_o
+        self.Ub = backup_input(W, beta, dt, kernels=_kernels.load())
+        self.use2, self._ss, self.b2, self.h_p, self.t_p, self._hyp = use2, ss, b2, h_p, t_p, hyp
+        return -1
+
+    def _state_numpy(self, P, V, beta, dt, center, v_o, d_min):
+        """``w̃``, the backup, the obstacle and pair barriers with their targets, the co-moving
+        bounds and the exact check's pair distances (numpy; the reference)."""
+        bp, kappa, floor, a_o, D = self.bp, self.kappa, self.floor, self.a_o, self.D
+        i, j = self.i, self.j
         xh, d_o = _unit(P - center[:, None])  # m̂ of relative(), and the centre distance
         W = V - v_o[:, None] - kappa * xh
         self.W = W
@@ -203,23 +257,6 @@ class FrameState:
         else:
             self.use2 = np.zeros(0, bool)
             self.b2 = self.h_p = self.t_p = self._hyp = self._ss = np.zeros(0)
-        # per-cycle constants of the next states (integrator gains on a leading axis)
-        self._PV = P + V * dt
-        self._cn = (center + v_o * dt)[:, None]
-        self._vo = v_o[:, None]
-        self._kc = kappa * a_o * dt * dt
-        self._aodt = a_o * dt
-        self._halfD = 0.5 * D
-        self._half_ao = 0.5 * a_o * dt * dt
-        gains = [c * dt * dt for c in self.cs]
-        self._cc = np.array(gains).reshape(1, -1, 1)  # (1, C, 1)
-        self._ncc = np.array([-c for c in gains]).reshape(1, -1, 1)
-        self._cc4 = self._cc.reshape(1, -1, 1, 1)
-        self._crow = np.arange(len(gains))[:, None]  # the integrator index, against (C, pairs)
-        self._any2 = bool(self.use2.any())
-        self._layout = None
-        self._full: dict = {}  # the per-robot constants broadcast to an evaluation's shape
-        self._memo = None  # (U, a copy of U, next-state terms) of the last single check
 
     def _target(self, h):
         return np.where(h >= 0.0, (1.0 - self.g) * h, h)
@@ -311,6 +348,8 @@ class FrameState:
         if U0 is None:
             U0 = self.Ub
         Ud = U0 if cut else self.Ub
+        if self._kern is not None:
+            return self._rows_compiled(U0, Ud)
         dt, a_o, D, kappa, floor = self.dt, self.a_o, self.D, self.kappa, self.floor
         i, j = self.i, self.j
         cc = self._cc
@@ -393,6 +432,22 @@ class FrameState:
         res["ca"] = ca / norm
         res["cb"] = cb / norm
         res["rhs"] = rhs.reshape(-1) / norm
+        return res
+
+    def _rows_compiled(self, U0, Ud):
+        """:meth:`rows` by :func:`formation.safety._frame_kernels.frame_rows` (the same
+        numbers)."""
+        M = len(self.cs) * (self.i.size + Ud.shape[1])
+        ca, cb, rhs = np.empty((2, M)), np.empty((2, M)), np.empty(M)
+        self._kern.frame_rows(
+            self._PV, self.V, U0, Ud, self._cc.reshape(-1), self._cn.reshape(-1), self.v_o,
+            self.kappa, self._kc, self._aodt, self._halfD, self._half_ao, self.floor, self._lam,
+            self.a_o, self.dt, self.D, self.d_min, self.bp, self._2bp, self._eps, self._eps2,
+            self._4bp2, self._2bp2, self._bpm, self.i, self.j, self.use2, self._any2, self.t_p,
+            self.t_o, ca, cb, rhs,
+        )  # fmt: skip
+        res = dict(self.layout())
+        res["ca"], res["cb"], res["rhs"] = ca, cb, rhs
         return res
 
     def layout(self) -> dict[str, np.ndarray]:
@@ -522,6 +577,7 @@ class FrameCheck:
         cs,
         delta=CHECK_DELTA,
         state: FrameState | None = None,
+        kernels=None,
     ):
         if state is None:
             state = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, 0, cs)
@@ -535,6 +591,15 @@ class FrameCheck:
         self._tp = np.minimum(self.h_pair, (1.0 - g) * self.h_pair - delta)
         self._to = np.minimum(self.h_obs, (1.0 - g) * self.h_obs - delta)
         self.target = np.concatenate([self._tp, self._to])
+        #: the compiled frame kernels (:func:`formation.safety._frame_kernels.load`), or None
+        self._kern = kernels
+        if kernels is not None:
+            self._kargs = (
+                st._PV, st.V, st._cc.reshape(-1), st._cn.reshape(-1), st.v_o, st.kappa,
+                st._kc, st._aodt, st._halfD, st._half_ao, st.floor, st._lam, st.a_o, st.dt,
+                st.D, st.d_min, st._2bp, st._eps, st._eps2, st._4bp2, st._bpm, st.i, st.j,
+                self._tp, self._to,
+            )  # fmt: skip
 
     def next_h(self, U: np.ndarray, c: float | None = None):
         """Worst-case next barrier values (pairs (C, ..., K), obstacle (C, ..., N)) for input
@@ -561,7 +626,15 @@ class FrameCheck:
 
     def margin(self, U: np.ndarray) -> float | np.ndarray:
         """The worst margin of the exact conditions at ``U`` (2, N) (a float) or at each input
-        of a stack (K, 2, N) (a (K,) array); a NaN counts as failed (-inf)."""
+        of a stack (K, 2, N) (a (K,) array); a NaN counts as failed (-inf).  With the compiled
+        kernels the same numbers by :func:`formation.safety._frame_kernels.frame_margin` (the
+        next-state terms are then not kept for the cutting planes, which recompute them)."""
+        if self._kern is not None:
+            Us = U if U.ndim == 3 else U[None]
+            out = np.empty(Us.shape[0])
+            self._kern.frame_margin(*self._kargs[:2], Us, *self._kargs[2:], out)
+            self.state._memo = None
+            return float(out[0]) if U.ndim == 2 else out
         hp, ho = self.next_h(U)
         worst = _MIN(ho - self._to, -1)
         if hp is not None:
@@ -630,13 +703,32 @@ def frame_problem(filt, P, V, obs, k: int, parts: list) -> tuple[dict, np.ndarra
     last = filt._last_u
     U0 = last if last is not None and last.shape == V.shape else None
     gain = filt.collision_gain
-    st = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, k, filt._cs)
+    fk = None
+    if filt._kern is not None:  # the filter's kernels resolved to numba: the frame's too
+        from formation.safety import _frame_kernels
+
+        fk = _frame_kernels.load()
+    cs = filt._cs
+    st = FrameState(P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, k, cs, kernels=fk)
     rows = st.rows(U0)
     m = rows["rhs"].size
     parts.append(rows_part(rows))
     check = {
         "exact": FrameCheck(
-            P, V, beta, dt, gain, pairs, d_min, center, v_o, a_o, D, filt._cs, state=st
+            P,
+            V,
+            beta,
+            dt,
+            gain,
+            pairs,
+            d_min,
+            center,
+            v_o,
+            a_o,
+            D,
+            filt._cs,
+            state=st,
+            kernels=fk,
         ),
         "args": (),
         "rows_fn": functools.partial(st.rows, cut=True),
