@@ -138,7 +138,10 @@ def test_band_factorization_runs_on_one_blas_thread(monkeypatch):
     real = _base.lapack.dpbtrf
 
     def spy(*args, **kwargs):
-        seen.append({i["num_threads"] for i in threadpoolctl.threadpool_info()})
+        # the BLAS pools only: an OpenMP pool loaded by another library (numba's threading
+        # layer, once some test has used it) is not limited and not asked to be
+        info = threadpoolctl.threadpool_info()
+        seen.append({i["num_threads"] for i in info if i["user_api"] == "blas"})
         return real(*args, **kwargs)
 
     monkeypatch.setattr(_base.lapack, "dpbtrf", spy)
