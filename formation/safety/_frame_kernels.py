@@ -14,7 +14,6 @@ reference.  :func:`load` compiles it with the mechanism of :func:`formation.safe
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
@@ -411,23 +410,7 @@ def load() -> _Compiled:
         raise
 
     _mx, _mn = _kernels._mx, _kernels._mn  # the compiled helpers, inlined at compile time
-    g = globals()
-    opts = {"nogil": True, "error_model": "numpy", "fastmath": False}
-    for name in ("_s2", "_sd"):  # this module's helpers (looked up in its globals)
-        if not isinstance(g[name], numba.core.registry.CPUDispatcher):
-            g[name] = numba.njit(**opts)(g[name])
-    sigs = _signatures(types)
-    ns = _Compiled()
-    for name in _NAMES:
-        try:
-            fn = numba.njit(sigs[name], cache=_kernels._CACHE, **opts)(g[name])
-        except (RuntimeError, OSError) as exc:  # no usable cache directory for this file
-            warnings.warn(
-                f"formation.safety frame kernels: numba cannot cache ({exc}); compiling in memory",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            fn = numba.njit(sigs[name], cache=False, **opts)(g[name])
-        setattr(ns, name, fn)
-    _LOADED = ns
-    return ns
+    _LOADED = _kernels.jit_module(
+        numba, globals(), ("_s2", "_sd"), _NAMES, _signatures(types), _Compiled(), "frame kernels"
+    )
+    return _LOADED

@@ -550,27 +550,36 @@ def load() -> _Compiled:
     except ImportError:
         raise
 
-    g = globals()
+    _LOADED = jit_module(
+        numba, globals(), _HELPERS, _NAMES, _signatures(types), _Compiled(), "kernels"
+    )
+    return _LOADED
+
+
+def jit_module(numba, g: dict, helpers, names, sigs: dict, into, label: str):
+    """Compile the kernels ``names`` of the module whose globals are ``g`` with their
+    signatures ``sigs`` (without fastmath, numpy's error model, cached on disk unless
+    ``FORMATION_KERNELS_NO_CACHE=1``), after rebinding its ``helpers`` to jitted versions
+    (numba looks them up in the module's globals at compile time and compiles them into the
+    kernels).  Without a usable cache folder the kernels are compiled in memory, with a
+    ``RuntimeWarning``.  The compiled kernels become attributes of ``into`` (the module's own
+    namespace class, which pickles as a reload of that module's kernels); returns it."""
     opts = {"nogil": True, "error_model": "numpy", "fastmath": False}
-    sigs = _signatures(types)
-    # the helpers are compiled into the kernels (numba looks them up in this module's globals
-    # at compile time: rebind them jitted)
-    for name in _HELPERS:
+    for name in helpers:
         if not isinstance(g[name], numba.core.registry.CPUDispatcher):
             g[name] = numba.njit(**opts)(g[name])
-    ns = _Compiled()
-    for name in _NAMES:
+    ns = into
+    for name in names:
         try:
             fn = numba.njit(sigs[name], cache=_CACHE, **opts)(g[name])
         except (RuntimeError, OSError) as exc:  # no usable cache directory for this file
             warnings.warn(
-                f"formation.safety kernels: numba cannot cache ({exc}); compiling in memory",
+                f"formation.safety {label}: numba cannot cache ({exc}); compiling in memory",
                 RuntimeWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
             fn = numba.njit(sigs[name], cache=False, **opts)(g[name])
         setattr(ns, name, fn)
-    _LOADED = ns
     return ns
 
 
