@@ -124,6 +124,12 @@ _ADD_TOL = 1e-12
 _REACH_FROM = 20
 #: share of the robots in candidate rows above which the full QP is solved, not sub-QPs
 _FULL_QP_SHARE = 0.5
+#: rows from which the full QP of the sub-QP step goes to daqp without the rows that no iterate
+#: can reach (SafetyFilter._reduced_qp; None: never), and that step's margins
+_REDUCE_FROM: int | None = 64
+_REDUCE_GROW = 1.01
+_REDUCE_PAD = 1e-3
+_REDUCE_TOL = 1e-9
 #: kernels="auto": calls of a filter on the numpy path before it loads numba (when the process
 #: has not loaded it yet): ≈ the calls that pay for the import and the cache load (≈ 1.5 s)
 _AUTO_KERNELS_AFTER = 1000
@@ -255,6 +261,18 @@ def _dense(n: int, pa, pb, ca, cb) -> np.ndarray:
     G[r, pb] += cb[0]
     G[r, pb + 1] += cb[1]
     return G
+
+
+def _reducible(solver, problem: SafetyProblem) -> bool:
+    """The full QP may drop unreachable rows (:meth:`SafetyFilter._reduced_qp`): daqp with its
+    default options, unpolished, and a backup input (the backup form; ``P = I``)."""
+    return (
+        _REDUCE_FROM is not None
+        and solver.solver == "daqp"
+        and not solver._user_options
+        and not solver.polish
+        and problem.backup is not None
+    )
 
 
 class SafetyFilter:
@@ -1192,9 +1210,14 @@ class SafetyFilter:
             cols = _columns(a, b)
         if self._robot_count(N, a, b) > _FULL_QP_SHARE * N:
             # rows on most robots: one solve of the full QP (every row, every robot)
-            G = _dense_all(2 * N, self._positions(2 * N, cols), C)
+            pos = self._positions(2 * N, cols)
             if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
                 solver = self._large_solver
+            elif _reducible(solver, problem) and rhs.shape[0] >= _REDUCE_FROM:
+                out = self._reduced_qp(solver, problem, C, cols, pos, rhs)
+                if out is not None:
+                    return out
+            G = _dense_all(2 * N, pos, C)
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
         x0 = (-problem.q).clip(lb, ub)
@@ -1229,6 +1252,55 @@ class SafetyFilter:
             x[sub] = xs
             lhs = stacked_values(C, cols, x)
             new = (lhs - rhs > tol) & ~work
+        return x, status, lhs
+
+    def _reduced_qp(self, solver, problem: SafetyProblem, C, cols, pos, rhs):
+        """The full QP of :meth:`_subqp` solved by daqp without the rows that none of its
+        iterates can violate: the same answer bit for bit, or None (then solve it whole).
+
+        daqp (dual active set) with ``P = I`` works on each row by itself (its scaling, its
+        value at an iterate; the identity Hessian is diagonal, so no factor mixes rows) and only
+        ever adds the most violated row to its working set.  The iterate at which it looks for
+        that row minimizes ``½‖x - u_f‖²`` over the rows of its working set (the multipliers
+        are non-negative there), a relaxation of the QP, so it lies in the ball
+        ``‖x - u_f‖ ≤ ‖x* - u_f‖`` of the QP's answer ``x*``.  A row whose largest value over
+        that ball, ``g·u_f + ‖g‖ r``, stays below its bound is never violated, never added, and
+        changes no operation on the others: dropping it gives the same iterates, the same
+        answer.  The rows are chosen with the radius of the backup (feasible for every
+        stopping-ball row and cut, so usually no nearer than ``x*``), and the choice is checked
+        afterwards with the radius of the answer itself (which then solves the full QP, every
+        dropped row holding strictly); both radii carry a margin of 1 % + 1e-3 for the
+        rounding of the iterates.  ``None`` when too few rows can go, when the reduced QP has
+        no solution, or when the check fails: the caller then solves the full QP."""
+        uf = -problem.q
+        d = problem.backup.T.ravel() - uf
+        v0 = stacked_values(C, cols, uf)
+        norm = np.sqrt(C[0] * C[0] + C[1] * C[1]) + np.sqrt(C[2] * C[2] + C[3] * C[3])
+        room = rhs - _REDUCE_TOL * (1.0 + np.abs(rhs)) - v0
+        far = norm * (_REDUCE_GROW * math.sqrt(float(d @ d)) + _REDUCE_PAD) < room
+        keep = (~far).nonzero()[0]  # NaN rows stay
+        if 4 * keep.shape[0] > 3 * rhs.shape[0]:
+            return None
+        n = 2 * problem.n_robots
+        G = _dense_all(n, self._positions(n, cols[:, keep]), C[:, keep])
+        hk = rhs[keep]
+        x, status = solver(problem.P, problem.q, G, hk, problem.lb, problem.ub)
+        if x is None:
+            return None
+        dx = x - uf
+        r = _REDUCE_GROW * math.sqrt(float(dx @ dx)) + _REDUCE_PAD
+        drop = far.nonzero()[0]
+        if not (norm[drop] * r < room[drop]).all():
+            return None
+        lhs = np.empty(rhs.shape[0])
+        lk = lhs[keep] = G @ x
+        # the callers test lhs - rhs > 1e-6 (1 + |rhs|): a kept row within rounding of that
+        # threshold gets the full matrix product (the old numbers); the dropped rows are far
+        # below their bounds at x, so any evaluation gives the same test
+        gap = lk - hk - _FEAS_TOL * (1.0 + np.abs(hk))
+        if (np.abs(gap) <= 1e-9 * (1.0 + np.abs(hk))).any():
+            return x, status, _dense_all(n, pos, C) @ x
+        lhs[drop] = stacked_values(C[:, drop], cols[:, drop], x)
         return x, status, lhs
 
     def _robot_count(self, N: int, a: np.ndarray, b: np.ndarray) -> int:
