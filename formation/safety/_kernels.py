@@ -471,6 +471,49 @@ def candidates(ca, cb, alpha_a, alpha_b, rhs, hb, out):
     return bad
 
 
+def values(C, cols, x, out):
+    """``out`` (m,) ← the row values ``((ca_x x_a,x + ca_y x_a,y) + cb_x x_b,x) + cb_y x_b,y`` of
+    the stacked coefficients ``C`` (4, m) at their columns ``cols`` (4, m) of ``x``
+    (:func:`formation.safety.problem.stacked_values`)."""
+    for q in range(out.shape[0]):
+        out[q] = (
+            (C[0, q] * x[cols[0, q]] + C[1, q] * x[cols[1, q]]) + C[2, q] * x[cols[2, q]]
+        ) + C[3, q] * x[cols[3, q]]
+
+
+def dense_rows(C, cols, sel, every, G):
+    """``G`` (k, n), zeros on entry ← the rows ``sel`` of ``C`` (all of them if ``every``), as
+    ``SafetyFilter``'s ``_dense_all`` writes them: ``ca`` set at its columns, then ``cb`` added
+    at its columns on the rows whose ``cb`` is not zero."""
+    k = G.shape[0]
+    for r in range(k):
+        q = r if every else sel[r]
+        G[r, cols[0, q]] = C[0, q]
+        G[r, cols[1, q]] = C[1, q]
+        if C[2, q] != 0.0 or C[3, q] != 0.0:
+            G[r, cols[2, q]] = G[r, cols[2, q]] + C[2, q]
+            G[r, cols[3, q]] = G[r, cols[3, q]] + C[3, q]
+
+
+def reach(C, cols, x, rhs, tol, radius, norm, room, far):
+    """The rows out of reach within ``radius`` of ``x`` (``SafetyFilter._reduced_qp``): ``norm``
+    ← ``‖ca‖ + ‖cb‖``, ``room`` ← ``(rhs - tol (1 + |rhs|)) - value at x``, ``far`` ←
+    ``norm · radius < room``; returns the number of far rows."""
+    count = 0
+    for q in range(rhs.shape[0]):
+        c0, c1, c2, c3 = C[0, q], C[1, q], C[2, q], C[3, q]
+        v = ((c0 * x[cols[0, q]] + c1 * x[cols[1, q]]) + c2 * x[cols[2, q]]) + c3 * x[cols[3, q]]
+        nq = math.sqrt(c0 * c0 + c1 * c1) + math.sqrt(c2 * c2 + c3 * c3)
+        rq = (rhs[q] - tol * (1.0 + abs(rhs[q]))) - v
+        norm[q] = nq
+        room[q] = rq
+        f = nq * radius < rq
+        far[q] = f
+        if f:
+            count += 1
+    return count
+
+
 # --------------------------------------------------------------------------------------- loader
 _NAMES = (
     "backup_input",
@@ -480,6 +523,9 @@ _NAMES = (
     "rows",
     "pair_rows",
     "candidates",
+    "values",
+    "dense_rows",
+    "reach",
 )
 _HELPERS = ("_mx", "_mn", "_s2", "_stop", "_kk", "_kdk")
 _LOADED = None
@@ -516,7 +562,7 @@ def _signatures(types):
     def ro(dtype, nd):
         return types.Array(dtype, nd, "A", readonly=True)
 
-    F1, F2, F3, I1 = ro(f8, 1), ro(f8, 2), ro(f8, 3), ro(ip, 1)
+    F1, F2, F3, I1, I2 = ro(f8, 1), ro(f8, 2), ro(f8, 3), ro(ip, 1), ro(ip, 2)
     O1, O2 = types.Array(f8, 1, "C"), types.Array(f8, 2, "C")
     B1, R1 = types.Array(types.boolean, 1, "C"), ro(types.boolean, 1)
     pairs, obs, walls = (I1, I1, F1, f8), (I1, F2, F1, F1), (I1, F2, F1, F1)
@@ -532,6 +578,9 @@ def _signatures(types):
         "rows": ip(*rows, O2, O2, O1, O1, O1),
         "pair_rows": ip(*pair, O1, O2, O1),
         "candidates": ip(F2, F2, F1, F1, F1, F1, B1),
+        "values": types.void(F2, I2, F1, O1),
+        "dense_rows": types.void(F2, I2, I1, types.boolean, O2),
+        "reach": ip(F2, I2, F1, F1, f8, f8, O1, O1, B1),
     }
 
 

@@ -511,10 +511,11 @@ def _layout(N, i, j, M, obs_index, walls, nc) -> dict:
         _LAYOUTS.clear()
     # the keys hold ids: the entries keep their arrays alive (checked by identity above)
     _LAYOUTS[rkey] = rest
-    if not i.size or _cached_pairs(N, i, j):
-        # the same pair arrays every cycle (all pairs, below the sensing radius): keep the
-        # structure, read-only (the filter then caches its concatenation too); sensed pairs
-        # are new arrays each cycle and stay writable, uncached
+    if not i.size or _cached_pairs(N, i, j) or not (i.flags.writeable or j.flags.writeable):
+        # the same pair arrays every cycle (all pairs, below the sensing radius), or read-only
+        # ones (the filter's sensed pairs of this cycle, used by its rows and its cuts): keep
+        # the structure, read-only (the filter then caches its concatenation too); writable
+        # pair arrays may change in place, so their structure is never kept
         for name in names:
             out[name].setflags(write=False)
         _LAYOUTS[key] = out

@@ -130,6 +130,8 @@ _REDUCE_FROM: int | None = 64
 _REDUCE_GROW = 1.01
 _REDUCE_PAD = 1e-3
 _REDUCE_TOL = 1e-9
+_EMPTY_IDX = np.zeros(0, np.intp)
+_EMPTY_IDX.setflags(write=False)
 #: kernels="auto": calls of a filter on the numpy path before it loads numba (when the process
 #: has not loaded it yet): ≈ the calls that pay for the import and the cache load (≈ 1.5 s)
 _AUTO_KERNELS_AFTER = 1000
@@ -716,6 +718,10 @@ class SafetyFilter:
         i, j = pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
         sw = i > j
         i[sw], j[sw] = j[sw], i[sw]
+        # read-only: the row structure of these pairs is built once for the cycle's rows and
+        # cuts (formation.safety.backup._layout keeps it for read-only pair arrays)
+        i.setflags(write=False)
+        j.setflags(write=False)
         return i, j
 
     def _check_margins(self, obs: ObstacleSet) -> None:
@@ -1178,7 +1184,8 @@ class SafetyFilter:
         cat = np.concatenate
         a, b, rhs = (cat([blk[k] for blk in blocks]) for k in (0, 1, 4))
         ca, cb = (cat([blk[k] for blk in blocks], axis=1) for k in (2, 3))
-        x, status, lhs = self._subqp(self._cut_solver, problem, a, b, ca, cb, rhs)
+        # the cuts of every stopping-ball row: most of them far from binding (_reduced_qp)
+        x, status, lhs = self._subqp(self._cut_solver, problem, a, b, ca, cb, rhs, reduce=True)
         if x is None:
             return None, status
         if (lhs - rhs > _FEAS_TOL * (1.0 + np.abs(rhs))).any():
@@ -1186,7 +1193,18 @@ class SafetyFilter:
         return x.clip(problem.lb, problem.ub), "optimal"
 
     def _subqp(
-        self, solver, problem: SafetyProblem, a, b, ca, cb, rhs, lhs0=None, C=None, cols=None
+        self,
+        solver,
+        problem: SafetyProblem,
+        a,
+        b,
+        ca,
+        cb,
+        rhs,
+        lhs0=None,
+        C=None,
+        cols=None,
+        reduce=False,
     ):
         """Solve ``min ½‖x - u_f‖²`` over the box and the rows ``ca·u_a + cb·u_b ≤ rhs`` by
         constraint generation on the sub-QP of the robots in violated rows.
@@ -1200,8 +1218,10 @@ class SafetyFilter:
         convex), and an infeasible working set makes the full QP infeasible.  When the rows
         involve more than half of the robots, the full QP is solved at once instead.  ``lhs0``:
         the row values at the clipped nominal input, and ``C``, ``cols`` the stacked
-        coefficients ``[ca; cb]`` and their columns (:func:`_columns`), if known.  Returns
-        ``(x | None, status, row values at x)``."""
+        coefficients ``[ca; cb]`` and their columns (:func:`_columns`), if known.  ``reduce``:
+        the full QP may go to daqp without its unreachable rows (:meth:`_reduced_qp`; the
+        cutting planes, whose cuts are mostly far from binding).  Returns ``(x | None, status,
+        row values at x)``."""
         N = problem.n_robots
         lb, ub = problem.lb, problem.ub
         if C is None:
@@ -1210,14 +1230,13 @@ class SafetyFilter:
             cols = _columns(a, b)
         if self._robot_count(N, a, b) > _FULL_QP_SHARE * N:
             # rows on most robots: one solve of the full QP (every row, every robot)
-            pos = self._positions(2 * N, cols)
             if self._large_solver is not None and 2 * N >= LARGE_QP_VARS:
                 solver = self._large_solver
-            elif _reducible(solver, problem) and rhs.shape[0] >= _REDUCE_FROM:
-                out = self._reduced_qp(solver, problem, C, cols, pos, rhs)
+            elif reduce and _reducible(solver, problem) and rhs.shape[0] >= _REDUCE_FROM:
+                out = self._reduced_qp(solver, problem, C, cols, rhs)
                 if out is not None:
                     return out
-            G = _dense_all(2 * N, pos, C)
+            G = self._dense_full(2 * N, C, cols)
             x, status = solver(problem.P, problem.q, G, rhs, lb, ub)
             return x, status, (G @ x if x is not None else None)
         x0 = (-problem.q).clip(lb, ub)
@@ -1254,7 +1273,16 @@ class SafetyFilter:
             new = (lhs - rhs > tol) & ~work
         return x, status, lhs
 
-    def _reduced_qp(self, solver, problem: SafetyProblem, C, cols, pos, rhs):
+    def _dense_full(self, n: int, C: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """The (m, n) dense rows of :func:`_dense_all` (by the compiled kernels when loaded: the
+        same matrix)."""
+        if self._kern is not None:
+            G = np.zeros((C.shape[1], n))
+            self._kern.dense_rows(C, cols, _EMPTY_IDX, True, G)
+            return G
+        return _dense_all(n, self._positions(n, cols), C)
+
+    def _reduced_qp(self, solver, problem: SafetyProblem, C, cols, rhs):
         """The full QP of :meth:`_subqp` solved by daqp without the rows that none of its
         iterates can violate: the same answer bit for bit, or None (then solve it whole).
 
@@ -1274,33 +1302,48 @@ class SafetyFilter:
         no solution, or when the check fails: the caller then solves the full QP."""
         uf = -problem.q
         d = problem.backup.T.ravel() - uf
-        v0 = stacked_values(C, cols, uf)
-        norm = np.sqrt(C[0] * C[0] + C[1] * C[1]) + np.sqrt(C[2] * C[2] + C[3] * C[3])
-        room = rhs - _REDUCE_TOL * (1.0 + np.abs(rhs)) - v0
-        far = norm * (_REDUCE_GROW * math.sqrt(float(d @ d)) + _REDUCE_PAD) < room
-        keep = (~far).nonzero()[0]  # NaN rows stay
-        if 4 * keep.shape[0] > 3 * rhs.shape[0]:
-            return None
+        radius = _REDUCE_GROW * math.sqrt(float(d @ d)) + _REDUCE_PAD
+        m = rhs.shape[0]
         n = 2 * problem.n_robots
-        G = _dense_all(n, self._positions(n, cols[:, keep]), C[:, keep])
+        kern = self._kern
+        if kern is not None:  # the same expressions, compiled (formation.safety._kernels)
+            norm, room, far = np.empty(m), np.empty(m), np.empty(m, bool)
+            nfar = kern.reach(C, cols, uf, rhs, _REDUCE_TOL, radius, norm, room, far)
+        else:
+            v0 = stacked_values(C, cols, uf)
+            norm = np.sqrt(C[0] * C[0] + C[1] * C[1]) + np.sqrt(C[2] * C[2] + C[3] * C[3])
+            room = rhs - _REDUCE_TOL * (1.0 + np.abs(rhs)) - v0
+            far = norm * radius < room
+            nfar = int(np.count_nonzero(far))
+        if 4 * nfar < m:  # too few rows to drop
+            return None
+        keep = (~far).nonzero()[0]  # NaN rows stay
+        if kern is not None:
+            G = np.zeros((keep.shape[0], n))
+            kern.dense_rows(C, cols, keep, False, G)
+        else:
+            G = _dense_all(n, self._positions(n, cols[:, keep]), C[:, keep])
         hk = rhs[keep]
         x, status = solver(problem.P, problem.q, G, hk, problem.lb, problem.ub)
         if x is None:
             return None
         dx = x - uf
         r = _REDUCE_GROW * math.sqrt(float(dx @ dx)) + _REDUCE_PAD
-        drop = far.nonzero()[0]
-        if not (norm[drop] * r < room[drop]).all():
+        if (far & ~(norm * r < room)).any():  # a dropped row within reach of the answer
             return None
-        lhs = np.empty(rhs.shape[0])
+        # the row values at x: the callers test lhs - rhs > 1e-6 (1 + |rhs|); the dropped rows
+        # are far below their bounds at x (any evaluation gives the same test), the kept ones
+        # get the matrix product, and one within rounding of that threshold gets the full
+        # matrix's product (the old numbers)
+        if kern is not None:
+            lhs = np.empty(m)
+            kern.values(C, cols, x, lhs)
+        else:
+            lhs = stacked_values(C, cols, x)
         lk = lhs[keep] = G @ x
-        # the callers test lhs - rhs > 1e-6 (1 + |rhs|): a kept row within rounding of that
-        # threshold gets the full matrix product (the old numbers); the dropped rows are far
-        # below their bounds at x, so any evaluation gives the same test
         gap = lk - hk - _FEAS_TOL * (1.0 + np.abs(hk))
         if (np.abs(gap) <= 1e-9 * (1.0 + np.abs(hk))).any():
-            return x, status, _dense_all(n, pos, C) @ x
-        lhs[drop] = stacked_values(C[:, drop], cols[:, drop], x)
+            return x, status, self._dense_full(n, C, cols) @ x
         return x, status, lhs
 
     def _robot_count(self, N: int, a: np.ndarray, b: np.ndarray) -> int:

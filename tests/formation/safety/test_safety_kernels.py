@@ -22,7 +22,9 @@ import pytest
 from formation.errors import FormationError, HarnessError, RangeError
 from formation.safety import SafetyFilter, _kernels
 from formation.safety import backup as bk
+from formation.safety import filter as F
 from formation.safety.arena import _NORMALS
+from formation.safety.problem import stacked_values
 
 numba = pytest.importorskip("numba")
 
@@ -303,6 +305,65 @@ def test_candidate_rows_kernel_equals_numpy(kern):
         assert np.array_equal(out, reach > rhs), trial
         flags = np.flatnonzero(~np.isfinite(rhs) | np.isnan(hb))
         assert bad == (flags[0] if flags.size else -1), trial
+
+
+def _solve_rows_case(rng, trial):
+    """Stacked rows ``C`` (4, m) with the awkward values (zeros of both signs, single-robot rows
+    with a zero or -0.0 second block, huge and tiny magnitudes, NaN and inf), their columns and
+    an input."""
+    N = int(rng.integers(1, 12))
+    m = int(rng.integers(0, 60))
+    a = rng.integers(0, N, m)
+    b = np.where(rng.random(m) < 0.4, a, rng.integers(0, N, m))
+    pool = np.array([0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 1e300, 3.5, -2.25, 1e-17])
+    C = np.where(rng.random((4, m)) < 0.4, rng.choice(pool, (4, m)), rng.normal(size=(4, m)))
+    zero = (b == a) & (rng.random(m) < 0.8)
+    C[2:, zero] = rng.choice([0.0, -0.0], (2, int(zero.sum())))
+    if m and trial % 4 == 3:
+        C[rng.integers(4), rng.integers(m)] = [np.nan, np.inf][trial % 8 // 4]
+    x = np.where(rng.random(2 * N) < 0.2, rng.choice([0.0, -0.0], 2 * N), rng.normal(size=2 * N))
+    return N, F._columns(a, b), C, x
+
+
+def test_solve_path_kernels_bit_equal_to_numpy(kern):
+    """``values`` (= ``stacked_values``), ``dense_rows`` (= ``_dense_all``, all rows or a
+    selection) and ``reach`` (the row selection of ``SafetyFilter._reduced_qp``): the same
+    arrays bit for bit, zeros' signs and NaN included."""
+    rng = np.random.default_rng(31)
+    with np.errstate(all="ignore"):  # the reference on 1e300 and inf entries
+        for trial in range(200):
+            _check_solve_path_case(kern, rng, trial)
+
+
+def _check_solve_path_case(kern, rng, trial):
+    N, cols, C, x = _solve_rows_case(rng, trial)
+    m, n = C.shape[1], 2 * N
+    out = np.empty(m)
+    kern.values(C, cols, x, out)
+    assert _same(out, stacked_values(C, cols, x)), trial
+    pos = cols + np.arange(0, m * n, n)
+    G = np.zeros((m, n))
+    kern.dense_rows(C, cols, np.zeros(0, np.intp), True, G)
+    assert _same(G, F._dense_all(n, pos, C)), trial
+    sel = np.flatnonzero(rng.random(m) < 0.5)
+    Gs = np.zeros((sel.size, n))
+    kern.dense_rows(C, cols, sel, False, Gs)
+    ref = F._dense_all(n, cols[:, sel] + np.arange(0, sel.size * n, n), C[:, sel])
+    assert _same(Gs, ref), trial
+    # a selected row is the same row of the whole matrix
+    assert _same(Gs, G[sel]), trial
+    rhs = np.where(rng.random(m) < 0.3, rng.uniform(1.0, 1e4, m), rng.normal(size=m))
+    if m and trial % 5 == 1:
+        rhs[rng.integers(m)] = [np.nan, np.inf, -np.inf][trial % 15 // 5]
+    radius = float(rng.choice([0.0, 1e-3, 0.7, 12.0]))
+    norm, room, far = np.empty(m), np.empty(m), np.empty(m, bool)
+    nfar = kern.reach(C, cols, x, rhs, F._REDUCE_TOL, radius, norm, room, far)
+    v0 = stacked_values(C, cols, x)
+    ref_norm = np.sqrt(C[0] * C[0] + C[1] * C[1]) + np.sqrt(C[2] * C[2] + C[3] * C[3])
+    ref_room = rhs - F._REDUCE_TOL * (1.0 + np.abs(rhs)) - v0
+    assert _same(norm, ref_norm) and _same(room, ref_room), trial
+    assert np.array_equal(far, ref_norm * radius < ref_room), trial
+    assert nfar == int(far.sum()), trial
 
 
 CLOSED_LOOP = [

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import formation.safety.filter as F
-from formation.safety import SafetyFilter
+from formation.safety import SafetyFilter, _kernels
 from formation.safety.solvers import QPSolver
 
 pytest.importorskip("daqp")
@@ -101,6 +101,13 @@ def test_closed_loop_identical_to_the_full_qp(kernels, n, seed, steps, monkeypat
     assert used["reduced"] > 5, used
 
 
+def _filter(kernels):
+    """A filter whose ``_reduced_qp`` runs on the numpy path or on the compiled kernels."""
+    f = SafetyFilter()
+    f._kern = _kernels.resolve(kernels)
+    return f
+
+
 def _synthetic(rng, N, m, far_share=0.8):
     """``P = I`` over 2N inputs, the box ``|x| ≤ 1``, m unit-norm two-robot rows: a share far
     from binding (large bounds), the others near the nominal input; a backup in the box that
@@ -134,18 +141,17 @@ def _full(solver, problem, C, cols, rhs):
     return x, status, (G @ x if x is not None else None)
 
 
-def test_reduced_qp_bit_equal_on_synthetic_rows():
+@pytest.mark.parametrize("kernels", _kernel_choices())
+def test_reduced_qp_bit_equal_on_synthetic_rows(kernels):
     rng = np.random.default_rng(7)
-    f = SafetyFilter()
+    f = _filter(kernels)
     solver = QPSolver("daqp")
     done = 0
     for trial in range(120):
         N = int(rng.integers(3, 40))
         m = int(rng.integers(64, 400))
         problem, C, cols, rhs = _synthetic(rng, N, m, far_share=rng.uniform(0.3, 0.95))
-        n = 2 * N
-        pos = cols + np.arange(0, m * n, n)
-        out = f._reduced_qp(solver, problem, C, cols, pos, rhs)
+        out = f._reduced_qp(solver, problem, C, cols, rhs)
         x, status, lhs = _full(solver, problem, C, cols, rhs)
         if out is None:
             continue
@@ -159,14 +165,14 @@ def test_reduced_qp_bit_equal_on_synthetic_rows():
     assert done > 60, done
 
 
-def test_reduced_qp_refuses_when_it_cannot_prove_the_answer():
+@pytest.mark.parametrize("kernels", _kernel_choices())
+def test_reduced_qp_refuses_when_it_cannot_prove_the_answer(kernels):
     rng = np.random.default_rng(11)
-    f = SafetyFilter()
+    f = _filter(kernels)
     solver = QPSolver("daqp")
     N, m = 10, 200
     problem, C, cols, rhs = _synthetic(rng, N, m)
-    pos = cols + np.arange(0, m * 2 * N, 2 * N)
-    assert f._reduced_qp(solver, problem, C, cols, pos, rhs) is not None
+    assert f._reduced_qp(solver, problem, C, cols, rhs) is not None
     # the backup at u_f itself: a zero radius drops every row u_f meets, then the reduced answer
     # (u_f clipped into the box, or a row's projection) may leave the ball: checked, refused
     # unless the dropped rows hold with room
@@ -174,13 +180,13 @@ def test_reduced_qp_refuses_when_it_cannot_prove_the_answer():
     rhs2 = rhs.copy()
     v0 = (C * (-problem.q)[cols]).sum(0)
     rhs2[:20] = v0[:20] + 1e-4  # barely met at u_f: within any radius of the clipped answer
-    out = f._reduced_qp(solver, near, C, cols, pos, rhs2)
+    out = f._reduced_qp(solver, near, C, cols, rhs2)
     full = _full(solver, near, C, cols, rhs2)
     assert out is None or out[0].tobytes() == full[0].tobytes()
     # infeasible rows: refused (the caller solves the full QP and gets its status)
     bad = rhs.copy()
     bad[0] = -1e3
-    assert f._reduced_qp(solver, problem, C, cols, pos, bad) is None
+    assert f._reduced_qp(solver, problem, C, cols, bad) is None
     # a NaN row is never dropped: with it, too few rows go only if the rest is near
     nan = rhs.copy()
     nan[5] = np.nan
@@ -191,14 +197,15 @@ def test_reduced_qp_refuses_when_it_cannot_prove_the_answer():
         kept.append(h.copy())
         return solve(P, q, G, h, lb, ub)
 
-    f._reduced_qp(spy, problem, C, cols, pos, nan)
+    f._reduced_qp(spy, problem, C, cols, nan)
     assert kept and np.isnan(kept[0]).any()
 
 
-def test_reduced_qp_refuses_a_dropped_row_that_the_answer_violates():
+@pytest.mark.parametrize("kernels", _kernel_choices())
+def test_reduced_qp_refuses_a_dropped_row_that_the_answer_violates(kernels):
     """The backup at u_f (radius 0 for choosing the rows): a row met at u_f is dropped; when the
     reduced answer violates it, the check with the answer's own radius refuses the answer."""
-    f = SafetyFilter()
+    f = _filter(kernels)
     solver = QPSolver("daqp")
     N = 2
     uf = np.array([0.5, -0.5, -0.5, 0.0])
@@ -220,8 +227,7 @@ def test_reduced_qp_refuses_a_dropped_row_that_the_answer_violates():
 
     def reduced(C, a, rhs):
         cols = F._columns(a, a)
-        pos = cols + np.arange(0, a.shape[0] * 4, 4)
-        return f._reduced_qp(spy, problem, C, cols, pos, rhs), _full(solver, problem, C, cols, rhs)
+        return f._reduced_qp(spy, problem, C, cols, rhs), _full(solver, problem, C, cols, rhs)
 
     out, full = reduced(C, a, rhs)
     assert kept == [2]  # the far rows dropped, the answer (0, 0.3, -0.5, 0) proven
