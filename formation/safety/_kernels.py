@@ -514,6 +514,59 @@ def reach(C, cols, x, rhs, tol, radius, norm, room, far):
     return count
 
 
+def _row_value(C, cols, x, q):
+    return ((C[0, q] * x[cols[0, q]] + C[1, q] * x[cols[1, q]]) + C[2, q] * x[cols[2, q]]) + C[
+        3, q
+    ] * x[cols[3, q]]
+
+
+def nominal(uf, lb, ub, C, cols, hc, xc, lhs0):
+    """``SafetyFilter.solve``'s nominal check: ``xc`` ← ``u_f`` clipped to the box; when it is
+    in the box (``xc == u_f``), ``lhs0`` ← the rows' values at ``u_f`` (:func:`values`).
+    Returns 0 (not in the box; ``lhs0`` untouched), 1 (in the box, a row above ``hc``) or 2 (in
+    the box, every row ``≤ hc``)."""
+    inbox = True
+    for r in range(uf.shape[0]):
+        v = _mn(_mx(uf[r], lb[r]), ub[r])
+        xc[r] = v
+        if not v == uf[r]:
+            inbox = False
+    if not inbox:
+        return 0
+    ok = True
+    for q in range(hc.shape[0]):
+        v = _row_value(C, cols, uf, q)
+        lhs0[q] = v
+        if not v <= hc[q]:
+            ok = False
+    return 2 if ok else 1
+
+
+def accept(lhs, hc, x, lbt, ubt, lb, ub, tol, xc):
+    """``SafetyFilter._solve_rows``' check of a sub-QP answer: ``tol`` ← ``1e-6 (1 + |hc|)``,
+    ``xc`` ← ``x`` clipped to ``[lb, ub]``; returns 1 when no row exceeds ``hc + tol`` and ``x``
+    is within ``[lbt, ubt]``, else 0 (inaccurate)."""
+    ok = 1
+    for q in range(hc.shape[0]):
+        t = 1e-6 * (1.0 + abs(hc[q]))
+        tol[q] = t
+        if lhs[q] - hc[q] > t:
+            ok = 0
+    for r in range(x.shape[0]):
+        if x[r] < lbt[r] or x[r] > ubt[r]:
+            ok = 0
+        xc[r] = _mn(_mx(x[r], lb[r]), ub[r])
+    return ok
+
+
+def active(C, cols, x, h, tol, have_tol, mask):
+    """``mask`` ← the rows active at ``x``: ``h - value ≤ tol`` (``tol`` given, or
+    ``1e-6 (1 + |h|)``), ``SafetyFilter.solve``'s active set."""
+    for q in range(h.shape[0]):
+        t = tol[q] if have_tol else 1e-6 * (1.0 + abs(h[q]))
+        mask[q] = h[q] - _row_value(C, cols, x, q) <= t
+
+
 # --------------------------------------------------------------------------------------- loader
 _NAMES = (
     "backup_input",
@@ -526,8 +579,11 @@ _NAMES = (
     "values",
     "dense_rows",
     "reach",
+    "nominal",
+    "accept",
+    "active",
 )
-_HELPERS = ("_mx", "_mn", "_s2", "_stop", "_kk", "_kdk")
+_HELPERS = ("_mx", "_mn", "_s2", "_stop", "_kk", "_kdk", "_row_value")
 _LOADED = None
 
 
@@ -581,6 +637,9 @@ def _signatures(types):
         "values": types.void(F2, I2, F1, O1),
         "dense_rows": types.void(F2, I2, I1, types.boolean, O2),
         "reach": ip(F2, I2, F1, F1, f8, f8, O1, O1, B1),
+        "nominal": ip(F1, F1, F1, F2, I2, F1, O1, O1),
+        "accept": ip(F1, F1, F1, F1, F1, F1, F1, O1, O1),
+        "active": types.void(F2, I2, F1, F1, F1, types.boolean, B1),
     }
 
 

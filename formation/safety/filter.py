@@ -1410,6 +1410,11 @@ class SafetyFilter:
             if x is None:
                 return None, status
             lbt, ubt = self._box_tol(lb, ub)
+            if self._kern is not None:  # the same tests and clip, compiled
+                tol, xc = np.empty(hc.shape[0]), np.empty(n)
+                ok = self._kern.accept(lhs, hc, x, lbt, ubt, lb, ub, tol, xc)
+                self._row_tol = (hc, tol)
+                return (xc, "optimal") if ok else (None, f"inaccurate ({status})")
             tol = _FEAS_TOL * (1.0 + np.abs(hc))
             self._row_tol = (hc, tol)  # the same tolerance marks the active rows (solve)
             if (lhs - hc > tol).any() or (x < lbt).any() or (x > ubt).any():
@@ -1477,15 +1482,26 @@ class SafetyFilter:
         if idx.size:
             rows = self._compact(problem, idx)
         every = idx.shape[0] == problem.h.shape[0]
-        xc = uf.clip(lb, ub)
-        inbox = bool((xc == uf).all())  # lb ≤ u_f ≤ ub
-        if idx.size and inbox:
-            # the candidate rows at u_f (= the clipped u_f, as it is in the box)
-            lhs0 = stacked_values(rows[4], rows[5], uf)
+        kern = self._kern
+        met = False  # u_f in the box meets every candidate row
+        if kern is not None and idx.size:  # the same clip, values and tests, compiled
+            xc, lhs0 = np.empty(uf.shape[0]), np.empty(idx.shape[0])
+            hc = problem.h if every else problem.h[idx]
+            code = kern.nominal(uf, lb, ub, rows[4], rows[5], hc, xc, lhs0)
+            inbox, met = code > 0, code == 2
+            if not inbox:
+                lhs0 = None
+        else:
+            xc = uf.clip(lb, ub)
+            inbox = bool((xc == uf).all())  # lb ≤ u_f ≤ ub
+            if idx.size and inbox:
+                # the candidate rows at u_f (= the clipped u_f, as it is in the box)
+                lhs0 = stacked_values(rows[4], rows[5], uf)
+                met = bool((lhs0 <= (problem.h if every else problem.h[idx])).all())
         if idx.size == 0:
             x = xc
             status = "nominal" if inbox else "box"
-        elif lhs0 is not None and (lhs0 <= (problem.h if every else problem.h[idx])).all():
+        elif met:
             x, status = uf, "nominal"
             if every:
                 lhs_uf = lhs0
@@ -1549,12 +1565,19 @@ class SafetyFilter:
             self._streak += 1
             self.max_infeasible_streak = max(self.max_infeasible_streak, self._streak)
         U = x.reshape(N, 2).T.copy()
-        # the nominal input returned as it is: its row values are the nominal check's
-        slack = problem.h - (lhs_uf if lhs_uf is not None and x is uf else problem.values(x))
         tol = self._row_tol  # the sub-QP's check on every row: its tolerances (_ACTIVE_TOL)
-        if tol is None or tol[0] is not problem.h or _ACTIVE_TOL != _FEAS_TOL:
-            tol = (None, _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
-        active = (slack <= tol[1]).nonzero()[0]
+        reuse = tol is not None and tol[0] is problem.h and _ACTIVE_TOL == _FEAS_TOL
+        if kern is not None and problem._C is not None:  # the same values and test, compiled
+            mask = np.empty(problem.h.shape[0], bool)
+            h = problem.h
+            kern.active(problem._C, problem._cols, x, h, tol[1] if reuse else h, reuse, mask)
+            active = mask.nonzero()[0]
+        else:
+            # the nominal input returned as it is: its row values are the nominal check's
+            slack = problem.h - (lhs_uf if lhs_uf is not None and x is uf else problem.values(x))
+            if not reuse:
+                tol = (None, _ACTIVE_TOL * (1.0 + np.abs(problem.h)))
+            active = (slack <= tol[1]).nonzero()[0]
         self._last_u = U
         self._last_kept = fallback == "keep_last"
         return SafetyResult(

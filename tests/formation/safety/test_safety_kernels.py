@@ -366,6 +366,50 @@ def _check_solve_path_case(kern, rng, trial):
     assert nfar == int(far.sum()), trial
 
 
+def test_solve_decision_kernels_bit_equal_to_numpy(kern):
+    """``nominal`` (clip, in-box test, row values, all rows met), ``accept`` (the sub-QP answer's
+    tolerances, its tests and its clip) and ``active`` (the active rows) against the numpy
+    expressions of ``SafetyFilter.solve`` / ``_solve_rows``: inputs on the box faces, ±0,
+    rows exactly at their bounds, NaN values."""
+    rng = np.random.default_rng(32)
+    with np.errstate(all="ignore"):
+        for trial in range(300):
+            N, cols, C, x = _solve_rows_case(rng, trial)
+            m, n = C.shape[1], 2 * N
+            lb, ub = -np.ones(n), np.ones(n)
+            uf = np.where(rng.random(n) < 0.3, rng.choice([-1.0, 1.0, 0.0, -0.0], n), x)
+            if trial % 3 == 0:
+                uf = uf.clip(-1.0, 1.0)  # in the box (faces included)
+            v = stacked_values(C, cols, uf)
+            # bounds at, above and below the values (ties are the edge of every test)
+            hc = np.where(rng.random(m) < 0.3, v, v + rng.choice([-1.0, 1.0, 1e-300], m))
+            xc, lhs0 = np.empty(n), np.full(m, 7.0)
+            code = kern.nominal(uf, lb, ub, C, cols, hc, xc, lhs0)
+            ref_xc = uf.clip(lb, ub)
+            inbox = bool((ref_xc == uf).all())
+            assert _same(xc, ref_xc), trial
+            if not inbox:
+                assert code == 0, trial
+                continue
+            assert _same(lhs0, v), trial
+            assert code == (2 if bool((v <= hc).all()) else 1), trial
+            # a sub-QP answer near the box and the rows
+            xs = uf + rng.choice([0.0, 1e-7, -2e-6, 0.3], n)
+            lhs = stacked_values(C, cols, xs)
+            lbt, ubt = lb - 1e-6, ub + 1e-6
+            tol, xcl = np.empty(m), np.empty(n)
+            ok = kern.accept(lhs, hc, xs, lbt, ubt, lb, ub, tol, xcl)
+            ref_tol = F._FEAS_TOL * (1.0 + np.abs(hc))
+            bad = (lhs - hc > ref_tol).any() or (xs < lbt).any() or (xs > ubt).any()
+            assert _same(tol, ref_tol) and _same(xcl, xs.clip(lb, ub)), trial
+            assert ok == (0 if bad else 1), trial
+            for reuse in (False, True):
+                mask = np.empty(m, bool)
+                kern.active(C, cols, xs, hc, ref_tol if reuse else hc, reuse, mask)
+                t = ref_tol if reuse else F._ACTIVE_TOL * (1.0 + np.abs(hc))
+                assert np.array_equal(mask, hc - stacked_values(C, cols, xs) <= t), trial
+
+
 CLOSED_LOOP = [
     # (kind, n, steps, integrator, noise)
     ("swap", 6, 200, "zoh", False),
