@@ -256,6 +256,9 @@ class RunLog:
         return log
 
 
+_F64 = np.dtype(float)
+
+
 class Recorder:
     """Collects per-step samples (dicts of arrays) into preallocated columns, one per key, and
     hands them to a :class:`RunLog` as signals.
@@ -322,6 +325,13 @@ class Recorder:
         cols = self._cols
         for key, value in data.items():
             col = cols[key]
+            kind = type(value)
+            if kind is float and col.dtype is _F64 and col.ndim == 1:
+                col[n] = value  # a Python float into a float64 scalar column: exact
+                continue
+            if kind is np.ndarray and value.dtype is col.dtype and value.shape == col.shape[1:]:
+                col[n] = value  # the array of the column's dtype and sample shape
+                continue
             v = np.asarray(value)
             if v.shape != col.shape[1:]:
                 raise ShapeError(

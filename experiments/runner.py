@@ -68,6 +68,11 @@ class _Waypoints:
             self._c, self._v = track_states(self._tracks, self._times)
             self._c.setflags(write=False)
 
+    @property
+    def tabulated(self) -> bool:
+        """Whether the step times are tabulated (obstacles and ``dt`` given)."""
+        return bool(self._times)
+
     def _index(self, t: float) -> int | None:
         if self._times and math.isfinite(t):
             k = round(t / self._dt)
@@ -89,6 +94,37 @@ class _Waypoints:
             c, v = self._track_states(self._tracks, (t,))
             return c[0], v[0]
         return self._c[k].copy(), self._v[k].copy()
+
+
+_TABULATED: list = []  # the class below, made at its first use (harness imported only then)
+
+
+def _tabulated_obstacle(radius: float, table: _Waypoints, j: int, position, velocity):
+    """A ``MovingCircleObstacle`` (trajectory ``position``, ``velocity``) of column ``j`` of
+    ``table``, whose :meth:`state` at a step time ``t = k dt`` reads row ``k`` of the table.
+
+    Those rows are what the callables return at ``t`` (the same ``_Waypoints`` rule), so each
+    state is the callables' one bit for bit, without the calls and their validation of each
+    result (the table was made from the validated config); any other time asks the callables.
+    """
+    if not _TABULATED:
+        from harness.obstacles import MovingCircleObstacle
+
+        class TabulatedObstacle(MovingCircleObstacle):
+            def __init__(self, radius, table, j, position, velocity) -> None:
+                super().__init__(radius, trajectory=position, velocity=velocity)
+                self._table = table
+                self._centres = np.ascontiguousarray(table._c[:, :, j])  # (K, 2) [m]
+                self._velocities = np.ascontiguousarray(table._v[:, :, j])  # (K, 2) [m/s]
+
+            def state(self, t: float):
+                k = self._table._index(t)
+                if k is None:
+                    return super().state(t)
+                return self._centres[k].copy(), self._velocities[k].copy(), self.radius
+
+        _TABULATED.append(TabulatedObstacle)
+    return _TABULATED[0](radius, table, j, position, velocity)
 
 
 def _obstacle_functions(ob: dict[str, Any], dt: float | None = None, n_steps: int = 0):
@@ -170,8 +206,8 @@ class HarnessHooks:
         self._waypoints = _Waypoints(self._obstacles, self._dt, n_steps)  # the logged centres
         self._radii = np.array([ob["radius_m"] for ob in self._obstacles], dtype=float)
         mesh = sheet.mesh
-        self._edge_i = mesh.edges[:, 0]
-        self._edge_j = mesh.edges[:, 1]
+        self._edge_i = np.ascontiguousarray(mesh.edges[:, 0])  # (contiguous: faster gathers)
+        self._edge_j = np.ascontiguousarray(mesh.edges[:, 1])
         self._rest_len = mesh.edge_lengths()
         self._nodes = sheet.nodes
         self._last_sheet_k = None
@@ -187,9 +223,11 @@ class HarnessHooks:
 
         rcfg = self.config["robotarium"]
         obstacles = []
-        for ob, (pos, vel) in zip(self._obstacles, self._obs_fn):
+        for j, (ob, (pos, vel)) in enumerate(zip(self._obstacles, self._obs_fn)):
             if len(ob["points"]) == 1:
                 obstacles.append(CircleObstacle(ob["points"][0], ob["radius_m"]))
+            elif self._waypoints.tabulated:
+                obstacles.append(_tabulated_obstacle(ob["radius_m"], self._waypoints, j, pos, vel))
             else:
                 obstacles.append(MovingCircleObstacle(ob["radius_m"], trajectory=pos, velocity=vel))
         extras: dict[str, Any] = {"physics": rcfg["physics"], "obstacles": tuple(obstacles)}
@@ -229,7 +267,8 @@ class HarnessHooks:
         self._nodes = nodes
         if self.show and self.robotarium is not None:  # the live figure shows the sheet too
             self.robotarium.draw_sheet(nodes, self.sheet.mesh.triangles)
-        ell = np.linalg.norm(nodes[:, self._edge_j] - nodes[:, self._edge_i], axis=0)
+        e = nodes[:, self._edge_j] - nodes[:, self._edge_i]
+        ell = np.sqrt(np.add.reduce(e * e, axis=0))  # np.linalg.norm(e, axis=0), its formula
         metrics = {"sheet_max_stretch": np.max(ell / self._rest_len), "sheet_motion_m": motion}
         if self._radii.size:
             c = self._obstacle_centres(t)
@@ -287,7 +326,7 @@ class HarnessHooks:
             row["qp_status"] = QP_STATUS.get(status, QP_STATUS["fallback"])
             row["qp_active"] = int(np.count_nonzero(qp.active))
             h = np.asarray(qp.h, dtype=float)
-            row["qp_h_min"] = float(np.min(h)) if h.size else np.inf
+            row["qp_h_min"] = float(h.min()) if h.size else np.inf
             row["timing_qp_build_s"] = float(qp.build_time_s)
             row["timing_qp_solve_s"] = float(qp.solve_time_s)
             hard = getattr(qp, "worst_hard_h", None)

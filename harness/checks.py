@@ -42,6 +42,20 @@ _ACTUATOR_STRING = "iteration(s) where the actuator limits were exceeded."
 _OBSTACLE_STRING = "iteration(s) where robots hit obstacles."
 
 
+def _sqrt_limit(d: float) -> float:
+    """The largest double ``s`` with ``np.sqrt(s) <= d`` (``d`` >= 0 finite).
+
+    ``np.sqrt`` is correctly rounded, hence non-decreasing, so for every double ``s`` >= 0
+    (and NaN) ``np.sqrt(s) <= d`` holds exactly when ``s <= _sqrt_limit(d)``.
+    """
+    s = float(d) * float(d)
+    while np.sqrt(s) > d:
+        s = float(np.nextafter(s, 0.0))
+    while np.sqrt(np.nextafter(s, np.inf)) <= d:
+        s = float(np.nextafter(s, np.inf))
+    return s
+
+
 def _fallbacks(n: int) -> str:
     return f"{n} safety-filter fallback{'' if n == 1 else 's'}"
 
@@ -70,7 +84,10 @@ class ErrorChecker:
         else:
             self.offset = 0.0
             self.diameter = ROBOT_DIAMETER
+        self._lo = np.array([[self._box[0]], [self._box[2]]])  # (2, 1): x_min, y_min
+        self._hi = np.array([[self._box[1]], [self._box[3]]])
         self._iu, self._ju = np.triu_indices(self.n, k=1)
+        self._pair_limit = _sqrt_limit(self.diameter)
         self.boundary_counts = np.zeros(self.n, dtype=np.int64)
         self.collision_counts = np.zeros(self.n, dtype=np.int64)
         self.obstacle_counts = np.zeros(self.n, dtype=np.int64)
@@ -82,11 +99,13 @@ class ErrorChecker:
         self.iterations = 0
         self._seen = {"boundary": False, "collision": False, "actuator": False, "obstacle": False}
 
-    def _centres(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _centres(
+        self, poses: np.ndarray, trig: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         if self.offset == 0.0:
             return poses[0], poses[1]
-        th = poses[2]
-        return poses[0] + self.offset * np.cos(th), poses[1] + self.offset * np.sin(th)
+        cos, sin = (np.cos(poses[2]), np.sin(poses[2])) if trig is None else trig
+        return poses[0] + self.offset * cos, poses[1] + self.offset * sin
 
     def check(
         self,
@@ -96,32 +115,38 @@ class ErrorChecker:
         max_wheel_velocity: float = MAX_WHEEL_VELOCITY,
         *,
         wheels_over: np.ndarray | None = None,
+        trig: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Run the checks on poses ``(3, N)`` [m, m, rad] and the command ``(2, N)`` [m/s, rad/s].
 
         ``obstacles`` is a list of ``(center (2,), velocity (2,), radius)`` at the same time;
-        ``wheels_over`` optionally gives the ``(2, N)`` mask |φ̇| > φ̇_max already computed.
+        ``wheels_over`` optionally gives the ``(2, N)`` mask |φ̇| > φ̇_max already computed and
+        ``trig`` the headings' ``(np.cos(θ), np.sin(θ))`` (the Robotarium's step reuses them).
+
+        Each test first asks whether anything is to be counted at all (one reduction), and
+        forms the per-robot counts only then: a step without errors costs a few array
+        operations, and the counts are those of the direct formulas.
         """
         self.iterations += 1
-        x, y = poses[0], poses[1]
-        xmin, xmax, ymin, ymax = self._box
-        outside = (x < xmin) | (x > xmax) | (y < ymin) | (y > ymax)
-        n_out = int(np.count_nonzero(outside))
-        if n_out:
+        xy = poses[:2]
+        out2 = (xy < self._lo) | (xy > self._hi)  # (2, N): x or y outside the box
+        if out2.any():
+            outside = out2[0] | out2[1]
             self._seen["boundary"] = True
             self.boundary_counts += outside
-            self.boundary_total += n_out
+            self.boundary_total += int(np.count_nonzero(outside))
             self.boundary_steps += 1
 
-        cx, cy = self._centres(poses)
+        cx, cy = self._centres(poses, trig)
         if self._iu.size:
             dx = cx[self._iu] - cx[self._ju]
             dy = cy[self._iu] - cy[self._ju]
-            hit = np.sqrt(dx * dx + dy * dy) <= self.diameter
-            n_hit = int(np.count_nonzero(hit))
-            if n_hit:
+            # sqrt(dx² + dy²) <= diameter, as the squared distance against the largest double
+            # whose correctly rounded square root is <= diameter (the same decision)
+            hit = dx * dx + dy * dy <= self._pair_limit
+            if hit.any():
                 self._seen["collision"] = True
-                self.collision_total += n_hit
+                self.collision_total += int(np.count_nonzero(hit))
                 np.add.at(self.collision_counts, self._iu[hit], 1)
                 np.add.at(self.collision_counts, self._ju[hit], 1)
 
@@ -130,10 +155,9 @@ class ErrorChecker:
             radii = np.array([o[2] for o in obstacles], dtype=float)
             d = np.hypot(cx[:, None] - centres[None, :, 0], cy[:, None] - centres[None, :, 1])
             touch = d <= radii[None, :] + self.diameter / 2
-            n_touch = int(np.count_nonzero(touch))
-            if n_touch:
+            if touch.any():
                 self._seen["obstacle"] = True
-                self.obstacle_total += n_touch
+                self.obstacle_total += int(np.count_nonzero(touch))
                 self.obstacle_counts += np.count_nonzero(touch, axis=1)
 
         if wheels_over is None:

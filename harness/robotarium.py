@@ -623,11 +623,15 @@ show_distance_rays, show_obstacles, use_distance_sensors
         dxu = self.velocities  # private: set_velocities stores a fresh array
         wheels = _uni.uni_to_wheels(dxu, self.wheel_radius, self.base_length)
         over = np.abs(wheels) > self.max_wheel_velocity
+        # cos θ and sin θ of the current headings: the collision check's offset centres and the
+        # Euler step use the same values, computed once
+        theta = self._poses[2]
+        trig = (np.cos(theta), np.sin(theta))
         if self.initializing:  # V2: no checks during the start-up phase, but it counts
             self._checker.iterations += 1
         else:
             self._checker.check(
-                self._poses, dxu, obstacles, self.max_wheel_velocity, wheels_over=over
+                self._poses, dxu, obstacles, self.max_wheel_velocity, wheels_over=over, trig=trig
             )
         self._iterations += 1
 
@@ -645,7 +649,7 @@ show_distance_rays, show_obstacles, use_distance_sensors
         if self._arena is not None:
             new_poses = self._arena.step(dxu, self._poses, t)
         else:
-            new_poses = _uni.integrate_unicycle(self._poses, dxu, self.time_step)
+            new_poses = _uni.integrate_unicycle(self._poses, dxu, self.time_step, trig=trig)
         if self.rps_version in ("0.0.0", "v1-master"):
             self._poses[...] = new_poses  # in place, as V1 (see get_poses)
         else:

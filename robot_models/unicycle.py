@@ -73,12 +73,13 @@ def uni_to_wheels(
         ``[φ̇_L; φ̇_R]`` [rad/s].
     """
     r, l = wheel_radius, base_length
-    return np.vstack(
-        (
-            1 / (2 * r) * (2 * dxu[0, :] - l * dxu[1, :]),
-            1 / (2 * r) * (2 * dxu[0, :] + l * dxu[1, :]),
-        )
-    )
+    v2, lw = 2 * dxu[0, :], l * dxu[1, :]
+    left = 1 / (2 * r) * (v2 - lw)
+    right = 1 / (2 * r) * (v2 + lw)
+    out = np.empty((2, left.shape[0]), dtype=np.result_type(left, right))  # np.vstack's result
+    out[0] = left
+    out[1] = right
+    return out
 
 
 def wheels_to_uni(
@@ -161,7 +162,13 @@ def clamp_uni(
     return out
 
 
-def integrate_unicycle(poses: np.ndarray, dxu: np.ndarray, dt: float = TIME_STEP) -> np.ndarray:
+def integrate_unicycle(
+    poses: np.ndarray,
+    dxu: np.ndarray,
+    dt: float = TIME_STEP,
+    *,
+    trig: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """One forward-Euler unicycle step with the pre-update heading, then θ wrapped to (−π, π].
 
     x ← x + dt·cos θ·v,  y ← y + dt·sin θ·v,  θ ← atan2(sin(θ + dt·ω), cos(θ + dt·ω)).
@@ -174,6 +181,9 @@ def integrate_unicycle(poses: np.ndarray, dxu: np.ndarray, dt: float = TIME_STEP
         ``[v; ω]`` [m/s; rad/s].
     dt : float
         Time step [s].
+    trig : ((N,), (N,)) arrays, optional
+        ``(np.cos(θ), np.sin(θ))`` of ``poses`` when the caller has them already (the
+        Robotarium's step computes them for its collision check).
 
     Returns
     -------
@@ -182,8 +192,9 @@ def integrate_unicycle(poses: np.ndarray, dxu: np.ndarray, dt: float = TIME_STEP
     """
     out = np.empty_like(poses, dtype=float)
     theta = poses[2, :]
-    out[0, :] = poses[0, :] + dt * np.cos(theta) * dxu[0, :]
-    out[1, :] = poses[1, :] + dt * np.sin(theta) * dxu[0, :]
+    cos, sin = (np.cos(theta), np.sin(theta)) if trig is None else trig
+    out[0, :] = poses[0, :] + dt * cos * dxu[0, :]
+    out[1, :] = poses[1, :] + dt * sin * dxu[0, :]
     th = theta + dt * dxu[1, :]
     out[2, :] = np.arctan2(np.sin(th), np.cos(th))
     return out

@@ -80,7 +80,7 @@ def track_states(tracks: list, times) -> tuple[np.ndarray, np.ndarray]:
 
 def _saturate(v: np.ndarray, v_max: float) -> np.ndarray:
     """Scale each column of ``v`` (2, N) [m/s] down to norm ``v_max`` where it is larger."""
-    norm = np.sqrt(np.sum(v * v, axis=0))
+    norm = np.sqrt(v[0] * v[0] + v[1] * v[1])  # np.sqrt(np.sum(v * v, axis=0)), same sum
     return v * np.minimum(1.0, v_max / np.maximum(norm, 1e-12))
 
 

@@ -23,8 +23,24 @@ def _count(where: str, name: str, value: Any, low: int = 0, high: int | None = N
     return check_int(f"{where}: {name}", value, low=low, high=high)
 
 
+_F64 = np.dtype(float)
+
+
 def _rows(where: str, name: str, value: Any, rows: int) -> np.ndarray:
-    """A finite ``(rows, N)`` float array (a copy is never made unless needed)."""
+    """A finite ``(rows, N)`` float array (a copy is never made unless needed).
+
+    A finite float64 ndarray of that shape is returned as it is (what ``as_array`` returns
+    for it) without ``as_array``'s general path; anything else goes through ``as_array``,
+    which converts it or raises the named error.
+    """
+    if (
+        type(value) is np.ndarray
+        and value.dtype is _F64
+        and value.ndim == 2
+        and value.shape[0] == rows
+        and np.isfinite(value).all()
+    ):
+        return value
     return as_array(f"{where}: {name}", value, (rows, None))
 
 

@@ -12,6 +12,11 @@ import numpy as np
 
 from harness.utilities._checks import _gain, _rows, _same_columns
 
+try:  # the ufunc np.clip applies to float arrays with both bounds (numpy >= 2), without its
+    from numpy._core.umath import clip as _clip  # Python-level dispatch
+except ImportError:  # pragma: no cover - other numpy layouts
+    _clip = np.clip
+
 __all__ = [
     "create_si_to_uni_dynamics",
     "create_si_to_uni_dynamics_with_backwards_motion",
@@ -62,7 +67,7 @@ def _si_to_uni_projection(dxi: np.ndarray, theta: np.ndarray, l: float, limit: f
     out = np.empty((2, dxi.shape[1]))
     out[0] = c * dxi[0] + s * dxi[1]
     out[1] = (1 / l) * (-s * dxi[0] + c * dxi[1])
-    np.clip(out[1], -limit, limit, out=out[1])
+    _clip(out[1], -limit, limit, out=out[1])  # np.clip(out[1], -limit, limit, out=out[1])
     return out
 
 

@@ -216,3 +216,41 @@ def test_empty_recorder_writes_only_its_time_base():
     log = RunLog("r", {}, 0)
     Recorder().into(log, "t_x")
     assert log.names() == ["t_x"] and log["t_x"].shape == (0,)
+
+
+def test_recorder_fast_paths_store_what_the_general_path_stores():
+    # a float into a float column and an array of the column's dtype and shape skip
+    # np.asarray; every other value goes the general way, errors and widening included
+    from analysis.runlog import Recorder
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for k in range(40):
+        rows.append(
+            {
+                "f": float(rng.normal()) if k % 3 else (np.nan if k % 2 else -0.0),
+                "a": rng.normal(size=(2, 3)),
+                "i": int(k),
+                "b": bool(k % 2),
+                "n": np.float64(k),
+                "view": rng.normal(size=(2, 6))[:, ::2],
+            }
+        )
+    rec = Recorder(capacity=4)
+    for k, row in enumerate(rows):
+        rec.append(k * 0.1, row)
+    for key in rows[0]:
+        want = np.stack([np.asarray(r[key]) for r in rows])
+        got = rec._cols[key][: len(rec)]
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), key
+    # shape errors keep their messages on both paths
+    with pytest.raises(ShapeError, match=r"signal 'a' has shape \(3, 2\)"):
+        rec.append(9.0, {**rows[0], "a": np.zeros((3, 2))})
+    with pytest.raises(ShapeError, match=r"signal 'f' has shape \(2,\)"):
+        rec.append(9.0, {**rows[0], "f": np.zeros(2)})
+    with pytest.raises(ShapeError, match=r"signal 'a' has shape \(\)"):
+        rec.append(9.0, {**rows[0], "a": 1.5})
+    assert len(rec) == len(rows)
+    # a float into an int column widens it, as stacking would
+    rec.append(9.0, {**rows[0], "i": 2.5})
+    assert rec._cols["i"].dtype == float and rec._cols["i"][len(rec) - 1] == 2.5

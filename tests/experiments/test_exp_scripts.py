@@ -193,3 +193,79 @@ def test_unicycle_barrier_option_filters_the_commands(monkeypatch):
     log = run_experiment("fig2-transport-v1", overrides=over).log
     assert seen and seen[0] == (2, 6)
     np.testing.assert_array_equal(log["x"][-1], log["x"][0])  # zero commands: nobody moved
+
+
+def test_harness_obstacles_read_from_the_table_equal_the_callables():
+    # the Robotarium's moving obstacles of a run read their state from the run's table at step
+    # times; every state (centre, velocity, radius) is what the config's callables give, bit
+    # for bit, at step times, between them, beyond the table and at non-finite times
+    from experiments.runner import HarnessHooks, _obstacle_functions
+    from harness.obstacles import MovingCircleObstacle
+
+    config = resolve_config(load_config(EXPERIMENTS["fig3-obstacles-v1"].config).data)
+    sheet = __import__("experiments.resolve", fromlist=["build_sheet"]).build_sheet(config)
+    hooks = HarnessHooks(config, sheet, np.random.default_rng(0))
+    r = hooks.make_robotarium(
+        number_of_robots=4, show_figure=False, sim_in_real_time=False,
+        initial_conditions=np.array(config["initial"]["poses"], dtype=float),
+    )  # fmt: skip
+    moving = [ob for ob in r.obstacles if isinstance(ob, MovingCircleObstacle)]
+    assert len(moving) == 1
+    ob = moving[0]
+    n_steps = round(config["duration_s"] / config["dt_s"])
+    pos, vel = _obstacle_functions(config["obstacles"][1], config["dt_s"], n_steps)
+    plain = MovingCircleObstacle(ob.radius, trajectory=pos, velocity=vel)
+    times = [k * 0.033 for k in range(0, n_steps + 1, 7)] + [n_steps * 0.033]
+    times += [0.0165, 30.0, (n_steps + 3) * 0.033, -0.033, 1e9]
+    for t in times:
+        got, want = ob.state(t), plain.state(t)
+        assert got[0].tobytes() == want[0].tobytes() and got[1].tobytes() == want[1].tobytes()
+        assert got[2] == want[2]
+    from formation.errors import NonFiniteError
+
+    for o in (ob, plain):  # not a step time: the callables, and their validation
+        with pytest.raises(NonFiniteError, match=r"trajectory\(t\) must be finite"):
+            o.state(np.nan)
+    # the states are fresh arrays: changing one leaves the table alone
+    a = ob.state(0.33)[0]
+    a[:] = 99.0
+    assert ob.state(0.33)[0].tobytes() == plain.state(0.33)[0].tobytes()
+
+
+def test_saturate_is_the_norm_formula_bit_for_bit():
+    from experiments.scripts.robotarium_transport import _saturate
+
+    rng = np.random.default_rng(3)
+    cases = [rng.normal(scale=0.2, size=(2, 9)) for _ in range(50)]
+    cases.append(
+        np.array(
+            [
+                [0.0, -0.0, 1e-200, 1e200, 0.13, np.nextafter(0.13, 1)],
+                [-0.0, 0.0, 1e-200, 1e200, 0.0, 0.0],
+            ]
+        )
+    )
+    for v in cases:
+        with np.errstate(over="ignore"):
+            norm = np.sqrt(np.sum(v * v, axis=0))
+            want = v * np.minimum(1.0, 0.13 / np.maximum(norm, 1e-12))
+            got = _saturate(v, 0.13)
+        assert got.tobytes() == want.tobytes()
+
+
+def test_sheet_edge_lengths_are_the_norm_of_the_edge_vectors():
+    # _update_sheet's stretch metric uses norm's formula written out: the same lengths
+    from experiments.runner import HarnessHooks
+
+    config = resolve_config(load_config(EXPERIMENTS["fig3-obstacles-v1"].config).data)
+    sheet = __import__("experiments.resolve", fromlist=["build_sheet"]).build_sheet(config)
+    hooks = HarnessHooks(config, sheet, np.random.default_rng(0))
+    rng = np.random.default_rng(5)
+    P = np.array(config["initial"]["positions"], dtype=float)
+    for k in range(4):
+        hooks._update_sheet(k, k * 0.033, P + rng.normal(scale=0.01, size=P.shape))
+        nodes = hooks._nodes
+        e = nodes[:, sheet.mesh.edges[:, 1]] - nodes[:, sheet.mesh.edges[:, 0]]
+        ell = np.linalg.norm(e, axis=0)
+        want = np.max(ell / sheet.mesh.edge_lengths())
+        assert hooks.sheet_metrics._cols["sheet_max_stretch"][k] == want
