@@ -192,3 +192,20 @@ def run(
     out.counts = dict(f.counts)
     out.median_call_s = float(np.median(times))
     return out
+
+
+def frame_case(rng, trial):
+    """A random obstacle-frame state: N = 1..11 robots, one obstacle (declared a_o 0, 0.1 or
+    0.15 m/s², at constant velocity or not), all pairs or none, one or both integrators."""
+    N = int(rng.integers(1, 12))
+    P = rng.uniform(-1.5, 1.5, (2, N))
+    V = rng.normal(0.0, 0.3, (2, N)) * (rng.random() < 0.8)  # sometimes all at rest
+    beta = np.full(N, 0.5) if trial % 3 else rng.uniform(0.3, 1.0, N)
+    dt = (0.01, 0.033, 0.02)[trial % 3]
+    a_o = (0.0, 0.1, 0.15)[trial % 3] if trial % 7 else 0.0
+    center, v_o = rng.uniform(-0.5, 0.5, 2), rng.normal(0.0, 0.3, 2)
+    i, j = (x.astype(np.intp) for x in np.triu_indices(N, 1))
+    if trial % 5 == 0:
+        i, j = i[:0], j[:0]
+    cs = ((0.5,), (1.0,), (0.5, 1.0))[trial % 3]
+    return (P, V, beta, dt, 3.0, (i, j), 0.15, center, v_o, a_o, 0.245, 0, cs)

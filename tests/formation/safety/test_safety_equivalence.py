@@ -16,25 +16,11 @@ and backup, array by array with the frozen copy.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-
-def _load(name, file):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-S = _load("_safety_scenarios", "_scenarios.py")
-T = _load("_safety_twin", "_twin.py")
+from . import _scenarios as S
+from . import _twin as T
 
 CASES = [
     # (kind, n, steps, integrator, noise)
@@ -187,23 +173,6 @@ def test_row_kernels_bit_equal_to_previous_implementation():
                     assert np.array_equal(np.signbit(a), np.signbit(b)), (trial, key)
 
 
-def _frame_case(rng, trial):
-    """A random obstacle-frame state: N = 1..11 robots, one obstacle (declared a_o 0, 0.1 or
-    0.15 m/s², at constant velocity or not), all pairs or none, one or both integrators."""
-    N = int(rng.integers(1, 12))
-    P = rng.uniform(-1.5, 1.5, (2, N))
-    V = rng.normal(0.0, 0.3, (2, N)) * (rng.random() < 0.8)  # sometimes all at rest
-    beta = np.full(N, 0.5) if trial % 3 else rng.uniform(0.3, 1.0, N)
-    dt = (0.01, 0.033, 0.02)[trial % 3]
-    a_o = (0.0, 0.1, 0.15)[trial % 3] if trial % 7 else 0.0
-    center, v_o = rng.uniform(-0.5, 0.5, 2), rng.normal(0.0, 0.3, 2)
-    i, j = (x.astype(np.intp) for x in np.triu_indices(N, 1))
-    if trial % 5 == 0:
-        i, j = i[:0], j[:0]
-    cs = ((0.5,), (1.0,), (0.5, 1.0))[trial % 3]
-    return (P, V, beta, dt, 3.0, (i, j), 0.15, center, v_o, a_o, 0.245, 0, cs)
-
-
 def _same_rows(ra, rb, where):
     assert set(ra) <= set(rb), where
     for key, a in ra.items():
@@ -225,7 +194,7 @@ def test_frame_kernels_bit_equal_to_previous_implementation():
 
     rng = np.random.default_rng(11)
     for trial in range(150):
-        args = _frame_case(rng, trial)
+        args = S.frame_case(rng, trial)
         P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
         N = P.shape[1]
         U0 = rng.uniform(-1.0, 1.0, (2, N))
@@ -260,7 +229,7 @@ def test_frame_cut_rows_do_not_reuse_a_changed_input():
     from formation.safety import moving as new
 
     rng = np.random.default_rng(5)
-    args = _frame_case(rng, 1)
+    args = S.frame_case(rng, 1)
     P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
     st = new.FrameState(*args)
     check = new.FrameCheck(P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs, state=st)
@@ -279,7 +248,7 @@ def test_frame_margin_counts_nan_as_failed_per_input():
     from formation.safety import moving as new
 
     rng = np.random.default_rng(2)
-    args = _frame_case(rng, 2)
+    args = S.frame_case(rng, 2)
     P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, _index, cs = args
     check = new.FrameCheck(P, V, beta, dt, gain, pairs, d_min, c, v_o, a_o, D, cs)
     Us = rng.uniform(-0.5, 0.5, (3, 2, P.shape[1]))

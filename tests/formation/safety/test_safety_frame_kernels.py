@@ -8,30 +8,15 @@ implementation at every call (``_twin.Twin``).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from formation.safety import moving as mv
 
+from . import _scenarios as S
+from . import _twin as T
+
 numba = pytest.importorskip("numba")
-
-
-def _load(name, file):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-S = _load("_safety_scenarios", "_scenarios.py")
-T = _load("_safety_twin", "_twin.py")
-E = _load("_safety_equivalence_cases", "test_safety_equivalence.py")
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +53,7 @@ def _checks(args, fk):
 def test_frame_margin_kernel_bit_equal_to_numpy(fk):
     rng = np.random.default_rng(23)
     for trial in range(300):
-        args = E._frame_case(rng, trial)
+        args = S.frame_case(rng, trial)
         ref, new = _checks(args, fk)
         N = args[0].shape[1]
         scale = (0.3, 1.0, 3.0)[trial % 3]  # well inside, at and outside the box
@@ -94,7 +79,7 @@ def test_frame_state_kernel_bit_equal_to_numpy(fk):
     check's pair distances) and the exact check's targets built on them."""
     rng = np.random.default_rng(37)
     for trial in range(300):
-        args = E._frame_case(rng, trial)
+        args = S.frame_case(rng, trial)
         if trial % 9 == 4:  # a robot exactly at the obstacle's centre, one at rest in its frame
             args[0][:, 0] = args[7]
             args[1][:, -1] = args[8]
@@ -110,7 +95,7 @@ def test_frame_state_kernel_refuses_coincident_robots(fk):
     """Two robots at one point: the numpy path's named error, with the kernels too."""
     from formation.errors import FormationError
 
-    args = E._frame_case(np.random.default_rng(3), 1)
+    args = S.frame_case(np.random.default_rng(3), 1)
     args[0][:, 1] = args[0][:, 0]
     with pytest.raises(FormationError, match="robots 0 and 1 are at the same position"):
         mv.FrameState(*args, kernels=fk)
@@ -122,7 +107,7 @@ def test_frame_rows_kernel_bit_equal_to_numpy(fk):
     the exact check evaluated the same input (the numpy path then reuses its terms)."""
     rng = np.random.default_rng(31)
     for trial in range(300):
-        args = E._frame_case(rng, trial)
+        args = S.frame_case(rng, trial)
         N = args[0].shape[1]
         ref, new = mv.FrameState(*args), mv.FrameState(*args, kernels=fk)
         U0 = (0.3, 1.0, 3.0)[trial % 3] * rng.uniform(-1.0, 1.0, (2, N))
@@ -140,7 +125,7 @@ def test_frame_rows_kernel_bit_equal_to_numpy(fk):
 def test_frame_margin_kernel_nan_and_views(fk):
     """A NaN fails its own input only (-inf); strided and read-only inputs give the same."""
     rng = np.random.default_rng(4)
-    args = E._frame_case(rng, 2)
+    args = S.frame_case(rng, 2)
     ref, new = _checks(args, fk)
     N = args[0].shape[1]
     Us = rng.uniform(-0.5, 0.5, (4, 2, N))
@@ -162,7 +147,7 @@ def test_frame_margin_kernel_sees_a_changed_expression(fk, monkeypatch):
     """The comparison above can fail: the rows' targets changed in their last bit change the
     margins."""
     rng = np.random.default_rng(7)
-    args = E._frame_case(rng, 4)
+    args = S.frame_case(rng, 4)
     ref, new = _checks(args, fk)
     Us = rng.uniform(-1.0, 1.0, (7, 2, args[0].shape[1]))
     kargs = list(new._kargs)
@@ -202,6 +187,6 @@ def test_frame_kernels_copy_as_themselves_and_pickle_as_a_reload(fk):
 
     assert copy.copy(fk) is fk and copy.deepcopy(fk) is fk
     assert pickle.loads(pickle.dumps(fk)) is fk
-    args = E._frame_case(np.random.default_rng(1), 1)
+    args = S.frame_case(np.random.default_rng(1), 1)
     st = pickle.loads(pickle.dumps(mv.FrameState(*args, kernels=fk)))
     assert st._kern is fk and _same(st.h_p, mv.FrameState(*args).h_p)

@@ -8,7 +8,6 @@ option's refusals and fallbacks: ``kernels="numba"`` without numba raises the na
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 import subprocess
@@ -26,20 +25,10 @@ from formation.safety import filter as F
 from formation.safety.arena import _NORMALS
 from formation.safety.problem import stacked_values
 
+from . import _scenarios as S
+from . import _twin as T
+
 numba = pytest.importorskip("numba")
-
-
-def _load(name, file):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-S = _load("_safety_scenarios", "_scenarios.py")
-T = _load("_safety_twin", "_twin.py")
 
 
 @pytest.fixture(scope="module")

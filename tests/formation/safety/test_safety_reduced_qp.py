@@ -10,9 +10,6 @@ the reduced answer violates).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -25,16 +22,7 @@ from formation.safety.solvers import QPSolver
 pytest.importorskip("daqp")
 
 
-def _load(name, file):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-S = _load("_safety_scenarios", "_scenarios.py")
+from . import _scenarios as S
 
 
 def _same(ra, rb) -> bool:

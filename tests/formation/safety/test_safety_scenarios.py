@@ -14,25 +14,9 @@ clearance is recomputed from the true state in ``_scenarios.run``.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 
-
-def _load_scenarios():
-    name = "_safety_scenarios"
-    if name not in sys.modules:
-        path = Path(__file__).with_name("_scenarios.py")
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-S = _load_scenarios()
+from . import _scenarios as S
 
 TOL = 1e-3
 

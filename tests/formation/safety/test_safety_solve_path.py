@@ -13,10 +13,7 @@ checked in test_safety_equivalence.py.
 
 from __future__ import annotations
 
-import importlib.util
 import struct
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,17 +22,7 @@ import formation.safety.filter as F
 from formation.safety import Obstacle, SafetyFilter, SafetyProblem
 from formation.safety.problem import stacked_values
 
-
-def _load(name, file):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-S = _load("_safety_scenarios", "_scenarios.py")
+from . import _scenarios as S
 
 
 def _bits(v: float) -> bytes:
