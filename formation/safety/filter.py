@@ -506,6 +506,8 @@ class SafetyFilter:
         self._rows_cache: dict = {}
         self._robb_cache: dict = {}
         self._checked_radii: np.ndarray | None = None
+        self._obs_last: ObstacleSet | None = None
+        self._static_obs: tuple | None = None  # (set, margins, (sidx, centers, odmin)), last set
         self._n: int | None = None
         self._last_u: np.ndarray | None = None
         self._last_kept = False
@@ -778,11 +780,11 @@ class SafetyFilter:
             raise ShapeError("P must have at least one robot column, got shape (2, 0)")
         V = as_array("V", V, (2, N))
         Uf = as_array("U_nominal", U_nominal, (2, N))
-        obs = obstacle_set(obstacles)
-        if obs.radii is not self._checked_radii:
+        # the same set while the same Obstacle objects (or the same ObstacleSet) come back
+        obs = self._obs_last = obstacle_set(obstacles, self._obs_last)
+        if obs.radii is not self._checked_radii:  # read-only radii: checked once per array
             self._check_margins(obs)
-            if isinstance(obstacles, ObstacleSet):  # read-only radii: checked once
-                self._checked_radii = obs.radii
+            self._checked_radii = obs.radii
         if obs.size:
             d2 = ((P[:, :, None] - obs.centers[:, None, :]) ** 2).sum(axis=0)
             if d2.min() < _COINCIDENT_M**2:
@@ -901,13 +903,22 @@ class SafetyFilter:
             if self.d_min is not None and N >= 2
             else (np.zeros(0, np.intp), np.zeros(0, np.intp))
         )
-        st = obs.static if M else np.zeros(0, bool)
-        sidx = np.flatnonzero(st)
-        centers = obs.centers[:, sidx]
-        if self.obstacle_d_min is not None:
-            odmin = np.full(sidx.size, self.obstacle_d_min)
+        # the static obstacles' arrays, once per set (an ObstacleSet never changes) and margins
+        key = (self.obstacle_d_min, self.robot_radius, self.obstacle_margin)
+        cached = self._static_obs
+        if cached is not None and cached[0] is obs and cached[1] == key:
+            sidx, centers, odmin = cached[2]
         else:
-            odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
+            st = obs.static if M else np.zeros(0, bool)
+            sidx = np.flatnonzero(st)
+            centers = obs.centers[:, sidx]
+            if self.obstacle_d_min is not None:
+                odmin = np.full(sidx.size, self.obstacle_d_min)
+            else:
+                odmin = obs.radii[sidx] + self.robot_radius + self.obstacle_margin
+            for arr in (sidx, centers, odmin):
+                arr.setflags(write=False)
+            self._static_obs = (obs, key, (sidx, centers, odmin))
         d_min = self.d_min if self.d_min is not None else 0.0
         kern = self._kern
         Ub = _backup.backup_input(V, self._brake, self._dt, kern)

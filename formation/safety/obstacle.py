@@ -50,12 +50,12 @@ class Obstacle:
     ) -> None:
         if radius is None:
             raise RangeError("Obstacle radius must be given (a positive number in m), got None")
-        c = as_array("Obstacle center", center, (2,))
-        v = as_array("Obstacle velocity", velocity, (2,))
+        # copies, read-only: the caller's arrays stay theirs, and an Obstacle never changes
+        # (the filter reuses the ObstacleSet of a repeated list of the same Obstacle objects)
+        c = _frozen(as_array("Obstacle center", center, (2,)))
+        v = _frozen(as_array("Obstacle velocity", velocity, (2,)))
         r = check_scalar("Obstacle radius", radius, low=0.0, low_open=True)
         a = check_scalar("Obstacle accel_max", accel_max, low=0.0)
-        c.setflags(write=False)
-        v.setflags(write=False)
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "velocity", v)
         object.__setattr__(self, "radius", r)
@@ -93,6 +93,9 @@ class ObstacleSet:
     velocities: np.ndarray | None = None
     radii: np.ndarray | None = None
     accels: np.ndarray | None = None
+
+    #: the Obstacle objects the set was built from by :func:`obstacle_set` (else None)
+    _items = None
 
     def __post_init__(self) -> None:
         c = _frozen(as_array("ObstacleSet centers", self.centers, (2, None)))
@@ -172,10 +175,27 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
 _EMPTY = ObstacleSet(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0), np.zeros(0))
 
 
-def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
-    """Validate obstacles given as :class:`Obstacle` or ``(center, velocity, radius)`` triples."""
+def obstacle_set(
+    obstacles: Iterable[Any] | ObstacleSet = (), last: ObstacleSet | None = None
+) -> ObstacleSet:
+    """Validate obstacles given as :class:`Obstacle` or ``(center, velocity, radius)`` triples.
+
+    ``last``: a set this function returned before.  When ``obstacles`` is a list or tuple of
+    the very :class:`Obstacle` objects ``last`` was built from (the same objects in the same
+    order), ``last`` itself is returned: an Obstacle is immutable (frozen, read-only copies of
+    its arrays), so the set would be the same.  A caller that passes the same obstacles every
+    cycle then gets the same set, with its per-set terms (:attr:`ObstacleSet.static`) computed
+    once."""
     if isinstance(obstacles, ObstacleSet):
         return obstacles
+    if last is not None and type(obstacles) in (list, tuple):
+        items = last._items
+        if (
+            items is not None
+            and len(obstacles) == len(items)
+            and all(a is b for a, b in zip(obstacles, items))
+        ):
+            return last
     if isinstance(obstacles, Obstacle):
         obstacles = (obstacles,)
     try:
@@ -212,7 +232,10 @@ def obstacle_set(obstacles: Iterable[Any] | ObstacleSet = ()) -> ObstacleSet:
     accels = np.array([o.accel_max for o in out])
     for arr in (centers, velocities, radii, accels):
         arr.setflags(write=False)
-    return ObstacleSet._trusted(centers, velocities, radii, accels)
+    out_set = ObstacleSet._trusted(centers, velocities, radii, accels)
+    if all(type(ob) is Obstacle for ob in items):  # built from Obstacle objects only: reusable
+        object.__setattr__(out_set, "_items", tuple(items))
+    return out_set
 
 
 class ObstacleBarrier(PairBarrier):

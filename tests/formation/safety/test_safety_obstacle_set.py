@@ -8,6 +8,7 @@ import pytest
 
 from formation.errors import HarnessError, NonFiniteError, RangeError, ShapeError
 from formation.safety import Obstacle, ObstacleMarginError, ObstacleSet, SafetyFilter
+from formation.safety.obstacle import obstacle_set
 
 
 def test_arrays_are_copied_read_only_and_defaults_filled():
@@ -111,3 +112,70 @@ def test_an_explicit_margin_below_a_radius_is_refused_for_a_set_too():
         f.filter(P, np.zeros((2, 2)), np.zeros((2, 2)), ObstacleSet([[0.0], [0.0]], radii=[0.3]))
     ok = ObstacleSet([[0.0], [0.0]], radii=[0.1])
     assert f.filter(P, np.zeros((2, 2)), np.zeros((2, 2)), ok).status == "nominal"
+
+
+def test_an_obstacle_copies_its_arrays_and_leaves_the_callers_writable():
+    c, v = np.array([0.3, -0.2]), np.array([0.0, 0.1])
+    ob = Obstacle(c, v, 0.16)
+    c[0], v[1] = 9.0, 9.0  # the caller's arrays stay writable and are not the obstacle's
+    assert ob.center.tolist() == [0.3, -0.2] and ob.velocity.tolist() == [0.0, 0.1]
+    for arr in (ob.center, ob.velocity):
+        with pytest.raises(ValueError):
+            arr[0] = 1.0
+
+
+def test_the_same_obstacle_objects_give_the_same_set_and_new_ones_a_new_set():
+    a, b = Obstacle((0.0, 0.0), (0.0, 0.0), 0.16), Obstacle((1.0, 0.0), (0.2, 0.0), 0.1)
+    first = obstacle_set([a, b])
+    assert obstacle_set([a, b], first) is first  # list or tuple, the very same objects
+    assert obstacle_set((a, b), first) is first
+    for other in ([b, a], [a], [a, b, a], [a, Obstacle((1.0, 0.0), (0.2, 0.0), 0.1)]):
+        new = obstacle_set(other, first)
+        assert new is not first
+        np.testing.assert_array_equal(new.radii, [o.radius for o in other])
+    # triples are not reusable (their arrays may change between calls): a new set each time
+    c = np.array([0.5, 0.5])
+    triples = [(c, (0.0, 0.0), 0.2)]
+    t1 = obstacle_set(triples)
+    c[0] = -0.5
+    t2 = obstacle_set(triples, t1)
+    assert t2 is not t1 and t2.centers[0, 0] == -0.5 and t1.centers[0, 0] == 0.5
+
+
+def test_the_filter_reuses_a_repeated_obstacle_list_and_follows_a_new_one():
+    """Passing the same list every cycle gives the answers of passing a new list of equal
+    obstacles every cycle, and of the ObstacleSet; a list with a moved obstacle is followed."""
+    P = np.array([[-0.5, 0.5, 0.0], [0.0, 0.0, 0.6]])
+    V = np.array([[0.3, -0.3, 0.0], [0.0, 0.0, -0.3]])
+    U = np.array([[0.8, -0.8, 0.0], [0.0, 0.0, -0.8]])
+
+    def objects(x):
+        return [Obstacle((x, 0.25), (0.0, 0.0), 0.1), Obstacle((0.9, -0.6), (0.0, 0.0), 0.12)]
+
+    same, fresh, as_set = (SafetyFilter(d_min=0.15, accel_max=1.0) for _ in range(3))
+    kept = objects(0.0)
+    for _ in range(3):
+        rs = same.filter(P, V, U, kept)
+        rf = fresh.filter(P, V, U, objects(0.0))
+        ro = as_set.filter(P, V, U, ObstacleSet([[0.0, 0.9], [0.25, -0.6]], radii=[0.1, 0.12]))
+        assert rs.status == rf.status == ro.status and rs.status != "nominal"
+        assert rs.u.tobytes() == rf.u.tobytes() == ro.u.tobytes()
+    moved = objects(-0.5)  # the first obstacle now sits between robots 0 and 2
+    r_moved = same.filter(P, V, U, moved)
+    r_ref = fresh.filter(P, V, U, objects(-0.5))  # the same history (last input) as `same`
+    assert r_moved.u.tobytes() == r_ref.u.tobytes() and r_moved.status == r_ref.status
+    assert r_moved.u.tobytes() != rs.u.tobytes()
+
+
+def test_a_changed_obstacle_margin_is_followed_for_the_same_set():
+    obs = ObstacleSet([[0.0], [0.32]], radii=[0.16])  # D_min 0.245 m, then 0.275 m
+    P, V = np.array([[0.0], [0.0]]), np.array([[0.0], [0.2]])  # inside the safe set for both
+    U = np.array([[0.0], [1.0]])
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    r1 = f.filter(P, V, U, obs)
+    f.obstacle_margin = 0.06  # a public attribute: the static-obstacle arrays follow it
+    r2 = f.filter(P, V, U, obs)
+    g = SafetyFilter(d_min=0.15, accel_max=1.0, obstacle_margin=0.06)
+    assert r2.u.tobytes() == g.filter(P, V, U, obs).u.tobytes()
+    assert r1.status == r2.status == "optimal"
+    assert r1.u[1, 0] > r2.u[1, 0]  # the larger margin holds the robot back harder
