@@ -25,7 +25,7 @@ import numpy as np
 
 import harness.robotarium as robotarium
 from formation import FormationController, Gains
-from formation.safety import ObstacleSet, SafetyFilter
+from formation.safety import ObstacleSet, SafetyFilter, prepare_kernels
 from harness.utilities.barrier_certificates import create_unicycle_barrier_certificate_with_boundary
 from harness.utilities.transformations import create_si_to_uni_mapping
 
@@ -120,6 +120,8 @@ def main(config: dict, hooks=None) -> dict:
         if solver is not None:
             options["solver"] = solver
         safety = SafetyFilter(**options)
+        if options.get("kernels", "auto") == "auto":
+            prepare_kernels(n_steps)  # a long run: the compiled kernels from the first cycle
     obstacles = list(config.get("obstacles", []))
 
     make = getattr(hooks, "make_robotarium", None)

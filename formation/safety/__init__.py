@@ -15,6 +15,7 @@ from formation.safety.filter import (
     SafetyFilter,
     SafetyResult,
     SensingRadiusError,
+    prepare_kernels,
 )
 from formation.safety.obstacle import Obstacle, ObstacleBarrier, ObstacleSet, obstacle_set
 from formation.safety.overstretch import OverstretchBarrier
@@ -49,4 +50,5 @@ __all__ = [
     "cvxopt_qp",
     "make_solver",
     "obstacle_set",
+    "prepare_kernels",
 ]

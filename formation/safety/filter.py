@@ -184,6 +184,23 @@ class SafetyResult:
         return self.problem.worst_hard_h
 
 
+def prepare_kernels(expected_calls: int) -> bool:
+    """Load the compiled kernels now when a run will call its filters more than
+    ``_AUTO_KERNELS_AFTER`` (1000) times; returns whether they are loaded.
+
+    A filter with ``kernels="auto"`` (the default) uses numba at once when the process has
+    loaded it, else from its 1001st call, so that a short run does not pay the import and the
+    cache load (≈ 1.5 s of CPU).  A script that knows its number of control cycles calls this
+    once before its first ``filter`` call: a long run then takes the kernels from the first
+    cycle, and the numbers are the same (the two paths agree bit for bit).  Without numba, or
+    when numba cannot compile the kernels, it returns False and the filters stay on the numpy
+    path, as ``"auto"`` does (an exported testbed script runs there)."""
+    n = check_int("expected_calls", expected_calls, low=0)
+    if n <= _AUTO_KERNELS_AFTER:
+        return _kernels.loaded() is not None
+    return _kernels.resolve("auto") is not None
+
+
 def _opt_scalar(name, value, **kw):
     return None if value is None else check_scalar(name, value, **kw)
 

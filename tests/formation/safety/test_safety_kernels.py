@@ -533,11 +533,61 @@ def test_auto_switches_to_the_kernels_after_its_calls_without_a_change(kern, mon
     assert f.kernels_in_use == "numba"
 
 
+def test_prepare_kernels_loads_them_for_a_long_run_only(kern, monkeypatch):
+    """``prepare_kernels(n)``: more than ``_AUTO_KERNELS_AFTER`` calls load the kernels, and a
+    filter created then uses them from its first call; fewer leave the process as it is; without
+    numba it answers False and the filter stays on the numpy path."""
+    import formation.safety.filter as F
+    from formation.safety import prepare_kernels
+
+    loads = []
+
+    def load():
+        loads.append(1)
+        return kern
+
+    monkeypatch.setattr(_kernels, "_LOADED", None)
+    monkeypatch.setattr(_kernels, "load", load)
+    P0, goals = S.swap_start(6)
+    V0 = np.zeros_like(P0)
+    U0 = S.nominal(P0, V0, goals)
+    assert prepare_kernels(F._AUTO_KERNELS_AFTER) is False and loads == []
+    f = SafetyFilter(d_min=0.15, accel_max=1.0)
+    f.filter(P0, V0, U0)
+    assert f.kernels_in_use == "numpy"
+    assert prepare_kernels(F._AUTO_KERNELS_AFTER + 1) is True and loads == [1]
+    monkeypatch.setattr(_kernels, "_LOADED", kern)  # what load() leaves behind
+    g = SafetyFilter(d_min=0.15, accel_max=1.0)
+    g.filter(P0, V0, U0)
+    assert g.kernels_in_use == "numba"
+    assert prepare_kernels(10) is True  # loaded already: said so, nothing loaded again
+    assert loads == [1]
+
+    def no_numba():
+        raise ImportError("No module named 'numba'")
+
+    monkeypatch.setattr(_kernels, "_LOADED", None)
+    monkeypatch.setattr(_kernels, "load", no_numba)
+    assert prepare_kernels(10_000) is False
+    h = SafetyFilter(d_min=0.15, accel_max=1.0)
+    h.filter(P0, V0, U0)
+    assert h.kernels_in_use == "numpy"
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True, "1000", None])
+def test_prepare_kernels_refuses_a_bad_call_count(bad):
+    from formation.safety import prepare_kernels
+
+    with pytest.raises(RangeError, match="expected_calls must be an integer"):
+        prepare_kernels(bad)
+
+
 def test_numba_is_not_imported_with_the_package():
     code = (
         "import sys, formation, formation.safety\n"
-        "from formation.safety import SafetyFilter\n"
+        "from formation.safety import SafetyFilter, prepare_kernels\n"
         "SafetyFilter(d_min=0.15)\n"
+        "prepare_kernels(1000)\n"  # a short run: nothing loaded
         "print('numba' in sys.modules)\n"
     )
     out = subprocess.run(
