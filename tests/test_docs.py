@@ -50,7 +50,11 @@ SKIP = [
     (r"^python tools/mutation_check\.py\b", "runs the test suite once per planted bug (minutes)"),
     (r"^for i in .*\bpytest\b", "runs the test files 20 times (about half an hour)"),
     (r"^docker\b", "needs Docker; tests/experiments/test_exp_docker.py checks the Dockerfile"),
-    (r"^harness regress$", "CI's .ci/run runs `harness regress` itself, right after the tests"),
+    (
+        r"^harness regress$",
+        "the same comparison with analysis/golden runs in pytest "
+        "(tests/experiments/test_exp_determinism.py)",
+    ),
     (
         r"^(python3\.10 -m venv|~/robotarium-py310/)",
         "a Python 3.10 interpreter and packages from the network; tests/export runs this check "
