@@ -21,6 +21,15 @@ from harness.utilities import barrier_certificates as hb
 rb = pytest.importorskip("rps.utilities.barrier_certificates")
 
 ARENA = np.array([-1.6, 1.6, -1.0, 1.0])
+#: The certificates' QP solved exactly (quadprog, a dual active-set method) wherever a test
+#: claims "the exact QP" or rps's tolerance: piqp, the default, stops at its interior-point
+#: tolerances, which bound the duality measure of the problem it scales, not the distance to
+#: the optimum (on a differential-drive QP of objective curvature 2.4e-4 it ended 2.3e-5 rad/s
+#: inside an active wheel bound, 1.5e-8 above the optimal objective: the complementarity
+#: z·s = 6.7e-4 · 2.3e-5 of that bound, while piqp reported a gap of 1.5e-9).  The default
+#: solver is held to its accuracy on fixed cases in
+#: test_default_solver_is_within_its_accuracy_of_the_exact_solver.
+EXACT = {"solver": "quadprog"}
 
 
 # -- independent reference ----------------------------------------------------------------------
@@ -78,7 +87,8 @@ def objective(u, nominal):
 
 
 def check_exact(ours, exact, nominal, G, h):
-    """Ours is the optimum up to piqp's tolerances (duality gap 1e-8, feasibility 1e-8).
+    """Ours (solved by :data:`EXACT`) is the optimum: both sides are exact active-set solutions
+    of independently built QPs, equal up to rounding, far inside ``tol``.
 
     With P = 2I, ‖u − u*‖² ≤ f(u) − f(u*) ≤ tol, hence the distance bound √tol.
     """
@@ -140,7 +150,7 @@ def check_against_rps(ours, ref, nominal, G, h):
 @given(scene(min_n=2))
 def test_si_certificate_is_the_exact_qp_and_agrees_with_rps(data):
     x, u = data
-    ours = hb.create_single_integrator_barrier_certificate()(u, x)
+    ours = hb.create_single_integrator_barrier_certificate(**EXACT)(u, x)
     ref = rb.create_single_integrator_barrier_certificate()(u.copy(), x.copy())
     nominal = clip_columns(u, 0.2)
     G, h = reference_rows(x, 100, 0.17)
@@ -152,7 +162,7 @@ def test_si_certificate_is_the_exact_qp_and_agrees_with_rps(data):
 @given(scene())
 def test_si_certificate_with_boundary_is_the_exact_qp_and_agrees_with_rps(data):
     x, u = data
-    ours = hb.create_single_integrator_barrier_certificate_with_boundary()(u, x)
+    ours = hb.create_single_integrator_barrier_certificate_with_boundary(**EXACT)(u, x)
     ref = rb.create_single_integrator_barrier_certificate_with_boundary()(u.copy(), x.copy())
     nominal = clip_columns(u, 0.2)
     G, h = reference_rows(x, 100, 0.17, ARENA)
@@ -164,7 +174,7 @@ def test_si_certificate_with_boundary_is_the_exact_qp_and_agrees_with_rps(data):
 @given(scene(min_n=2))
 def test_si_certificate2_uses_the_unsafe_gain_inside_the_unsafe_set(data):
     x, u = data
-    ours = hb.create_single_integrator_barrier_certificate2()(u, x)
+    ours = hb.create_single_integrator_barrier_certificate2(**EXACT)(u, x)
     ref = rb.create_single_integrator_barrier_certificate2()(u.copy(), x.copy())
     nominal = clip_columns(u, 0.2)
     G, h = reference_rows(x, 100, 0.17, unsafe_gain=1e6)
@@ -215,7 +225,7 @@ def check_unicycle(ours, ref, expected, nominal, G, h, poses, l):
 @given(uni_scene(min_n=2))
 def test_unicycle_certificate_matches_reference_and_rps(data):
     poses, dxu = data
-    ours = hb.create_unicycle_barrier_certificate()(dxu, poses)
+    ours = hb.create_unicycle_barrier_certificate(**EXACT)(dxu, poses)
     ref = rb.create_unicycle_barrier_certificate()(dxu.copy(), poses.copy())
     expected, nominal, G, h = unicycle_reference(dxu, poses, 0.05, 0.17)
     check_unicycle(ours, ref, expected, nominal, G, h, poses, 0.05)
@@ -224,7 +234,7 @@ def test_unicycle_certificate_matches_reference_and_rps(data):
 @given(uni_scene())
 def test_unicycle_certificate_with_boundary_matches_reference_and_rps(data):
     poses, dxu = data
-    ours = hb.create_unicycle_barrier_certificate_with_boundary()(dxu, poses)
+    ours = hb.create_unicycle_barrier_certificate_with_boundary(**EXACT)(dxu, poses)
     ref = rb.create_unicycle_barrier_certificate_with_boundary()(dxu.copy(), poses.copy())
     expected, nominal, G, h = unicycle_reference(dxu, poses, 0.05, 0.17, ARENA)
     check_unicycle(ours, ref, expected, nominal, G, h, poses, 0.05)
@@ -241,7 +251,7 @@ def test_unicycle_certificate_forwards_magnitude_limit():
 @given(uni_scene(min_n=2, max_n=6))
 def test_unicycle_certificate2_matches_reference_and_rps(data):
     poses, dxu = data
-    ours = hb.create_unicycle_barrier_certificate2()(dxu, poses)
+    ours = hb.create_unicycle_barrier_certificate2(**EXACT)(dxu, poses)
     ref = rb.create_unicycle_barrier_certificate2()(dxu.copy(), poses.copy())
     l = 0.05
     c, s = np.cos(poses[2]), np.sin(poses[2])
@@ -327,7 +337,7 @@ def test_differential_drive_with_boundary_is_the_exact_qp_and_agrees_with_rps(da
     H, f, G, h, D, Lm, _ = dd_reference(dxu, poses, ARENA)
     bound = np.full(f.size, 12.5)
     exact = qpsolvers.solve_qp(H, f, G, h, lb=-bound, ub=bound, solver="quadprog")
-    cert = hb.create_unicycle_differential_drive_barrier_certificate_with_boundary()
+    cert = hb.create_unicycle_differential_drive_barrier_certificate_with_boundary(**EXACT)
     if exact is None:  # genuinely infeasible (robots too close for the robust margin)
         with pytest.raises(InfeasibleSafetyQP, match="has no solution"):
             cert(dxu, poses)
@@ -354,6 +364,41 @@ def test_differential_drive_with_boundary_is_the_exact_qp_and_agrees_with_rps(da
         # rps feasible and converged: ours is no worse, rps within cvxopt's relative gap
         assert obj(phi) <= obj(phi_ref) + 1e-7
         assert obj(phi_ref) - obj(phi) <= 1e-2 * abs(obj(phi)) + 1e-7
+
+
+#: (seed, N) of the fixed accuracy cases: the random-profile example where piqp ended 2.3e-5
+#: rad/s inside a wheel bound, and a spread of crowded and sparse scenes
+_ACCURACY_CASES = [(s, n) for s in range(12) for n in (1, 3, 6)]
+
+
+@pytest.mark.parametrize(("seed", "n"), _ACCURACY_CASES)
+def test_default_solver_is_within_its_accuracy_of_the_exact_solver(seed, n):
+    """The default solver (piqp at its default tolerances) against the exact solver on the same
+    certificates: within 1e-4 in every command (the docs' "about 1e-8" tolerance gives
+    √1e-8 = 1e-4 on a unit-curvature objective), never less safe.  Fixed cases: an accuracy
+    record of the default, not a bound proved for every state (see :data:`EXACT`)."""
+    rng = np.random.default_rng(seed)
+    x = np.vstack((rng.uniform(-1.5, 1.5, n), rng.uniform(-0.9, 0.9, n)))
+    poses = np.vstack((x, rng.uniform(-np.pi, np.pi, n)))
+    dxu = np.vstack((rng.uniform(-0.2, 0.2, n), rng.uniform(-3.6, 3.6, n)))
+    u = rng.uniform(-0.3, 0.3, (2, n))
+    if seed == 0 and n == 1:  # the random-profile example (differential drive, boundary)
+        poses = np.array([[0.32998934], [-0.82927438], [1.24437907]])
+        dxu = np.array([[-0.1028217], [-2.69286623]])
+    makers = [
+        (hb.create_unicycle_differential_drive_barrier_certificate_with_boundary, dxu, poses),
+        (hb.create_unicycle_barrier_certificate_with_boundary, dxu, poses),
+        (hb.create_single_integrator_barrier_certificate_with_boundary, u, x),
+    ]
+    for make, cmd, state in makers:
+        try:
+            exact = make(**EXACT)(cmd, state)
+        except InfeasibleSafetyQP:
+            with pytest.raises(InfeasibleSafetyQP):
+                make()(cmd, state)
+            continue
+        default = make()(cmd, state)
+        np.testing.assert_allclose(default, exact, rtol=0, atol=1e-4, err_msg=make.__name__)
 
 
 def test_differential_drive_without_boundary_works_and_keeps_wheel_limits():
