@@ -522,7 +522,8 @@ class SafetyFilter:
         self._eyes: dict[int, np.ndarray] = {}
         self._rows_cache: dict = {}
         self._robb_cache: dict = {}
-        self._checked_radii: np.ndarray | None = None
+        #: (radii array, obstacle_d_min, sheet_d_min) of the last margin check that passed
+        self._checked_margins: tuple | None = None
         self._obs_last: ObstacleSet | None = None
         self._static_obs: tuple | None = None  # (set, margins, (sidx, centers, odmin)), last set
         self._n: int | None = None
@@ -799,9 +800,12 @@ class SafetyFilter:
         Uf = as_array("U_nominal", U_nominal, (2, N))
         # the same set while the same Obstacle objects (or the same ObstacleSet) come back
         obs = self._obs_last = obstacle_set(obstacles, self._obs_last)
-        if obs.radii is not self._checked_radii:  # read-only radii: checked once per array
+        # immutable radii: checked once per array and explicit margins (public attributes)
+        key = (self.obstacle_d_min, self.sheet_d_min)
+        done = self._checked_margins
+        if done is None or done[0] is not obs.radii or done[1:] != key:
             self._check_margins(obs)
-            self._checked_radii = obs.radii
+            self._checked_margins = (obs.radii, *key)
         if obs.size:
             d2 = ((P[:, :, None] - obs.centers[:, None, :]) ** 2).sum(axis=0)
             if d2.min() < _COINCIDENT_M**2:

@@ -50,7 +50,9 @@ class Obstacle:
     ) -> None:
         if radius is None:
             raise RangeError("Obstacle radius must be given (a positive number in m), got None")
-        # copies, read-only: the caller's arrays stay theirs, and an Obstacle never changes
+        if "center" in self.__dict__:
+            raise AttributeError("an Obstacle cannot be changed; make a new one")
+        # immutable copies: the caller's arrays stay theirs, and an Obstacle never changes
         # (the filter reuses the ObstacleSet of a repeated list of the same Obstacle objects)
         c = _frozen(as_array("Obstacle center", center, (2,)))
         v = _frozen(as_array("Obstacle velocity", velocity, (2,)))
@@ -66,6 +68,10 @@ class Obstacle:
         """No velocity and no declared acceleration."""
         return self.accel_max == 0.0 and not np.any(self.velocity)
 
+    def __reduce__(self):
+        # copies and pickles go through the constructor: their arrays are immutable again
+        return (Obstacle, (self.center, self.velocity, self.radius, self.accel_max))
+
 
 @dataclass(frozen=True)
 class ObstacleSet:
@@ -80,9 +86,10 @@ class ObstacleSet:
     radii : (M,) circumscribed radii [m], > 0.
     accels : (M,) declared acceleration bounds [m/s²], ≥ 0 (None: all zero, as in [22]).
 
-    The arrays are copied and made read-only.  For obstacles that move, :meth:`moved` returns
-    the set at new centres (and velocities) with the same radii and bounds, validating only the
-    new arrays; the filter checks the radii against explicit margins once per radii array.
+    The arrays are copied onto immutable buffers (read-only for good).  For obstacles that
+    move, :meth:`moved` returns the set at new centres (and velocities) with the same radii and
+    bounds, validating only the new arrays; the filter checks the radii against explicit
+    margins once per radii array and margin values.
     An obstacle with zero velocity and zero bound is *static* (:attr:`static`).
 
     Example: ``obs = ObstacleSet([[0.0, 0.5], [0.0, 0.2]], radii=[0.16, 0.1])`` then
@@ -137,6 +144,10 @@ class ObstacleSet:
             object.__setattr__(obj, name, value)
         return obj
 
+    def __reduce__(self):
+        # copies and pickles are validated and frozen again (and never reused for a list)
+        return (ObstacleSet, (self.centers, self.velocities, self.radii, self.accels))
+
     def moved(self, centers: Any, velocities: Any = None) -> ObstacleSet:
         """The same obstacles (radii, bounds) at ``centers`` (2, M) [m] with ``velocities``
         (2, M) [m/s] (default: unchanged)."""
@@ -158,8 +169,7 @@ class ObstacleSet:
     def static(self) -> np.ndarray:
         """(M,) bool: zero velocity and zero declared acceleration (read-only; once per set)."""
         out = (self.accel == 0.0) & ~np.any(self.velocities != 0.0, axis=0)
-        out.setflags(write=False)
-        return out
+        return np.frombuffer(out.tobytes(), dtype=bool).reshape(out.shape)  # immutable
 
     @property
     def size(self) -> int:
@@ -167,9 +177,10 @@ class ObstacleSet:
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:
-    out = np.array(arr, dtype=float)
-    out.setflags(write=False)
-    return out
+    """A float copy of ``arr`` on an immutable buffer: read-only for good (the WRITEABLE flag of
+    an array that owns its memory could be set again)."""
+    a = np.ascontiguousarray(arr, dtype=float)
+    return np.frombuffer(a.tobytes(), dtype=float).reshape(a.shape)
 
 
 _EMPTY = ObstacleSet(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0), np.zeros(0))
@@ -188,8 +199,8 @@ def obstacle_set(
     once."""
     if isinstance(obstacles, ObstacleSet):
         return obstacles
-    if last is not None and type(obstacles) in (list, tuple):
-        items = last._items
+    if type(last) is ObstacleSet and type(obstacles) in (list, tuple):
+        items = last.__dict__.get("_items")
         if (
             items is not None
             and len(obstacles) == len(items)
@@ -226,12 +237,10 @@ def obstacle_set(
             out.append(Obstacle(*fields))
         except (RangeError, ShapeError) as exc:
             raise type(exc)(f"obstacles[{k}]: {exc}") from None
-    centers = np.stack([o.center for o in out], axis=1)
-    velocities = np.stack([o.velocity for o in out], axis=1)
-    radii = np.array([o.radius for o in out])
-    accels = np.array([o.accel_max for o in out])
-    for arr in (centers, velocities, radii, accels):
-        arr.setflags(write=False)
+    centers = _frozen(np.stack([o.center for o in out], axis=1))
+    velocities = _frozen(np.stack([o.velocity for o in out], axis=1))
+    radii = _frozen([o.radius for o in out])
+    accels = _frozen([o.accel_max for o in out])
     out_set = ObstacleSet._trusted(centers, velocities, radii, accels)
     if all(type(ob) is Obstacle for ob in items):  # built from Obstacle objects only: reusable
         object.__setattr__(out_set, "_items", tuple(items))

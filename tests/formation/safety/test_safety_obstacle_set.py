@@ -179,3 +179,65 @@ def test_a_changed_obstacle_margin_is_followed_for_the_same_set():
     assert r2.u.tobytes() == g.filter(P, V, U, obs).u.tobytes()
     assert r1.status == r2.status == "optimal"
     assert r1.u[1, 0] > r2.u[1, 0]  # the larger margin holds the robot back harder
+
+
+def test_obstacle_and_set_arrays_cannot_be_made_writable_again():
+    ob = Obstacle((0.3, -0.2), (0.0, 0.1), 0.16)
+    obs = obstacle_set([ob])
+    full = ObstacleSet([[0.0, 1.0], [0.5, -0.5]], radii=[0.16, 0.1], accels=[0.0, 0.1])
+    arrays = [ob.center, ob.velocity, obs.centers, obs.velocities, obs.radii, obs.accels]
+    arrays += [full.centers, full.velocities, full.radii, full.accels, full.static, full.accel]
+    arrays += [full.moved([[0.1, 1.1], [0.5, -0.5]]).centers]
+    for arr in arrays:
+        with pytest.raises(ValueError):
+            arr.setflags(write=True)
+    with pytest.raises(AttributeError, match="cannot be changed"):
+        Obstacle.__init__(ob, (9.0, 9.0), (0.0, 0.0), 0.1)
+    assert ob.center.tolist() == [0.3, -0.2]
+
+
+def test_copies_and_pickles_are_immutable_new_objects_and_never_reused():
+    import copy
+    import pickle
+
+    ob = Obstacle((0.3, -0.2), (0.0, 0.1), 0.16, accel_max=0.05)
+    first = obstacle_set([ob])
+    for twin in (copy.copy(ob), copy.deepcopy(ob), pickle.loads(pickle.dumps(ob))):
+        assert type(twin) is Obstacle and twin is not ob
+        assert (twin.center.tolist(), twin.velocity.tolist()) == ([0.3, -0.2], [0.0, 0.1])
+        assert (twin.radius, twin.accel_max) == (0.16, 0.05)
+        with pytest.raises(ValueError):
+            twin.center.setflags(write=True)
+        assert obstacle_set([twin], first) is not first
+    for twin_set in (copy.deepcopy(first), pickle.loads(pickle.dumps(first))):
+        assert type(twin_set) is ObstacleSet
+        np.testing.assert_array_equal(twin_set.centers, first.centers)
+        with pytest.raises(ValueError):
+            twin_set.centers.setflags(write=True)
+        assert obstacle_set([ob], twin_set) is not twin_set  # a copy keeps no Obstacle list
+
+
+def test_a_set_subclass_is_never_taken_for_a_cached_list():
+    from dataclasses import dataclass, field
+
+    @dataclass(frozen=True)
+    class Predicted(ObstacleSet):
+        _items: tuple = field(default=())
+
+    q = Obstacle((0.0, 0.5), (0.0, 0.0), 0.16)
+    pred = Predicted([[0.0], [0.3]], radii=[0.16], _items=(q,))
+    got = obstacle_set([q], pred)
+    assert got is not pred and got.centers[:, 0].tolist() == [0.0, 0.5]
+
+
+def test_explicit_margins_changed_between_calls_are_checked_again_for_a_reused_list():
+    f = SafetyFilter(d_min=0.15, accel_max=1.0, obstacle_d_min=0.3)
+    obs = [Obstacle((0.0, 0.8), (0.0, 0.0), 0.2)]
+    P, Z = np.array([[0.0], [0.0]]), np.zeros((2, 1))
+    f.filter(P, Z, Z, obs)
+    f.obstacle_d_min = 0.1  # below the radius: refused, as for a first call
+    with pytest.raises(ObstacleMarginError, match="obstacle_d_min = 0.1 m"):
+        f.filter(P, Z, Z, obs)
+    f.obstacle_d_min, f.sheet_d_min = 0.3, 0.15
+    with pytest.raises(ObstacleMarginError, match="sheet_d_min = 0.15 m"):
+        f.filter(P, Z, Z, obs)
