@@ -311,27 +311,59 @@ def test_rigid_motion_property(th, tx, ty, n):
 _flat_mats = arrays(np.float64, (2, 3), elements=st.floats(-2, 2, allow_subnormal=False))
 
 
+def _polar_error_bound(sv: np.ndarray) -> float:
+    """Bound on the closed-form rotation's departure from SO(3) (|RᵀR − I|, |det R − 1|) for a
+    flat covariance of singular values ``sv``, from the error model of ``_planar_rotations``:
+    the Gram-determinant form (used only while σ₁σ₂ > 1e-2 (σ₁² + σ₂²), i.e. κ = σ₁/σ₂ ≲ 100)
+    errs by ~eps κ², the cross-product form (κ up to ≈ 1e6, the SVD beyond) by ~eps κ.  The
+    factor 16 is over the largest ratios measured on 40,000 adversarial covariances (nearly
+    parallel rows at κ from 1 to 1e8, rounded entries, exact zeros): 4.7 eps κ² (κ < 10) and
+    2.1 eps κ (κ ≥ 100); command: ``python tools/polar_error_sweep.py``."""
+    eps = np.finfo(float).eps
+    kappa = sv[0] / sv[1] if sv[1] > 0.0 else np.inf
+    growth = kappa * kappa if kappa <= 400.0 else min(kappa, 2e6)
+    return 1e-12 + 16.0 * eps * growth
+
+
 @pytest.mark.slow
 @given(rows=_flat_mats, general=arrays(np.float64, (3,), elements=st.floats(-2, 2)))
 def test_polar_rotations_match_svd(rows, general):
+    """The closed form is a proper rotation to its error model (:func:`_polar_error_bound`:
+    ~eps κ, so 1.6e-12 at κ = 2.8e4, the random-profile example below) and maximizes tr(R S)
+    as the SVD does.  Checked beyond hypothesis's examples over 40,000 adversarial covariances,
+    every error within the bound: ``python tools/polar_error_sweep.py``."""
     s = np.zeros((2, 3, 3))
     s[0, :2] = rows  # flat covariance: S_k[2] = 0 (the closed form)
     s[1, :2] = rows
-    s[1, 2] = general  # a general one: the SVD fallback
-    sv = np.linalg.svd(s[0], compute_uv=False)
+    s[1, 2] = general  # a general one: the SVD fallback (flat too when general is zero)
     r_svd = best_rotations(s, method="svd")
     r_pol = best_rotations(s, method="polar")
-    for r in r_pol:
-        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
-        assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
-    if sv[1] < 1e-3 * max(sv[0], 1e-12):
-        # rank < 2: not unique, but still a maximizer
-        assert np.trace(r_pol[0] @ s[0]) == pytest.approx(np.trace(r_svd[0] @ s[0]), abs=1e-9)
-    else:
-        np.testing.assert_allclose(r_pol[0], r_svd[0], atol=1e-9)
-    sv1 = np.linalg.svd(s[1], compute_uv=False)
-    if sv1[1] >= 1e-3 * max(sv1[0], 1e-12):
-        np.testing.assert_allclose(r_pol[1], r_svd[1], atol=1e-9)
+    for k, r in enumerate(r_pol):
+        sv_k = np.linalg.svd(s[k], compute_uv=False)
+        tol = _polar_error_bound(sv_k)
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=tol)
+        assert np.linalg.det(r) == pytest.approx(1.0, abs=tol)
+        if sv_k[1] < 1e-3 * max(sv_k[0], 1e-12):
+            # rank < 2: not unique, but still a maximizer (the trace errs by ≲ the rotation's
+            # error times |S|_F)
+            allowed = 1e-9 + 4.0 * tol * np.sqrt((s[k] ** 2).sum())
+            assert np.trace(r @ s[k]) == pytest.approx(np.trace(r_svd[k] @ s[k]), abs=allowed)
+        else:
+            np.testing.assert_allclose(r, r_svd[k], atol=1e-9)
+
+
+def test_polar_rotations_near_rank_one_random_profile_example():
+    """The example the random profile found: rows 1e-4 apart (κ ≈ 2.8e4, cross-product form),
+    1.6e-12 from orthonormal, within the error model's bound (1.0e-10 there)."""
+    s = np.zeros((1, 3, 3))
+    s[0, :2] = [[0.0, 1.0, 1.0], [1e-4, 1.0, 1.0]]
+    r = best_rotations(s, method="polar")[0]
+    tol = _polar_error_bound(np.linalg.svd(s[0], compute_uv=False))
+    err = np.abs(r.T @ r - np.eye(3)).max()
+    assert 1e-13 < err <= tol < 1e-9
+    rs = best_rotations(s, method="svd")[0]
+    allowed = 4.0 * tol * np.sqrt((s[0] ** 2).sum())  # as in test_polar_rotations_match_svd
+    assert np.trace(r @ s[0]) == pytest.approx(np.trace(rs @ s[0]), abs=allowed)
 
 
 def test_polar_rotation_known_answers_and_degenerate_input():
