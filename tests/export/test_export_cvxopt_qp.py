@@ -39,6 +39,30 @@ def test_box_bounds_clip(a, lo, width):
     np.testing.assert_allclose(x, np.clip(a, lo, hi), atol=_ATOL)
 
 
+@pytest.mark.parametrize(
+    "width",
+    [
+        [0.0, 0.15625, 0.0, 2.220446049250313e-16],  # the random profile's example: one ulp wide
+        [0.0, 0.0, 0.0, 0.0],
+        [1e-10, 0.0, 0.5, 1e-9],
+    ],
+)
+def test_a_box_with_no_interior_fixes_its_variables(width):
+    """Box sides of width ≤ 1e-9 (times the bound's size) become equality rows: with two
+    inequalities and no room between them CVXOPT stopped with status "unknown"."""
+    a, lo = np.array([0.0, 0.0, 1.0, 1.0]), np.array([0.0, 0.0, 1.0, 1.0])
+    hi = lo + np.array(width)
+    x, status = solve(2 * np.eye(4), -2 * a, np.zeros((0, 4)), np.zeros(0), lo, hi)
+    assert status == "optimal"
+    np.testing.assert_allclose(x, np.clip(a, lo, hi), atol=_ATOL)
+    # with a row too, and an infeasible one reported as no solution
+    g, b = np.array([[1.0, 1.0, 0.0, 0.0]]), np.array([0.05])
+    x, status = solve(2 * np.eye(4), -2 * a, g, b, lo, hi)
+    assert status == "optimal" and g @ x <= b + 1e-9 and np.all(x >= lo - 1e-9)
+    x, status = solve(2 * np.eye(4), -2 * a, g, np.array([-1.0]), lo, hi)
+    assert x is None and status != "optimal"
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_matches_an_independent_solver_on_random_feasible_qps(seed):
@@ -50,7 +74,9 @@ def test_matches_an_independent_solver_on_random_feasible_qps(seed):
     P = M @ M.T + 0.5 * np.eye(n)
     q = rng.normal(size=n)
     G = rng.normal(size=(m, n))
-    h = G @ rng.normal(size=n) + rng.uniform(0.1, 1.0, size=m)  # strictly feasible point
+    # a strictly feasible point inside the box too (a normal draw can leave the box [-3, 3],
+    # and the QP is then infeasible for some seeds, e.g. 52098)
+    h = G @ rng.uniform(-2.5, 2.5, size=n) + rng.uniform(0.1, 1.0, size=m)
     lb, ub = -3 * np.ones(n), 3 * np.ones(n)
     x, status = solve(P, q, G, h, lb, ub)
     C = np.vstack([-G, np.eye(n), -np.eye(n)]).T  # quadprog: C^T x >= b

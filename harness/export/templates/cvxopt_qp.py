@@ -39,6 +39,10 @@ DEFAULT_OPTIONS = {
 }
 
 _ZERO_ROW = 1e-12  # |row| below this is a constant constraint 0 ≤ h_k (a CBF at rest)
+#: a box side of width at most this (times max(1, |bound|)) fixes its variable: an equality row
+#: x_i = (lb_i + ub_i)/2 instead of two inequalities with no interior between them, which the
+#: interior-point method cannot meet to its tolerances (it stops with status "unknown")
+_FIXED_WIDTH = 1e-9
 
 
 class CvxoptQP:
@@ -67,21 +71,30 @@ class CvxoptQP:
         self._eye = np.zeros((0, 0))
 
     def _box_rows(self, n: int, lb, ub):
+        """Inequality rows of the box, and the equality rows of the variables it fixes."""
         if self._eye_n != n:  # cache the identity for this problem size
             self._eye = np.eye(n)
             self._eye_n = n
         rows, rhs = [], []
+        ub = None if ub is None else np.asarray(ub, dtype=float).reshape(-1)
+        lb = None if lb is None else np.asarray(lb, dtype=float).reshape(-1)
+        fixed = np.zeros(n, bool)
+        if ub is not None and lb is not None:
+            with np.errstate(invalid="ignore"):  # inf - inf: not fixed
+                width = ub - lb
+                scale = np.maximum(1.0, np.maximum(np.abs(lb), np.abs(ub)))
+                fixed = np.isfinite(width) & (width <= _FIXED_WIDTH * scale)
         if ub is not None:
-            ub = np.asarray(ub, dtype=float).reshape(-1)
-            keep = np.isfinite(ub)
+            keep = np.isfinite(ub) & ~fixed
             rows.append(self._eye[keep])
             rhs.append(ub[keep])
         if lb is not None:
-            lb = np.asarray(lb, dtype=float).reshape(-1)
-            keep = np.isfinite(lb)
+            keep = np.isfinite(lb) & ~fixed
             rows.append(-self._eye[keep])
             rhs.append(-lb[keep])
-        return rows, rhs
+        if not fixed.any():
+            return rows, rhs, None
+        return rows, rhs, (self._eye[fixed], 0.5 * (lb[fixed] + ub[fixed]))
 
     def __call__(self, P, q, G=None, h=None, lb=None, ub=None):
         """Solve the QP; see the module docstring.
@@ -123,10 +136,13 @@ class CvxoptQP:
                 rhs.append(h[~zero])
         if lb is not None and ub is not None and np.any(np.asarray(lb) > np.asarray(ub)):
             return None, "infeasible"
-        box, box_rhs = self._box_rows(n, lb, ub)
+        box, box_rhs, equal = self._box_rows(n, lb, ub)
         blocks += box
         rhs += box_rhs
         kwargs = {"options": dict(self.options)}
+        if equal is not None:
+            kwargs["A"] = matrix(np.asfortranarray(equal[0]))
+            kwargs["b"] = matrix(equal[1])
         if blocks:
             G_all = np.vstack(blocks)
             h_all = np.concatenate(rhs)
