@@ -72,10 +72,16 @@ MUTATIONS: list[Mutation] = [
         "filter-nominal-strict",
         "the nominal input accepted only when every row holds strictly (< for <=)",
         [f"{SAFETY}/test_safety_nominal_boundary.py", f"{SAFETY}/test_safety_filter.py"],
-        (
+        (  # the numpy path and the compiled kernel's test, both
             "formation/safety/filter.py",
-            "problem.lhs(uf.reshape(N, 2).T, idx) <= problem.h[idx]",
-            "problem.lhs(uf.reshape(N, 2).T, idx) < problem.h[idx]",
+            "met = bool((lhs0 <= (problem.h if every else problem.h[idx])).all())",
+            "met = bool((lhs0 < (problem.h if every else problem.h[idx])).all())",
+            1,
+        ),
+        (
+            "formation/safety/_kernels.py",
+            "        if not v <= hc[q]:\n            ok = False\n    return 2 if ok else 1",
+            "        if not v < hc[q]:\n            ok = False\n    return 2 if ok else 1",
             1,
         ),
     ),
@@ -85,8 +91,8 @@ MUTATIONS: list[Mutation] = [
         ["tests/harness/test_harness_checks.py"],
         (
             "harness/checks.py",
-            "outside = (x < xmin) | (x > xmax) | (y < ymin) | (y > ymax)",
-            "outside = (np.abs(x) > xmax) | (y < ymin) | (y > ymax)",
+            "out2 = (xy < self._lo) | (xy > self._hi)",
+            "out2 = np.abs(xy) > self._hi",
             1,
         ),
     ),
@@ -96,7 +102,7 @@ MUTATIONS: list[Mutation] = [
         ["tests/harness/test_harness_checks.py"],
         (
             "harness/checks.py",
-            "hit = np.sqrt(dx * dx + dy * dy) <= self.diameter",
+            "hit = dx * dx + dy * dy <= self._pair_limit",
             "hit = np.sqrt(dx * dx + dy * dy) < self.diameter",
             1,
         ),
@@ -107,10 +113,8 @@ MUTATIONS: list[Mutation] = [
         ["tests/harness/test_harness_unicycle.py"],
         (
             "robot_models/unicycle.py",
-            "1 / (2 * r) * (2 * dxu[0, :] - l * dxu[1, :]),\n"
-            "            1 / (2 * r) * (2 * dxu[0, :] + l * dxu[1, :]),",
-            "1 / (2 * r) * (2 * dxu[0, :] + l * dxu[1, :]),\n"
-            "            1 / (2 * r) * (2 * dxu[0, :] - l * dxu[1, :]),",
+            "left = 1 / (2 * r) * (v2 - lw)\n    right = 1 / (2 * r) * (v2 + lw)",
+            "left = 1 / (2 * r) * (v2 + lw)\n    right = 1 / (2 * r) * (v2 - lw)",
             1,
         ),
         (
